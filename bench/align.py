@@ -34,20 +34,20 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from dexroam_train import geometry as geo  # noqa: E402
-from dexroam_train.data_adapters.alignment.action_semantic import episode_to_arrays  # noqa: E402
-from dexroam_train.data_adapters.alignment.embodiment import EmbodimentConfig  # noqa: E402
-from dexroam_train.data_adapters.episode import LEFT_VIEW, RIGHT_VIEW  # noqa: E402
-from dexroam_train.data_adapters.human_capture import (  # noqa: E402
+from dexroam_train import geometry as geo
+from dexroam_train.data_adapters.alignment.action_semantic import episode_to_arrays
+from dexroam_train.data_adapters.alignment.embodiment import EmbodimentConfig
+from dexroam_train.data_adapters.episode import LEFT_VIEW, RIGHT_VIEW
+from dexroam_train.data_adapters.human_capture import (
     BODY_JOINTS,
     HumanCaptureReader,
     align_capture_body,
     capture_hand_joints,
     raw_capture_from_arrays,
 )
-from dexroam_train.data_adapters.synthetic import (  # noqa: E402
+from dexroam_train.data_adapters.synthetic import (
     DemonstratorParams,
     generate_human_captures,
     human_capture_arrays,
@@ -62,7 +62,7 @@ def per_frame_body(arrays: dict, cfg: EmbodimentConfig, n: int) -> None:
     cal = {c: k.joint_to_link for c, k in cfg.components.items()}
     yaw_prev = None
     for t in range(n):
-        m = lambda a: M @ a.reshape(4, 4).T.astype(np.float64)  # noqa: E731
+        m = lambda a: M @ a.reshape(4, 4).T.astype(np.float64)
         pelvis = m(arrays["body"][t, hips])
         f = pelvis[:3, :3] @ cfg.pelvis_forward_axis
         x = np.array([f[0], f[1], 0.0]) / np.hypot(f[0], f[1])

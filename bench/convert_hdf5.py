@@ -27,6 +27,7 @@ from pathlib import Path
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 import numpy as np
+
 from dexroam_train.data_adapters.alignment.action_semantic import episode_to_arrays
 from dexroam_train.data_adapters.dexroam_hdf5 import IMAGE_KEYS as HDF5_IMAGE_KEYS
 from dexroam_train.data_adapters.dexroam_hdf5 import (
@@ -39,7 +40,6 @@ from dexroam_train.data_adapters.lerobot_writer import (
     dataset_features,
     write_lerobot_dataset,
 )
-
 from dexroam_train.layout import ACTION_DIM, ACTION_KEY, IMAGE_KEYS, STATE_KEY
 
 TASK = "pick up the cup and place it on the tray"

@@ -30,11 +30,11 @@ import numpy as np
 def build_bundle(policy_type: str, out: Path, height: int, width: int) -> Path:
     """A tiny real policy with synthetic stats, saved as training saves it, then exported."""
     import torch
-    from dexroam_train.policies.factory import make_policy_and_processors
     from lerobot.configs.types import FeatureType, PolicyFeature
 
     from dexroam_train import layout
     from dexroam_train.export import export_bundle
+    from dexroam_train.policies.factory import make_policy_and_processors
     from dexroam_train.training.checkpoints import save_checkpoint
 
     torch.manual_seed(0)

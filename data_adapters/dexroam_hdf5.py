@@ -24,11 +24,11 @@ from typing import Any
 import cv2
 import h5py
 import numpy as np
-from dexroam_train.data_adapters.episode import LEFT_VIEW, RIGHT_VIEW, Episode
-from dexroam_train.data_adapters.reader import EpisodeReadError, discover_files
 from scipy.spatial.transform import Rotation
 
 from dexroam_train import geometry as geo
+from dexroam_train.data_adapters.episode import LEFT_VIEW, RIGHT_VIEW, Episode
+from dexroam_train.data_adapters.reader import EpisodeReadError, discover_files
 from dexroam_train.layout import ACTION, SOURCES, STATE
 
 HAND_DIM = STATE["hand_left"].dim  # 12 XHand joints
@@ -101,7 +101,7 @@ class HDF5Frames:
     def close(self) -> None:
         try:
             self.dataset.file.close()
-        except Exception:  # noqa: S110 - already closed
+        except Exception:
             pass
 
 

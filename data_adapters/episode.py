@@ -9,8 +9,9 @@ only `alignment.action_semantic` turns an episode into 53-D states and 56-D acti
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol, Sequence, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 

@@ -23,7 +23,7 @@ import numpy as np
 from dexroam_train import geometry as geo
 from dexroam_train import layout
 from dexroam_train.data_adapters import robot_teleop as rt
-from dexroam_train.data_adapters.synthetic import (  # noqa: F401 (TASK_TEXT re-exported)
+from dexroam_train.data_adapters.synthetic import (
     TASK_TEXT,  # one instruction per task for both generators: "the same task" matches by text
     TASKS,
     MotionParams,

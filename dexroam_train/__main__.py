@@ -11,7 +11,6 @@
 
 from __future__ import annotations
 
-import json
 import logging
 import sys
 
@@ -33,9 +32,9 @@ logger = logging.getLogger("dexroam_train")
 
 @hydra.main(config_path="pkg://dexroam_train.conf", config_name="train", version_base="1.3")
 def train(cfg: DictConfig) -> dict:
-    from dexroam_train.training.recipes import run
-
     from accelerate import PartialState
+
+    from dexroam_train.training.recipes import run
 
     try:
         result = run(cfg)

@@ -9,9 +9,9 @@ Metrics need only `observation.state` and `action`, so this reads the parquet da
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from collections.abc import Sequence
 
 import numpy as np
 

@@ -18,9 +18,9 @@ LeRobot-layout `pretrained_model/` directory and a LeRobot dataset.
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
-from collections.abc import Sequence
 
 import numpy as np
 

@@ -18,11 +18,11 @@ the torso joints held at that solution, since arm targets are expressed in the b
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Literal
-from collections.abc import Sequence
 
 import numpy as np
 import pinocchio as pin

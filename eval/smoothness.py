@@ -31,9 +31,9 @@ amplitude or zero spectrum) has no defined smoothness and is left out of its epi
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Literal
-from collections.abc import Iterable, Sequence
 
 import numpy as np
 

@@ -153,8 +153,8 @@ def checkpoint(policy_type: str = "dexroam_pi05", action_mode: str = "absolute")
 @functools.cache
 def _checkpoint(policy_type: str, action_mode: str) -> dict:
     import yaml
-    from dexroam_train.policies.factory import make_policy_and_processors
 
+    from dexroam_train.policies.factory import make_policy_and_processors
     from dexroam_train.training.checkpoints import save_checkpoint
 
     torch.manual_seed(0)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 from _policy_util import raw_batch, stats  # noqa: F401  (re-exported for the pi05 tests)
+
 from dexroam_train.policies.pi05.backbone import AdaRMSNorm
 from dexroam_train.policies.pi05.configuration_pi05 import DexroamPi05Config
 from dexroam_train.policies.pi05.modeling_pi05 import DexroamPi05Policy

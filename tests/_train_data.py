@@ -13,7 +13,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from dexroam_train.data_adapters.dexroam_hdf5 import DexRoamHDF5Reader, synthetic_dexroam_arrays, write_dexroam_hdf5
+from dexroam_train.data_adapters.dexroam_hdf5 import (
+    DexRoamHDF5Reader,
+    synthetic_dexroam_arrays,
+    write_dexroam_hdf5,
+)
 from dexroam_train.data_adapters.lerobot_writer import write_lerobot_dataset
 
 SYNTHETIC_FPS = 30  # synthetic_dexroam_arrays samples its trajectories at 30 Hz

@@ -5,13 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from dexroam_train.data_adapters.alignment.action_semantic import build_action, build_state
-from dexroam_train.data_adapters.episode import Episode
 from scipy.spatial.transform import Rotation
 
 from dexroam_train import geometry as geo
 from dexroam_train import layout
 from dexroam_train.action_decoder import ActionDecoder, RobotCommands
+from dexroam_train.data_adapters.alignment.action_semantic import build_action, build_state
+from dexroam_train.data_adapters.episode import Episode
 
 BASE = layout.action_slice("base")
 DTHETA = BASE.stop - 1  # the base's dtheta column

@@ -120,7 +120,7 @@ def test_known_wrist_motion_gives_known_relative_transforms_while_walking():
                                np.c_[0.3 + 0.01 * k, -0.2 + 0 * k, 1.0 + 0 * k])
     cfg = EmbodimentConfig.load("s1")
     pelvis = root @ geo.make_pose(np.eye(3), [0, 0, 0.95])
-    w = lambda T: webxr_to_world(xr_pose(T), cfg)  # noqa: E731
+    w = lambda T: webxr_to_world(xr_pose(T), cfg)
     chest = root @ geo.make_pose(Rotation.from_euler("y", 0.3).as_matrix(), [0, 0, 1.3])
     body = align_body(w(pelvis), w(chest), w(chest), w(root @ wrist_root), w(root @ wrist_root), cfg)
 
@@ -143,7 +143,7 @@ def test_head_yaw_pitch_only_and_clipped_to_limits():
     root = geo.planar_to_matrix(np.tile([1.0, -2.0, 0.7], (n, 1)))
     head = root @ geo.make_pose(R, np.tile([0.05, 0, 1.65], (n, 1)))
     pelvis = root @ geo.make_pose(np.eye(3), [0, 0, 0.95])
-    w = lambda T: webxr_to_world(xr_pose(T), cfg)  # noqa: E731
+    w = lambda T: webxr_to_world(xr_pose(T), cfg)
     body = align_body(w(pelvis), w(pelvis), w(head), w(pelvis), w(pelvis), cfg)
     expected = np.c_[np.clip(yaw, -1.57, 1.57), np.clip(pitch, -1.22, 1.22)]
     assert np.allclose(body.head, expected, atol=1e-9)
@@ -181,7 +181,7 @@ def test_head_sign_convention_matches_the_s1_like_head_joints():
     R_xr = Rotation.from_euler("YX", [0.4, -0.3]).as_matrix()
     head = geo.make_pose(R_xr, [0.0, 1.6, 0.0])[None]
     pelvis = geo.make_pose(np.eye(3), [0.0, 0.95, 0.0])[None]
-    w = lambda T: webxr_to_world(T, cfg)  # noqa: E731
+    w = lambda T: webxr_to_world(T, cfg)
     body = align_body(w(pelvis), w(pelvis), w(head), w(pelvis), w(pelvis), cfg)
     assert np.allclose(body.head[0], [0.4, 0.3], atol=1e-9)
     gaze_world = w(head)[0, :3, :3] @ [0.0, 0.0, -1.0]  # where the human looks (z-up world)

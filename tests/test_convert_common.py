@@ -8,9 +8,9 @@ from pathlib import Path
 
 import h5py
 import numpy as np
-from dexroam_train.data_adapters.dexroam_hdf5 import synthetic_dexroam_arrays
 
 from dexroam_train import geometry as geo
+from dexroam_train.data_adapters.dexroam_hdf5 import synthetic_dexroam_arrays
 
 ARMS = ("astribot_arm_left", "astribot_arm_right", "astribot_torso")
 LEFT_IMG = "/images_dict/stereo_left/rgb"
@@ -68,7 +68,6 @@ def test_reader_matches_raw_arrays(tmp_path):
     quaternion of frame 0 reads as identity; images come back RGB."""
     from dexroam_train.data_adapters.alignment.action_semantic import episode_to_arrays
     from dexroam_train.data_adapters.dexroam_hdf5 import DexRoamHDF5Reader
-
     from dexroam_train.layout import IMAGE_KEYS
 
     a = raw_arrays(T=12)

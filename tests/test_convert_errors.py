@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_convert_common import LEFT_IMG, leftovers, raw_arrays, write_h5
+
 from dexroam_train.data_adapters.dexroam_hdf5 import DexRoamHDF5Reader
 from dexroam_train.data_adapters.lerobot_writer import (
     OutputExistsError,
@@ -18,7 +20,6 @@ from dexroam_train.data_adapters.lerobot_writer import (
     write_lerobot_dataset,
 )
 from dexroam_train.data_adapters.reader import EpisodeReadError
-from test_convert_common import LEFT_IMG, leftovers, raw_arrays, write_h5
 
 T = 20
 TASK = "open the drawer"

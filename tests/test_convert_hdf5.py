@@ -11,12 +11,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from dexroam_train.data_adapters.dexroam_hdf5 import DexRoamHDF5Reader
-from dexroam_train.data_adapters.lerobot_writer import (
-    episodes_by_source,
-    read_episode_metadata,
-    write_lerobot_dataset,
-)
 from test_convert_common import (
     LEFT_IMG,
     RIGHT_IMG,
@@ -27,6 +21,12 @@ from test_convert_common import (
 )
 
 from dexroam_train import layout
+from dexroam_train.data_adapters.dexroam_hdf5 import DexRoamHDF5Reader
+from dexroam_train.data_adapters.lerobot_writer import (
+    episodes_by_source,
+    read_episode_metadata,
+    write_lerobot_dataset,
+)
 
 FPS = 30
 HORIZON = 32

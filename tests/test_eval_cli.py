@@ -2,10 +2,10 @@ import json
 import subprocess
 import sys
 
+import _eval_helpers as H
 import numpy as np
 import pytest
 
-import _eval_helpers as H
 from dexroam_train import evaluate
 
 

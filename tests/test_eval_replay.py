@@ -1,7 +1,7 @@
+import _eval_helpers as H
 import numpy as np
 import pytest
 
-import _eval_helpers as H
 from dexroam_train import geometry as geo
 from dexroam_train.data_adapters.alignment.action_semantic import build_action, build_state
 from dexroam_train.eval import replay as rp

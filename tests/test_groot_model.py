@@ -6,12 +6,12 @@ from __future__ import annotations
 import _policy_util
 import pytest
 import torch
+
+from dexroam_train import layout
 from dexroam_train.policies.common.processing import load_pre_post_processors
 from dexroam_train.policies.factory import make_policy_and_processors
 from dexroam_train.policies.groot.configuration_groot import DexroamGrootConfig
 from dexroam_train.policies.groot.modeling_groot import DexroamGrootPolicy
-
-from dexroam_train import layout
 
 H = 8  # horizon of the tests (default 32 is checked in the config test)
 

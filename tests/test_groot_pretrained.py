@@ -4,12 +4,13 @@ dicts with the real key names at tiny shapes) and real-size parameter counts on 
 from __future__ import annotations
 
 import torch
+from safetensors.torch import save_file
+from transformers import Qwen3VLConfig, Qwen3VLForConditionalGeneration, Qwen3VLModel
+
 from dexroam_train.policies.common.pretrained import load_with_key_map
 from dexroam_train.policies.groot.configuration_groot import DexroamGrootConfig
 from dexroam_train.policies.groot.modeling_groot import DexroamGrootModel, DexroamGrootPolicy
 from dexroam_train.policies.groot.pretrained_groot import key_map
-from safetensors.torch import save_file
-from transformers import Qwen3VLConfig, Qwen3VLForConditionalGeneration, Qwen3VLModel
 
 N_SLOTS = 32  # GR00T checkpoints carry 32 embodiment slots
 GR00T_STATE_DIM, GR00T_ACTION_DIM = 70, 40  # stand-ins for GR00T's padded dims (N1.7: 132)

@@ -12,10 +12,10 @@ import pytest
 import torch
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _train_data import make_dataset  # noqa: E402
+from _train_data import make_dataset
 
-from dexroam_train import layout  # noqa: E402
-from dexroam_train.training import mixture  # noqa: E402
+from dexroam_train import layout
+from dexroam_train.training import mixture
 
 H = 6
 LEN = 10

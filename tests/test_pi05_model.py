@@ -4,9 +4,13 @@ from __future__ import annotations
 
 import pytest
 import torch
+from _pi05_util import (
+    randomize_adarms,
+    raw_batch,
+    single_thread,  # noqa: F401  (fixture)
+    tiny_policy,
+)
 
-from _pi05_util import single_thread  # noqa: F401  (fixture)
-from _pi05_util import randomize_adarms, raw_batch, tiny_policy
 from dexroam_train import layout
 from dexroam_train.policies.common import flow_matching as fm
 from dexroam_train.policies.pi05.backbone import AdaRMSNorm, make_att_2d_masks

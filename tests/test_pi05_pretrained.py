@@ -7,9 +7,9 @@ import re
 
 import pytest
 import torch
+from _pi05_util import single_thread, tiny_config  # noqa: F401  (fixture)
 from safetensors.torch import save_file
 
-from _pi05_util import single_thread, tiny_config  # noqa: F401  (fixture)
 from dexroam_train.policies.pi05.configuration_pi05 import DexroamPi05Config
 from dexroam_train.policies.pi05.modeling_pi05 import DexroamPi05Policy
 from dexroam_train.policies.pi05.pretrained_pi05 import load_lerobot_pi05_state
@@ -165,7 +165,12 @@ def test_real_size_parameter_counts_on_meta_device() -> None:
 def test_key_map_covers_stock_transformers_paligemma_and_gemma_names() -> None:
     """Key names as lerobot's PaliGemmaWithExpertModel gets them from transformers 4.57 classes
     (PaliGemmaForConditionalGeneration + GemmaForCausalLM; openpi's adaRMS adds `.dense`)."""
-    from transformers import GemmaConfig, GemmaForCausalLM, PaliGemmaConfig, PaliGemmaForConditionalGeneration
+    from transformers import (
+        GemmaConfig,
+        GemmaForCausalLM,
+        PaliGemmaConfig,
+        PaliGemmaForConditionalGeneration,
+    )
 
     torch.manual_seed(0)
     cfg = tiny_config()

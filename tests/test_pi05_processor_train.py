@@ -7,9 +7,9 @@ import json
 import numpy as np
 import pytest
 import torch
-
 from _lerobot_train_util import REPO_ID, converted_dataset, run_lerobot_train
 from _pi05_util import raw_batch, single_thread, stats, tiny_config  # noqa: F401  (fixture)
+
 from dexroam_train import layout
 from dexroam_train.policies.pi05.configuration_pi05 import DexroamPi05Config
 from dexroam_train.policies.pi05.processor_pi05 import (

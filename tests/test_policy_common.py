@@ -5,15 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from dexroam_train.policies.common import flow_matching as fm
-from dexroam_train.policies.common import normalization as nz
-from dexroam_train.policies.common import pretrained, tokenizer, vision
 from lerobot.configs.types import FeatureType, NormalizationMode, PolicyFeature
 from lerobot.processor import PolicyProcessorPipeline
 from lerobot.processor.converters import policy_action_to_transition, transition_to_policy_action
 from torch import nn
 
 from dexroam_train import layout
+from dexroam_train.policies.common import flow_matching as fm
+from dexroam_train.policies.common import normalization as nz
+from dexroam_train.policies.common import pretrained, tokenizer, vision
 
 
 def _stats(rng: np.random.Generator, dim: int, shift: float = 0.0, n: int = 500) -> dict:

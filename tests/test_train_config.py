@@ -9,10 +9,10 @@ import pytest
 from hydra.utils import instantiate
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_train_recipes import compose_train  # noqa: E402
+from test_train_recipes import compose_train
 
-from dexroam_train.training.loop import warmup_steps_for  # noqa: E402
-from dexroam_train.training.recipes import optimizer_settings  # noqa: E402
+from dexroam_train.training.loop import warmup_steps_for
+from dexroam_train.training.recipes import optimizer_settings
 
 
 def _policy(cfg):

@@ -12,8 +12,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _train_data import make_dataset  # noqa: E402
-
+from _train_data import make_dataset
 
 ACCELERATE_CONFIG = """\
 compute_environment: LOCAL_MACHINE

@@ -15,9 +15,9 @@ import pytest
 from safetensors.torch import load_file
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _train_data import make_dataset  # noqa: E402
+from _train_data import make_dataset
 
-from dexroam_train.training.validation import METRICS  # noqa: E402
+from dexroam_train.training.validation import METRICS
 
 TINY = ["data.horizon=4", "train.batch_size=2", "validation.max_batches=1", "validation.batch_size=2",
         "train.progress=false", "data.robot.num_val_episodes=1"]

@@ -14,8 +14,8 @@ import torch
 from safetensors.torch import load_file
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _train_data import make_dataset  # noqa: E402
-from test_train_recipes import compose_train  # noqa: E402
+from _train_data import make_dataset
+from test_train_recipes import compose_train
 
 STEPS = 10
 

@@ -30,7 +30,6 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from dexroam_train.training import checkpoints as ckpt_io
 from dexroam_train.training import mixture
 from dexroam_train.training.loop import Shared, StageSpec, train_stage, warmup_steps_for
 

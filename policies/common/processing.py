@@ -12,9 +12,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from dexroam_train.policies.common.normalization import (
-    make_normalizer_steps,  # also registers the steps
-)
 from lerobot.configs.types import PipelineFeatureType, PolicyFeature
 from lerobot.processor import PolicyProcessorPipeline, ProcessorStep
 from lerobot.processor.converters import (
@@ -33,6 +30,9 @@ from lerobot.utils.constants import (
 from torch import Tensor
 
 from dexroam_train import layout
+from dexroam_train.policies.common.normalization import (
+    make_normalizer_steps,  # also registers the steps
+)
 
 
 def batch_to_transition_with_source(batch: dict[str, Any]) -> EnvTransition:

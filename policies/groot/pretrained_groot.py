@@ -21,13 +21,14 @@ import logging
 from pathlib import Path
 
 import torch
+from torch import Tensor
+
 from dexroam_train.policies.common.pretrained import (
     KeyRule,
     LoadReport,
     load_with_key_map,
     read_state_dict,
 )
-from torch import Tensor
 
 logger = logging.getLogger(__name__)
 

@@ -15,6 +15,14 @@ from dataclasses import dataclass
 from typing import Any
 
 import torch
+from lerobot.processor import (
+    AddBatchDimensionProcessorStep,
+    DeviceProcessorStep,
+    ProcessorStepRegistry,
+    RenameObservationsProcessorStep,
+)
+from lerobot.processor.core import EnvTransition
+
 from dexroam_train.policies.common.processing import (
     PromptTokensStep,
     make_pipelines,
@@ -27,13 +35,6 @@ from dexroam_train.policies.common.tokenizer import (
     load_tokenizer,
 )
 from dexroam_train.policies.groot.configuration_groot import DexroamGrootConfig
-from lerobot.processor import (
-    AddBatchDimensionProcessorStep,
-    DeviceProcessorStep,
-    ProcessorStepRegistry,
-    RenameObservationsProcessorStep,
-)
-from lerobot.processor.core import EnvTransition
 
 
 def formalize_language(text: str) -> str:

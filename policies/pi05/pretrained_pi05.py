@@ -28,7 +28,12 @@ from pathlib import Path
 import torch
 from torch import Tensor, nn
 
-from dexroam_train.policies.common.pretrained import KeyRule, LoadReport, load_with_key_map, read_state_dict
+from dexroam_train.policies.common.pretrained import (
+    KeyRule,
+    LoadReport,
+    load_with_key_map,
+    read_state_dict,
+)
 
 logger = logging.getLogger(__name__)
 

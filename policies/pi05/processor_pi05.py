@@ -14,13 +14,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import torch
-from dexroam_train.policies.common.processing import (
-    PromptTokensStep,
-    make_pipelines,
-    normalizer_steps_for,
-)
-from dexroam_train.policies.common.tokenizer import load_tokenizer
-from dexroam_train.policies.pi05.configuration_pi05 import DexroamPi05Config
 from lerobot.processor import (
     AddBatchDimensionProcessorStep,
     DeviceProcessorStep,
@@ -32,6 +25,13 @@ from lerobot.processor.core import EnvTransition, TransitionKey
 from torch import Tensor
 
 from dexroam_train import layout
+from dexroam_train.policies.common.processing import (
+    PromptTokensStep,
+    make_pipelines,
+    normalizer_steps_for,
+)
+from dexroam_train.policies.common.tokenizer import load_tokenizer
+from dexroam_train.policies.pi05.configuration_pi05 import DexroamPi05Config
 
 logger = logging.getLogger(__name__)
 
