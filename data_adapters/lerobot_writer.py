@@ -42,11 +42,12 @@ from typing import Any, Literal
 import av
 import cv2
 import numpy as np
+
+from dexroam_train import __version__, layout
 from dexroam_train.data_adapters.alignment.action_semantic import episode_to_arrays
 from dexroam_train.data_adapters.episode import Episode, FrameSource
 from dexroam_train.data_adapters.reader import EpisodeReader, EpisodeReadError
-
-from dexroam_train import __version__, layout
+from dexroam_train.jsonable import to_jsonable
 
 logger = logging.getLogger(__name__)
 
@@ -269,20 +270,6 @@ def encode_view(frames: FrameSource, path: Path, fps: int, hw: tuple[int, int],
 
 
 # ---------------------------------------------------------------------------------- metadata
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, Path):
-        return str(value)
-    return value
-
-
 def episode_record(episode: Episode, episode_index: int, task: str) -> dict:
     """One line of meta/dexroam_episodes.jsonl."""
     md = episode.metadata
@@ -295,9 +282,9 @@ def episode_record(episode: Episode, episode_index: int, task: str) -> dict:
         "original_length": int(md.get("original_length", len(episode))),
         "resample_factor": float(md.get("resample_factor", 1.0)),
         "length": len(episode),
-        "alignment": _jsonable(md.get("alignment", {})),
+        "alignment": to_jsonable(md.get("alignment", {})),
     }
-    extra = {k: _jsonable(v) for k, v in md.items() if k not in record and k != "task"}
+    extra = {k: to_jsonable(v) for k, v in md.items() if k not in record and k != "task"}
     if extra:
         record["extra"] = extra
     return record
@@ -409,7 +396,7 @@ class _DatasetBuilder:
             for _, fut in futures.values():
                 try:
                     fut.result()
-                except BaseException:  # noqa: S110 - the first error is re-raised below
+                except BaseException:
                     pass
             for d in tmp_dirs.values():
                 shutil.rmtree(d, ignore_errors=True)
@@ -467,7 +454,7 @@ class _DatasetBuilder:
             "layout": layout.describe(),
             **extra_info,
         }
-        (self.root / DEXROAM_INFO).write_text(json.dumps(_jsonable(info), indent=2))
+        (self.root / DEXROAM_INFO).write_text(json.dumps(to_jsonable(info), indent=2))
         for leftover in self.root.glob("encode-*"):
             shutil.rmtree(leftover, ignore_errors=True)
 
@@ -672,5 +659,5 @@ def _close_frames(episode: Episode) -> None:
         if callable(close):
             try:
                 close()
-            except Exception:  # noqa: S110 - closing twice is harmless
+            except Exception:
                 pass

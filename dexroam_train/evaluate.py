@@ -24,13 +24,15 @@ from __future__ import annotations
 import json
 import sys
 import time
+from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
 from typing import Any
-from collections.abc import Callable
 
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
+
+from dexroam_train.jsonable import to_jsonable
 
 COMMANDS = ("distribution", "smoothness", "replay", "tcs", "offline")
 
@@ -70,18 +72,6 @@ def _write(out: Path, name: str, text: str) -> Path:
     path = out / name
     path.write_text(text + "\n")
     return path
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, (np.floating, np.integer)):
-        return x.item()
-    return x
 
 
 def _safe(name: str) -> str:
@@ -192,7 +182,7 @@ def run_distribution(cfg: DictConfig) -> dict:
     }
     print(table)
     _write(out, "distribution.md", table)
-    _write(out, "distribution.json", json.dumps(_jsonable(results), indent=2))
+    _write(out, "distribution.json", json.dumps(to_jsonable(results), indent=2))
     results["written"] = [str(out / "distribution.md"), str(out / "distribution.json")] + figures
     return results
 
@@ -225,7 +215,7 @@ def run_smoothness(cfg: DictConfig) -> dict:
     summary = {t: {s: {k: v for k, v in r.items() if k != "per_episode"} for s, r in by.items()}
                for t, by in results.items()}
     _write(out, "smoothness.md", table)
-    _write(out, "smoothness.json", json.dumps(_jsonable(summary), indent=2))
+    _write(out, "smoothness.json", json.dumps(to_jsonable(summary), indent=2))
     return {"results": summary, "written": [str(out / "smoothness.md"), str(out / "smoothness.json")]}
 
 
@@ -263,7 +253,7 @@ def run_replay(cfg: DictConfig) -> dict:
     summary["all"] = rp.summarize([x for r in by_task.values() for x in r])
     summary["episodes"] = [rp.episode_report(x) for r in by_task.values() for x in r]
     _write(out, "replay.md", table)
-    _write(out, "replay.json", json.dumps(_jsonable(summary), indent=2))
+    _write(out, "replay.json", json.dumps(to_jsonable(summary), indent=2))
     return {"summary": summary, "written": [str(out / "replay.md"), str(out / "replay.json")]}
 
 
@@ -304,7 +294,7 @@ def run_offline(cfg: DictConfig) -> dict:
     _write(out, "offline.md", table)
     arrays = ("pred", "target", "is_pad", "episode_of_chunk")
     np.savez_compressed(out / "offline_chunks.npz", **{k: res[k] for k in arrays})
-    _write(out, "offline.json", json.dumps(_jsonable({k: v for k, v in res.items() if k not in arrays}),
+    _write(out, "offline.json", json.dumps(to_jsonable({k: v for k, v in res.items() if k not in arrays}),
                                            indent=2))
     res["written"] = [str(out / f) for f in ("offline.md", "offline.json", "offline_chunks.npz")]
     res["written"] += res["plots"]
