@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import h5py
@@ -42,7 +43,9 @@ def converted_dataset(root: Path, lengths: tuple[int, ...] = (20, 24), hw: tuple
 
 def run_lerobot_train(dataset_root: Path, output_dir: Path, policy_args: list[str], *, steps: int = 2,
                       batch_size: int = 2, timeout: int = 600) -> subprocess.CompletedProcess:
-    exe = shutil.which("lerobot-train")
+    # the console script of the interpreter running the tests (its venv need not be on PATH)
+    beside = Path(sys.executable).parent / "lerobot-train"
+    exe = str(beside) if beside.is_file() else shutil.which("lerobot-train")
     assert exe is not None, "lerobot-train console script not found (lerobot not installed?)"
     cmd = [
         exe,
