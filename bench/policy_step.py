@@ -3,6 +3,16 @@
     python bench/policy_step.py --policy pi05            # tiny on CPU (+ real size bf16 if CUDA)
     python bench/policy_step.py --policy pi05 --real-on-cpu-smoke   # the CUDA code path, tiny, CPU
     python bench/policy_step.py --policy groot           # GR00T-style: tiny CPU (+ real N1.7 bf16 if CUDA)
+    python bench/policy_step.py --policy pi05 --real-on-cpu   # real size, bf16, on CPU: FLOPs and op counts
+
+--real-on-cpu builds the REAL-size model on the CPU (pi05 needs ~14 GiB RAM, groot ~10 GiB) and
+runs one action chunk at batch 1, split into its once-per-chunk part (vision + language prefix /
+VL features) and one Euler step; it prints, for each part, the FLOPs (torch's FlopCounterMode),
+the aten ops dispatched (those that launch a kernel on a GPU, views apart) and the CPU time, then
+the per-chunk totals. From them it derives two lower bounds for one H100 (989 dense bf16 TFLOP/s,
+3.35 TB/s HBM): the compute floor and the weight-read floor. They are arithmetic, not a
+measurement; on a GPU at batch 1 the eager op count (host-side launch cost) dominates, which is
+what `compile_sampling` (CUDA graphs of the repeated step) removes.
 
 CPU: the tiny config (fp32): train step (forward + backward + AdamW) and inference latency per
 chunk, with the baseline measured in the same run (pi05: sampling WITHOUT the prefix KV cache,
@@ -22,6 +32,8 @@ import time
 from collections.abc import Callable
 
 import torch
+from torch.utils._python_dispatch import TorchDispatchMode
+from torch.utils.flop_counter import FlopCounterMode
 
 from dexroam_train import layout
 
@@ -84,7 +96,7 @@ def _time_train_steps(policy, params: list, batch: dict, device: torch.device, r
     _reset_peak(device)
     times = _timeit(train_step, repeats, warmup, device)
     peak = _peak_gib(device)
-    del opt
+    opt.state.clear()  # free the AdamW moments now (the closure keeps `opt` itself)
     for p in policy.parameters():
         p.grad = None
     if device.type == "cuda":
@@ -222,7 +234,7 @@ def _groot_batch(config, batch_size: int, device: torch.device, hw=(480, 640)) -
 
 
 def _groot_measure(config, device: torch.device, train_batch: int, repeats: int, warmup: int,
-                   bf16: bool = False) -> dict:
+                   bf16: bool = False, compile_sampling: bool = False) -> dict:
     """Train step (frozen VLM, trainable head; bf16 autocast on GPU) and chunk latency at batch 1
     (VL features once, 4 Euler steps through the DiT). Baseline in the same run: the naive
     sampler that re-runs the VLM in every Euler step."""
@@ -267,8 +279,16 @@ def _groot_measure(config, device: torch.device, train_batch: int, repeats: int,
     infer_peak = _peak_gib(device)
     backbone = _timeit(vl_only, repeats, warmup, device)
     baseline = _timeit(naive, max(3, repeats // 2), 1, device)
+    compiled = None
+    if compile_sampling:  # torch.compile'd DiT step (CUDA graphs on GPU); compile time apart
+        policy.config.compile_sampling = True
+        t0 = time.perf_counter()
+        policy.predict_action_chunk(one, noise=noise)
+        print(f"(compiled the DiT step in {time.perf_counter() - t0:.0f} s)")
+        compiled = _timeit(lambda: policy.predict_action_chunk(one, noise=noise), repeats, warmup, device)
     return dict(build_s=build_s, params=n_params, trainable=n_train, train=train_times, train_peak=train_peak,
-                chunk=chunk, backbone=backbone, baseline=baseline, infer_peak=infer_peak, train_batch=train_batch)
+                chunk=chunk, backbone=backbone, baseline=baseline, infer_peak=infer_peak, train_batch=train_batch,
+                compiled=compiled)
 
 
 def _groot_report(title: str, r: dict, config) -> None:
@@ -285,6 +305,9 @@ def _groot_report(title: str, r: dict, config) -> None:
     print(f"speed-up of computing VL features once vs baseline: {ratio:.2f}x")
     if r["infer_peak"] == r["infer_peak"]:
         print(f"inference peak memory: {r['infer_peak']:.2f} GiB")
+    if r.get("compiled"):
+        print(f"chunk latency, compiled DiT step:                     {_fmt(r['compiled'])}"
+              f"  ({statistics.median(r['chunk']) / statistics.median(r['compiled']):.2f}x vs eager)")
 
 
 def bench_groot(args: argparse.Namespace) -> None:
@@ -305,15 +328,135 @@ def bench_groot(args: argparse.Namespace) -> None:
         gpu = torch.device("cuda")
         real = DexroamGrootConfig(preset="n1d7", device="cuda", vlm_dtype="bfloat16", tokenizer_name="unused")
         print(f"\nGPU: {torch.cuda.get_device_name(gpu)}")
-        r = _groot_measure(real, gpu, train_batch=args.groot_gpu_batch, repeats=args.repeats, warmup=3, bf16=True)
+        r = _groot_measure(real, gpu, train_batch=args.groot_gpu_batch, repeats=args.repeats, warmup=3, bf16=True,
+                           compile_sampling=args.compile)
         _groot_report("REAL size (N1.7), CUDA bf16", r, real)
-        lat = statistics.median(r["chunk"]) * 1e3
+        lat = statistics.median(r["compiled"] or r["chunk"]) * 1e3
         print(f"target: chunk latency <= 50 ms with 4 steps -> {lat:.1f} ms ({'met' if lat <= 50 else 'NOT met'})")
     elif not torch.cuda.is_available():
         print("\n(no CUDA device here: real-size bf16 numbers need a GPU)")
 
 
+# ------------------------------------------------------------------- real size on CPU: counts
+H100_BF16_FLOPS = 989e12  # dense bf16 tensor-core peak (SXM datasheet)
+H100_HBM_BYTES_PER_S = 3.35e12
+# aten ops that only re-describe memory: no kernel launch on a GPU
+_VIEW_OPS = {"view", "_unsafe_view", "t", "transpose", "unsqueeze", "squeeze", "slice", "select", "alias",
+             "expand", "permute", "as_strided", "unbind", "split", "split_with_sizes", "chunk", "detach",
+             "reshape", "unfold", "narrow", "lift_fresh", "_reshape_alias", "view_as_real", "view_as_complex"}
+
+
+class _OpCounter(TorchDispatchMode):
+    """Counts the aten ops a call dispatches, split into views and kernel-launching ops."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.views = 0
+        self.kernels = 0
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        name = func.overloadpacket.__name__.removesuffix("_")
+        if name in _VIEW_OPS:
+            self.views += 1
+        else:
+            self.kernels += 1
+        return func(*args, **(kwargs or {}))
+
+
+def _count(fn: Callable[[], object]) -> dict:
+    """FLOPs, kernel ops and CPU seconds of one call of `fn` (timed apart from the counting)."""
+    with torch.no_grad():
+        with FlopCounterMode(display=False) as flops, _OpCounter() as ops:
+            fn()
+        t0 = time.perf_counter()
+        fn()
+        seconds = time.perf_counter() - t0
+    return dict(flops=flops.get_total_flops(), kernels=ops.kernels, views=ops.views, cpu_s=seconds)
+
+
+def _weight_bytes(modules: list[torch.nn.Module]) -> int:
+    return sum(p.numel() * p.element_size() for m in modules for p in m.parameters())
+
+
+def _report_counts(name: str, params: int, once: dict, step: dict, steps: int,
+                   once_bytes: int, step_bytes: int) -> None:
+    total = {k: once[k] + steps * step[k] for k in ("flops", "kernels", "views", "cpu_s")}
+    print(f"\n== {name}: REAL size, bf16, CPU ({torch.get_num_threads()} threads), batch 1: "
+          f"{params / 1e6:.1f}M params ==")
+    for title, r in (("once per chunk", once), ("one Euler step", step), (f"chunk ({steps} steps)", total)):
+        print(f"{title:>22}: {r['flops'] / 1e12:7.3f} TFLOP  {r['kernels']:6d} kernel ops  "
+              f"{r['views']:6d} view ops  CPU {r['cpu_s']:7.2f} s")
+    compute_ms = total["flops"] / H100_BF16_FLOPS * 1e3
+    read_ms = (once_bytes + steps * step_bytes) / H100_HBM_BYTES_PER_S * 1e3
+    print(f"H100 lower bounds per chunk (arithmetic, not measured): compute {compute_ms:.1f} ms, "
+          f"weight reads {read_ms:.1f} ms; eager launches {total['kernels']} kernels, "
+          f"with the step compiled to a CUDA graph {once['kernels']} + {steps} graph replays")
+
+
+def real_on_cpu_pi05(args: argparse.Namespace) -> None:
+    from dexroam_train.policies.pi05.configuration_pi05 import DexroamPi05Config
+    from dexroam_train.policies.pi05.modeling_pi05 import DexroamPi05Policy
+
+    torch.set_num_threads(args.cpu_threads_real)
+    cfg = DexroamPi05Config.real(dtype="bfloat16", device="cpu")
+    cfg.tokenizer_path = "not-needed-for-bench"  # tokens are synthesized directly
+    torch.manual_seed(0)
+    policy = DexroamPi05Policy(cfg).eval()
+    model, cpu = policy.model, torch.device("cpu")
+    inputs = policy._inputs(_pi05_batch(cfg, 1, cpu))
+    x = torch.randn(1, cfg.chunk_size, layout.ACTION_DIM)
+    t = torch.ones(1)
+    state: dict = {}
+
+    def once() -> None:
+        prefix = model.embed_prefix(*inputs)
+        state["kv"] = model.prefix_kv_cache(prefix)
+        state["mask_pos"] = model.suffix_mask_and_positions(prefix[1], cfg.chunk_size)
+
+    once_r = _count(once)
+    step_r = _count(lambda: model.velocity_cached(state["kv"], *state["mask_pos"], x, t))
+    out = policy.predict_action_chunk(_pi05_batch(cfg, 1, cpu))
+    if out.shape != (1, cfg.chunk_size, layout.ACTION_DIM) or not torch.isfinite(out).all():
+        raise RuntimeError(f"real-size pi05 chunk is {tuple(out.shape)} / not finite")
+    pwe = model.paligemma_with_expert
+    _report_counts("pi05", sum(p.numel() for p in policy.parameters()), once_r, step_r, cfg.num_inference_steps,
+                   _weight_bytes([pwe.vision_tower, pwe.multi_modal_projector, pwe.language_model]),
+                   _weight_bytes([pwe.expert, model.action_in_proj, model.action_out_proj,
+                                  model.time_mlp_in, model.time_mlp_out]))
+
+
+def real_on_cpu_groot(args: argparse.Namespace) -> None:
+    from dexroam_train.policies.groot.configuration_groot import DexroamGrootConfig
+    from dexroam_train.policies.groot.modeling_groot import DexroamGrootPolicy
+
+    torch.set_num_threads(args.cpu_threads_real)
+    cfg = DexroamGrootConfig(preset="n1d7", device="cpu", vlm_dtype="bfloat16", tokenizer_name="unused")
+    torch.manual_seed(0)
+    policy = DexroamGrootPolicy(cfg).to(torch.bfloat16).eval()
+    model, cpu = policy.model, torch.device("cpu")
+    batch = _groot_batch(cfg, 1, cpu)
+    emb = model.embodiment_ids(batch, 1, cpu)
+    x = torch.randn(1, cfg.chunk_size, layout.ACTION_DIM, dtype=torch.bfloat16)
+    t = torch.ones(1)
+    state: dict = {}
+
+    def once() -> None:
+        state["vl"] = model.encode_vl(batch)
+        state["state"] = model.encode_state(batch, emb)
+
+    once_r = _count(once)
+    step_r = _count(lambda: model.velocity(x, t, state["state"], *state["vl"], emb))
+    out = policy.predict_action_chunk(batch, noise=x)
+    if out.shape != (1, cfg.chunk_size, layout.ACTION_DIM) or not torch.isfinite(out).all():
+        raise RuntimeError(f"real-size groot chunk is {tuple(out.shape)} / not finite")
+    _report_counts("groot (N1.7)", sum(p.numel() for p in policy.parameters()), once_r, step_r,
+                   cfg.num_inference_steps,
+                   _weight_bytes([model.vlm, model.vl_norm, model.vl_adapter, model.state_encoder]),
+                   _weight_bytes([model.dit, model.action_encoder, model.action_decoder]))
+
+
 BENCHES: dict[str, Callable[[argparse.Namespace], None]] = {"pi05": bench_pi05, "groot": bench_groot}
+REAL_ON_CPU: dict[str, Callable[[argparse.Namespace], None]] = {"pi05": real_on_cpu_pi05, "groot": real_on_cpu_groot}
 
 
 def main() -> None:
@@ -327,11 +470,15 @@ def main() -> None:
     parser.add_argument("--grad-ckpt", action="store_true", help="gradient checkpointing on GPU")
     parser.add_argument("--skip-cuda", action="store_true")
     parser.add_argument("--compile", action="store_true",
-                        help="also time the torch.compile'd denoising step (GPU: CUDA graphs)")
+                        help="also time the torch.compile'd denoising / DiT step (GPU: CUDA graphs)")
     parser.add_argument("--real-on-cpu-smoke", action="store_true",
                         help="also run the bf16 code path of the real-size bench with a tiny model on CPU")
+    parser.add_argument("--real-on-cpu", action="store_true",
+                        help="instead: the REAL-size model in bf16 on CPU, FLOPs / op counts per chunk")
+    parser.add_argument("--cpu-threads-real", type=int, default=os.cpu_count() or 1,
+                        help="CPU threads for --real-on-cpu (the math is large: use them all)")
     args = parser.parse_args()
-    BENCHES[args.policy](args)
+    (REAL_ON_CPU if args.real_on_cpu else BENCHES)[args.policy](args)
 
 
 if __name__ == "__main__":

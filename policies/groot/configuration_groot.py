@@ -23,13 +23,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from dexroam_train.policies.common.config import ChunkPolicyConfigMixin, default_features
-from dexroam_train.policies.common.tokenizer import BUILTIN
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.configs.types import NormalizationMode
 from lerobot.optim.schedulers import CosineDecayWithWarmupSchedulerConfig
 
 from dexroam_train import layout
+from dexroam_train.policies.common.config import ChunkPolicyConfigMixin, default_features
+from dexroam_train.policies.common.tokenizer import BUILTIN
 
 QWEN3VL_2B_TEXT = dict(
     vocab_size=151936, hidden_size=2048, intermediate_size=6144, num_hidden_layers=28,
@@ -146,6 +146,12 @@ class DexroamGrootConfig(ChunkPolicyConfigMixin, PreTrainedConfig):
     noise_beta_beta: float = 1.0
     noise_s: float = 0.999
     num_timestep_buckets: int = 1000
+    # torch.compile the DiT velocity step run 4x per chunk ("reduce-overhead" = CUDA graphs on GPU:
+    # at batch 1 the per-op launch cost, not the math, bounds the small DiT steps). The backend is
+    # configurable so CPU tests can check the compiled path with "aot_eager" in seconds.
+    compile_sampling: bool = False
+    compile_mode: str | None = "reduce-overhead"
+    compile_backend: str = "inductor"
 
     # ---- what trains (paper: LLM and vision frozen; projector and diffusion model trained) ----
     tune_llm: bool = False

@@ -17,8 +17,15 @@ from contextvars import ContextVar
 from typing import Any
 
 import torch
+from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.utils.constants import OBS_LANGUAGE_ATTENTION_MASK, OBS_LANGUAGE_TOKENS
+from torch import Tensor, nn
+from transformers import Qwen3VLConfig, Qwen3VLModel
+
+from dexroam_train import layout
 from dexroam_train.policies.common import flow_matching as fm
 from dexroam_train.policies.common import vision
+from dexroam_train.policies.common.compile import compile_step
 from dexroam_train.policies.groot import processor_groot as _processor  # noqa: F401  (registers steps)
 from dexroam_train.policies.groot.action_head import (
     AlternatingDiT,
@@ -27,12 +34,6 @@ from dexroam_train.policies.groot.action_head import (
     SelfAttentionAdapter,
 )
 from dexroam_train.policies.groot.configuration_groot import DexroamGrootConfig
-from lerobot.policies.pretrained import PreTrainedPolicy
-from lerobot.utils.constants import OBS_LANGUAGE_ATTENTION_MASK, OBS_LANGUAGE_TOKENS
-from torch import Tensor, nn
-from transformers import Qwen3VLConfig, Qwen3VLModel
-
-from dexroam_train import layout
 
 
 def build_vlm_config(config: DexroamGrootConfig) -> Qwen3VLConfig:
@@ -79,6 +80,7 @@ class DexroamGrootModel(nn.Module):
             output_dim=c.hidden_size, dropout=c.dropout, alternate_vl=c.use_alternate_vl_dit,
             attend_text_every_n_blocks=c.attend_text_every_n_blocks,
         )
+        self._compiled_velocity = None
         self.register_buffer("embodiment_of_source", torch.tensor(c.embodiment_of_source, dtype=torch.long),
                              persistent=False)
         self.set_trainable_parameters()
@@ -157,7 +159,7 @@ class DexroamGrootModel(nn.Module):
         """Network output in GR00T's convention: d x / d tau = action - noise, tau = 1 - t."""
         c = self.config
         tau_bucket = ((1.0 - t) * c.num_timestep_buckets).long().clamp(0, c.num_timestep_buckets - 1)
-        act = self.action_encoder(x_t, tau_bucket, emb)
+        act = self.action_encoder(x_t.to(self.action_encoder.w1.weight.dtype), tau_bucket, emb)
         if self.position_embedding is not None:
             act = act + self.position_embedding.weight[: act.shape[1]].unsqueeze(0)
         tokens = [state_tokens]
@@ -203,6 +205,14 @@ class DexroamGrootModel(nn.Module):
         loss, _ = fm.masked_mse(pred, target, pad)
         return loss, {"loss": loss.item()}
 
+    def _sampling_velocity(self):
+        """The DiT velocity step of sampling, compiled once on first use if configured."""
+        if not self.config.compile_sampling:
+            return self.velocity
+        if self._compiled_velocity is None:
+            self._compiled_velocity = compile_step(self.velocity, self.config)
+        return self._compiled_velocity
+
     @torch.no_grad()
     def sample(self, batch: dict[str, Any], noise: Tensor | None = None) -> Tensor:
         c = self.config
@@ -211,13 +221,15 @@ class DexroamGrootModel(nn.Module):
         emb = self.embodiment_ids(batch, b, state.device)
         vl, vl_mask, image_mask = self.encode_vl(batch)
         state_tokens = self.encode_state(batch, emb)
-        if noise is None:
-            noise = torch.randn(b, c.chunk_size, layout.ACTION_DIM, device=state.device, dtype=vl.dtype)
+        if noise is None:  # drawn and integrated in float32: one seed gives one chunk in any dtype
+            noise = torch.randn(b, c.chunk_size, layout.ACTION_DIM, device=state.device)
+
+        velocity = self._sampling_velocity()
 
         def velocity_fn(x: Tensor, t: Tensor) -> Tensor:
-            return -self.velocity(x, t, state_tokens, vl, vl_mask, image_mask, emb)
+            return -velocity(x, t, state_tokens, vl, vl_mask, image_mask, emb)
 
-        return fm.euler_integrate(velocity_fn, noise, c.num_inference_steps)
+        return fm.euler_integrate(velocity_fn, noise.float(), c.num_inference_steps)
 
 
 # Set while from_pretrained builds the policy: its own checkpoint replaces every weight, so the
@@ -253,6 +265,12 @@ class DexroamGrootPolicy(PreTrainedPolicy):
 
     def reset(self) -> None:
         self._action_queue: deque[Tensor] = deque(maxlen=self.config.n_action_steps)
+
+    def to_inference_dtype(self, dtype: torch.dtype) -> DexroamGrootPolicy:
+        """Cast every weight (VLM, adapter, DiT, encoders) to `dtype` for serving; sampling then
+        draws its noise in that dtype and the postprocessor unnormalizes in float32."""
+        self.to(dtype)
+        return self
 
     def get_optim_params(self) -> list[nn.Parameter]:
         return [p for p in self.parameters() if p.requires_grad]

@@ -11,12 +11,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
 
-from dexroam_train.policies.common.config import ChunkPolicyConfigMixin, default_features
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.configs.types import NormalizationMode
 from lerobot.optim.schedulers import CosineDecayWithWarmupSchedulerConfig
 
 from dexroam_train import layout
+from dexroam_train.policies.common.config import ChunkPolicyConfigMixin, default_features
 
 # Published sizes. PaliGemma-3B-pt-224 (Beyer et al. 2024): SigLIP So400m/14 at 224 px (27 layers,
 # width 1152, MLP 4304, 16 heads, no MAP head) + linear projector + Gemma-2B (18 layers, width
@@ -93,7 +93,8 @@ class DexroamPi05Config(ChunkPolicyConfigMixin, PreTrainedConfig):
     # torch.compile the denoising step reused 10x per chunk ("reduce-overhead" = CUDA graphs on
     # GPU: removes the per-op launch cost that dominates the small expert steps at batch 1)
     compile_sampling: bool = False
-    compile_mode: str = "reduce-overhead"
+    compile_mode: str | None = "reduce-overhead"
+    compile_backend: str = "inductor"  # "aot_eager" checks the compiled path on CPU in seconds
 
     # ---- horizon / flow matching (openpi `PI0Pytorch`) ----
     n_obs_steps: int = 1

@@ -22,19 +22,18 @@ from collections import deque
 from pathlib import Path
 
 import torch
-import torch.nn.functional as F  # noqa: N812
+import torch.nn.functional as F
+from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.utils.constants import OBS_LANGUAGE_ATTENTION_MASK, OBS_LANGUAGE_TOKENS
 from torch import Tensor, nn
 from transformers.models.gemma.modeling_gemma import GemmaRMSNorm
 
-from lerobot.policies.pretrained import PreTrainedPolicy
-from lerobot.utils.constants import OBS_LANGUAGE_ATTENTION_MASK, OBS_LANGUAGE_TOKENS
-
 from dexroam_train import layout
 from dexroam_train.policies.common import flow_matching as fm
+from dexroam_train.policies.common.compile import compile_step
 from dexroam_train.policies.common.vision import prepare_views
 from dexroam_train.policies.pi05.backbone import AdaRMSNorm, PaliGemmaWithExpert, make_att_2d_masks
 from dexroam_train.policies.pi05.configuration_pi05 import DexroamPi05Config
-
 
 logger = logging.getLogger(__name__)
 
@@ -179,7 +178,7 @@ class Pi05FlowModel(nn.Module):
         if not self.config.compile_sampling:
             return self.velocity_cached
         if self._compiled_step is None:
-            self._compiled_step = torch.compile(self.velocity_cached, mode=self.config.compile_mode, dynamic=False)
+            self._compiled_step = compile_step(self.velocity_cached, self.config)
         return self._compiled_step
 
     @torch.no_grad()
@@ -235,6 +234,14 @@ class DexroamPi05Policy(PreTrainedPolicy):
         for module in [*pwe.language_model.modules(), *pwe.expert.modules()]:
             if isinstance(module, AdaRMSNorm | GemmaRMSNorm):
                 module.float()
+
+    def to_inference_dtype(self, dtype: torch.dtype) -> DexroamPi05Policy:
+        """Cast the weights for serving: bfloat16 keeps the norms float32 as in training."""
+        if dtype == torch.bfloat16:
+            self._to_bfloat16_keep_norms_fp32()
+        else:
+            self.to(dtype)
+        return self
 
     @classmethod
     def from_pretrained(cls, *args, **kwargs):
