@@ -55,6 +55,9 @@ CONFIG = "config.json"
 _TRAIN_CONFIG_NAMES = ("train_config.json", "train_config.yaml")
 
 
+INFERENCE_DTYPES = ("float32", "bfloat16")  # load_bundle(dtype=...): torch dtype names
+
+
 class BundleError(RuntimeError):
     """A checkpoint or bundle that cannot be exported / loaded; names the file."""
 
@@ -364,7 +367,7 @@ def export_bundle(
             )
     try:
         n_parameters = _count_parameters(src / WEIGHTS)
-    except Exception as e:  # noqa: BLE001 - safetensors raises its own error type
+    except Exception as e:
         raise BundleError(f"{src / WEIGHTS}: not a readable safetensors file ({e})") from e
     train_cfg, train_cfg_path = find_train_config(src)
     mode, mode_source = resolve_action_mode(
@@ -410,7 +413,7 @@ def export_bundle(
                 _check_bundle(tmp, check_device)
             except BundleError:
                 raise
-            except Exception as e:  # noqa: BLE001 - any load/infer failure means a bad bundle
+            except Exception as e:
                 raise BundleError(
                     f"{src}: the exported bundle failed its load-and-infer check: "
                     f"{type(e).__name__}: {e}"
@@ -740,8 +743,20 @@ class BundlePolicy:
         return obs
 
 
-def load_bundle(path: str | Path, device: str | None = None, verify: bool = True) -> BundlePolicy:
-    """Load an export bundle (no Hydra, no training code)."""
+def load_bundle(
+    path: str | Path,
+    device: str | None = None,
+    verify: bool = True,
+    compile_backend: str | None = None,
+    dtype: str | None = None,
+) -> BundlePolicy:
+    """Load an export bundle (no Hydra, no training code).
+
+    compile_backend: None runs eager; "inductor" torch.compiles the policy's repeated sampling
+    step (CUDA graphs on a GPU: the per-op launch cost bounds batch-1 latency there); the first
+    inference then pays the compile time, so warm up before serving.
+    dtype: None keeps the trained dtypes; "bfloat16" casts the weights for GPU serving (pi0.5
+    keeps its norms float32), "float32" for exact CPU inference."""
     import torch
     from lerobot.configs.policies import PreTrainedConfig
 
@@ -770,6 +785,8 @@ def load_bundle(path: str | Path, device: str | None = None, verify: bool = True
     get_processor_factory(meta["policy_type"])
     config = PreTrainedConfig.from_pretrained(directory)
     config.device = device
+    if compile_backend is not None:
+        config.compile_sampling, config.compile_backend = True, compile_backend
     tokenizer_dir = str(directory / BUNDLED_TOKENIZER)
     for f in TOKENIZER_FIELDS:
         if getattr(config, f, None) == BUNDLED_TOKENIZER:
@@ -778,6 +795,10 @@ def load_bundle(path: str | Path, device: str | None = None, verify: bool = True
     # the caller's own output (a loading failure still raises)
     with contextlib.redirect_stdout(io.StringIO()):
         policy = policy_cls.from_pretrained(directory, config=config)
+    if dtype is not None:
+        if dtype not in INFERENCE_DTYPES:
+            raise BundleError(f"dtype {dtype!r}: expected one of {list(INFERENCE_DTYPES)}")
+        policy.to_inference_dtype(getattr(torch, dtype))
     policy.eval()
 
     # Move tensors to the device in the input pipeline if it has LeRobot's device step, and

@@ -446,6 +446,14 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("--no-verify", action="store_true", help="skip the manifest sha256 check")
     parser.add_argument(
+        "--dtype", choices=["float32", "bfloat16"], default=None,
+        help="cast the weights for inference (default: as trained; bfloat16 on a GPU)",
+    )
+    parser.add_argument(
+        "--compile", action="store_true",
+        help="torch.compile the repeated sampling step (CUDA graphs on GPU; compiled during warm-up)",
+    )
+    parser.add_argument(
         "--no-warmup", action="store_true", help="skip the warm-up inference before serving"
     )
     args = parser.parse_args(argv)
@@ -453,7 +461,8 @@ def main(argv: list[str] | None = None) -> None:
 
     from dexroam_train.export import load_bundle  # heavy (torch); only the CLI needs it
 
-    policy = load_bundle(args.bundle, device=args.device, verify=not args.no_verify)
+    policy = load_bundle(args.bundle, device=args.device, verify=not args.no_verify,
+                         compile_backend="inductor" if args.compile else None, dtype=args.dtype)
     if (
         not args.no_warmup
     ):  # first call pays for lazy init / CUDA kernels; keep it off the robot's clock

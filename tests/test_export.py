@@ -13,6 +13,7 @@ from pathlib import Path
 import _deploy_fixtures as fx
 import numpy as np
 import pytest
+import torch
 
 from dexroam_train import layout
 from dexroam_train.action_decoder import ActionDecoder
@@ -40,6 +41,36 @@ def test_bundle_reproduces_the_original_policy(policy_type, tmp_path):
     cmd = ActionDecoder("absolute").decode(got["actions"], obs[layout.STATE_KEY]).to_dict()
     np.testing.assert_allclose(got["commands"]["arm_left"], cmd["arm_left"])
     np.testing.assert_allclose(got["commands"]["base_path"], cmd["base_path"])
+
+
+def test_compiled_bundle_gives_the_eager_actions():
+    """load_bundle(compile_backend=...) runs the compiled sampling step (aot_eager here: the
+    Dynamo capture of the GPU path without a C++ build) and returns the eager chunk."""
+    out = fx.bundle("dexroam_groot")
+    eager = load_bundle(out, device="cpu")
+    compiled = load_bundle(out, device="cpu", compile_backend="aot_eager")
+    assert compiled.policy.config.compile_sampling and not eager.policy.config.compile_sampling
+    obs = fx.observation(3)
+    np.testing.assert_allclose(compiled.infer(obs, seed=3)["actions"], eager.infer(obs, seed=3)["actions"],
+                               atol=1e-5, rtol=1e-5)
+    assert compiled.policy.model._compiled_velocity is not None
+
+
+@pytest.mark.parametrize("policy_type", POLICY_TYPES)
+def test_bfloat16_bundle_is_close_to_float32(policy_type):
+    out = fx.bundle(policy_type)
+    fp32 = load_bundle(out, device="cpu")
+    bf16 = load_bundle(out, device="cpu", dtype="bfloat16")
+    dtypes = {p.dtype for p in bf16.policy.parameters()}
+    assert torch.bfloat16 in dtypes
+    obs = fx.observation(4)
+    a32, a16 = fp32.infer(obs, seed=4)["actions"], bf16.infer(obs, seed=4)["actions"]
+    assert a16.dtype == np.float32 and np.isfinite(a16).all()
+    scale = np.abs(a32).max()
+    assert np.abs(a16 - a32).max() < 0.05 * scale + 1e-3  # bf16 rounding, not a different policy
+    assert not np.array_equal(a16, a32)  # the cast happened
+    with pytest.raises(BundleError, match="float16"):
+        load_bundle(out, device="cpu", dtype="float16")
 
 
 def test_bundle_contents_and_model_card():
