@@ -374,6 +374,28 @@ def _count(fn: Callable[[], object]) -> dict:
     return dict(flops=flops.get_total_flops(), kernels=ops.kernels, views=ops.views, cpu_s=seconds)
 
 
+def _count_train_step(policy, batch: dict, batch_size: int) -> None:
+    """FLOPs of one training forward + backward (bf16 autocast, batch 1) and the H100 compute
+    floor of a train step at `batch_size` (FLOPs scale linearly with the batch)."""
+    policy.train()
+    with FlopCounterMode(display=False) as flops:
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            loss, _ = policy.forward(batch)
+        loss.backward()
+    t0 = time.perf_counter()
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        loss, _ = policy.forward(batch)
+    loss.backward()
+    seconds = time.perf_counter() - t0
+    policy.zero_grad(set_to_none=True)
+    policy.eval()
+    per_sample = flops.get_total_flops()
+    floor_ms = per_sample * batch_size / H100_BF16_FLOPS * 1e3
+    print(f"  train fwd+bwd (batch 1): {per_sample / 1e12:.2f} TFLOP, CPU {seconds:.1f} s, finite loss "
+          f"{bool(torch.isfinite(loss))}; at the paper's per-GPU batch {batch_size}: H100 compute floor "
+          f"{floor_ms:.0f} ms/step of bf16 math at peak (arithmetic, not measured)")
+
+
 def _weight_bytes(modules: list[torch.nn.Module]) -> int:
     return sum(p.numel() * p.element_size() for m in modules for p in m.parameters())
 
@@ -423,6 +445,8 @@ def real_on_cpu_pi05(args: argparse.Namespace) -> None:
                    _weight_bytes([pwe.vision_tower, pwe.multi_modal_projector, pwe.language_model]),
                    _weight_bytes([pwe.expert, model.action_in_proj, model.action_out_proj,
                                   model.time_mlp_in, model.time_mlp_out]))
+    if args.real_train:
+        _count_train_step(policy, _pi05_batch(cfg, 1, cpu), args.gpu_batch)
 
 
 def real_on_cpu_groot(args: argparse.Namespace) -> None:
@@ -453,6 +477,10 @@ def real_on_cpu_groot(args: argparse.Namespace) -> None:
                    cfg.num_inference_steps,
                    _weight_bytes([model.vlm, model.vl_norm, model.vl_adapter, model.state_encoder]),
                    _weight_bytes([model.dit, model.action_encoder, model.action_decoder]))
+    if args.real_train:
+        policy.float()  # as training runs it: the head in float32 under autocast, the frozen VLM bf16
+        model.vlm.to(torch.bfloat16)
+        _count_train_step(policy, _groot_batch(cfg, 1, cpu), args.groot_gpu_batch)
 
 
 BENCHES: dict[str, Callable[[argparse.Namespace], None]] = {"pi05": bench_pi05, "groot": bench_groot}
@@ -475,6 +503,8 @@ def main() -> None:
                         help="also run the bf16 code path of the real-size bench with a tiny model on CPU")
     parser.add_argument("--real-on-cpu", action="store_true",
                         help="instead: the REAL-size model in bf16 on CPU, FLOPs / op counts per chunk")
+    parser.add_argument("--real-train", action="store_true",
+                        help="with --real-on-cpu: also count one real-size training fwd+bwd (pi05: ~20 GiB RAM)")
     parser.add_argument("--cpu-threads-real", type=int, default=os.cpu_count() or 1,
                         help="CPU threads for --real-on-cpu (the math is large: use them all)")
     args = parser.parse_args()
