@@ -49,12 +49,24 @@ def test_normalize_round_trip_and_known_values(mode: str) -> None:
     torch.testing.assert_close(y, expected, atol=1e-4, rtol=1e-4)
 
 
-def test_constant_dimension_does_not_blow_up() -> None:
+@pytest.mark.parametrize(("mode", "lo_name", "hi_name"),
+                         [("MIN_MAX", "min", "max"), ("QUANTILES", "q01", "q99"), ("MEAN_STD", "mean", "std")])
+def test_constant_dimension_keeps_its_units(mode: str, lo_name: str, hi_name: str) -> None:
+    """A dim that never moved in the data (min == max, q01 == q99, std == 0) maps its constant to
+    0 and a value off it by its plain difference, not by 1e8 (base/head dims in some tasks)."""
     stats = _lerobot_stats()
-    stats[layout.STATE_KEY]["min"][3] = stats[layout.STATE_KEY]["max"][3] = 0.5
-    norm = nz.Normalizer({layout.STATE_KEY: "MIN_MAX"}, stats)
+    st = stats[layout.STATE_KEY]
+    st[lo_name][3] = 0.5
+    st[hi_name][3] = 0.0 if mode == "MEAN_STD" else 0.5
+    norm = nz.Normalizer({layout.STATE_KEY: mode}, stats)
     x = torch.full((2, layout.STATE_DIM), 0.5)
-    assert torch.isfinite(norm.normalize(layout.STATE_KEY, x)).all()
+    x[1, 3] = 0.51
+    y = norm.normalize(layout.STATE_KEY, x)
+    assert y[0, 3].abs() < 1e-6 and torch.isclose(y[1, 3], torch.tensor(0.01), atol=1e-6)
+    torch.testing.assert_close(norm.unnormalize(layout.STATE_KEY, y), x)
+    # the other dims are untouched by the fix
+    ref = nz.Normalizer({layout.STATE_KEY: mode}, _lerobot_stats())
+    torch.testing.assert_close(y[:, :3], ref.normalize(layout.STATE_KEY, x)[:, :3])
 
 
 def test_per_source_selection_by_source_id() -> None:

@@ -93,6 +93,16 @@ def _to_tensor(value: Any, *, where: str) -> Tensor:
     return t
 
 
+# A dimension whose stats span less than this (a joint that never moves in the data, one source's
+# constant base command under per-source stats) keeps its units: scale 1 instead of ~0, so a value
+# off the constant is not blown up by 1e8 at training or deployment time.
+DEGENERATE_SCALE = 1e-6
+
+
+def _unit_if_degenerate(scale: Tensor) -> Tensor:
+    return torch.where(scale.abs() < DEGENERATE_SCALE, torch.ones_like(scale), scale)
+
+
 class Normalizer:
     """Normalize / unnormalize features with pooled or per-source stats.
 
@@ -162,11 +172,9 @@ class Normalizer:
         lo = _to_tensor(st[lo_name], where=f"{where}/{lo_name}")
         hi = _to_tensor(st[hi_name], where=f"{where}/{hi_name}")
         if mode is NormalizationMode.MEAN_STD:
-            return lo, hi + self.eps
-        # [lo, hi] -> [-1, 1]:  x_norm = (x - (hi+lo)/2) / ((hi-lo)/2); constant dims -> eps scale
-        half = (hi - lo) / 2
-        half = torch.where(half.abs() < self.eps, torch.full_like(half, self.eps), half)
-        return (hi + lo) / 2, half
+            return lo, _unit_if_degenerate(hi + self.eps)
+        # [lo, hi] -> [-1, 1]:  x_norm = (x - (hi+lo)/2) / ((hi-lo)/2)
+        return (hi + lo) / 2, _unit_if_degenerate((hi - lo) / 2)
 
     # ----- applying ---------------------------------------------------------------------
     def _select(self, key: str, x: Tensor, source_id: Tensor | None) -> tuple[Tensor, Tensor]:
