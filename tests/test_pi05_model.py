@@ -29,14 +29,16 @@ def test_forward_backward_reaches_every_parameter() -> None:
     loss, info = policy.forward(batch)
     assert loss.ndim == 0 and torch.isfinite(loss) and info["loss"] == float(loss.detach())
     loss.backward()
+    # every trainable parameter gets a gradient (so DDP needs no find_unused_parameters) ...
     no_grad = {n for n, p in policy.named_parameters() if p.requires_grad and p.grad is None}
-    # all parameters are trainable (paper); all reach the loss except the VLM's last-layer
-    # query/output path (q_proj, o_proj, MLP, norms), which only feeds the unused prefix output:
-    # the actions read the last layer's prefix keys/values, never its output (as in openpi;
-    # the policy skips computing it)
-    assert all(p.requires_grad for p in policy.parameters())
+    assert no_grad == set()
+    # ... and the only frozen ones are the VLM's last-layer query/output path (q_proj, o_proj,
+    # MLP, norms), which only feeds the unused prefix output: the actions read the last layer's
+    # prefix keys/values, never its output (as in openpi; the policy skips computing it)
+    frozen = {n for n, p in policy.named_parameters() if not p.requires_grad}
+    assert {id(p) for p in policy.get_optim_params()} == {id(p) for p in policy.parameters() if p.requires_grad}
     last = f"model.paligemma_with_expert.language_model.layers.{policy.config.vlm_depth - 1}."
-    assert no_grad == {
+    assert frozen == {
         last + "self_attn.q_proj.weight",
         last + "self_attn.o_proj.weight",
         last + "post_attention_layernorm.weight",

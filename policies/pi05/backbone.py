@@ -137,6 +137,15 @@ class PaliGemmaWithExpert(nn.Module):
         self.head_dim = cfg.head_dim
         self.gradient_checkpointing = cfg.gradient_checkpointing
 
+    def prefix_output_only_parameters(self) -> list[nn.Parameter]:
+        """Parameters that only feed the prefix output, which the actions never read: the last
+        VLM layer's query, output projection, post-attention norm and MLP, and the final norm
+        (that layer's keys/values are all the suffix uses). They get no gradient by structure."""
+        last = self.language_model.layers[self.num_layers - 1]
+        modules = [last.self_attn.q_proj, last.self_attn.o_proj, last.post_attention_layernorm, last.mlp,
+                   self.language_model.norm]
+        return [p for m in modules for p in m.parameters()]
+
     # ---- embeddings ----
     def embed_image(self, pixel_values: Tensor) -> Tensor:
         """(B, 3, S, S) in [-1, 1] -> (B, num_patches, vlm_width).

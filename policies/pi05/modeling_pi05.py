@@ -218,6 +218,10 @@ class DexroamPi05Policy(PreTrainedPolicy):
         config.validate_features()
         self.config = config
         self.model = Pi05FlowModel(config)
+        # Frozen because no loss reaches them (training skips the unused prefix output): DDP then
+        # needs no find_unused_parameters, and the optimizer holds no state for them.
+        for p in self.model.paligemma_with_expert.prefix_output_only_parameters():
+            p.requires_grad_(False)
         if config.dtype == "bfloat16":
             self._to_bfloat16_keep_norms_fp32()
         self.load_report = None
@@ -259,7 +263,8 @@ class DexroamPi05Policy(PreTrainedPolicy):
 
     # ---- LeRobot API ----
     def get_optim_params(self):
-        return self.parameters()  # all parameters trainable (paper appendix)
+        # all parameters train (paper appendix) except the few that cannot reach the loss
+        return [p for p in self.parameters() if p.requires_grad]
 
     def reset(self) -> None:
         self._action_queue: deque[Tensor] = deque(maxlen=self.config.n_action_steps)
