@@ -169,8 +169,15 @@ def test_flow_matching_time_and_path() -> None:
     t = fm.sample_time_pi05(20000, generator=g)
     assert t.min() >= 0.001 and t.max() <= 1.0
     assert abs(t.mean().item() - (0.6 * 0.999 + 0.001)) < 0.01  # E[Beta(1.5, 1)] = 0.6
-    t2 = fm.sample_time_groot(20000, generator=torch.Generator().manual_seed(0))
-    assert abs((1 - t2).mean().item() - (0.999 - 0.6) / 0.999) < 0.01  # tau = (s - u) / s
+    # GR00T N1.7: tau = (1 - u) * s in [0, 0.999] (t = 1 - tau in [0.001, 1]); N1.5: tau = (s - u) / s
+    t7 = fm.sample_time_groot(20000, generator=torch.Generator().manual_seed(0))
+    assert t7.min() >= 0.001 - 1e-7 and t7.max() <= 1.0
+    assert abs((1 - t7).mean().item() - 0.4 * 0.999) < 0.01
+    t5 = fm.sample_time_groot(20000, generator=torch.Generator().manual_seed(0), formula="n1d5")
+    assert t5.max() > 1.0 and t5.min() >= 0.0  # tau reaches (s - 1) / s < 0: the N1.5 range
+    torch.testing.assert_close(1 - t5, (0.999 - (1 - (1 - t7) / 0.999)) / 0.999)  # same u, other map
+    with pytest.raises(ValueError, match="n1d9"):
+        fm.sample_time_groot(3, formula="n1d9")
     torch.testing.assert_close(fm.sample_time_pi05(5, generator=torch.Generator().manual_seed(3)),
                                fm.sample_time_pi05(5, generator=torch.Generator().manual_seed(3)))
     a, n = torch.randn(2, 4, 3), torch.randn(2, 4, 3)

@@ -20,14 +20,23 @@ def sample_time_pi05(batch_size: int, device: torch.device | str = "cpu",
     return _beta(1.5, 1.0, batch_size, device, generator) * 0.999 + 0.001
 
 
+GROOT_TIME_FORMULAS = ("n1d7", "n1d5")
+
+
 def sample_time_groot(batch_size: int, device: torch.device | str = "cpu",
                       generator: torch.Generator | None = None, *, alpha: float = 1.5,
-                      beta: float = 1.0, s: float = 0.999) -> Tensor:
-    """Isaac-GR00T's action head `sample_time`: tau = (s - u) / s, u ~ Beta(alpha, beta)
-    (noise_beta_alpha=1.5, noise_beta_beta=1.0, noise_s=0.999), tau the data weight. Returned as
-    our t = 1 - tau so that `make_noisy_actions` and `velocity_target` are shared."""
+                      beta: float = 1.0, s: float = 0.999, formula: str = "n1d7") -> Tensor:
+    """Isaac-GR00T's action head `sample_time`, u ~ Beta(alpha, beta) (noise_beta_alpha=1.5,
+    noise_beta_beta=1.0, noise_s=0.999), tau the data weight:
+    N1.6/N1.7 tau = (1 - u) * s, in [0, s]; N1.5 tau = (s - u) / s, in [(s - 1) / s, 1].
+    Returned as our t = 1 - tau so that `make_noisy_actions` and `velocity_target` are shared."""
     u = _beta(alpha, beta, batch_size, device, generator)
-    tau = (s - u) / s
+    if formula == "n1d7":
+        tau = (1.0 - u) * s
+    elif formula == "n1d5":
+        tau = (s - u) / s
+    else:
+        raise ValueError(f"GR00T time formula {formula!r}: expected one of {GROOT_TIME_FORMULAS}")
     return 1.0 - tau
 
 

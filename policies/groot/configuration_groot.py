@@ -145,6 +145,7 @@ class DexroamGrootConfig(ChunkPolicyConfigMixin, PreTrainedConfig):
     noise_beta_alpha: float = 1.5
     noise_beta_beta: float = 1.0
     noise_s: float = 0.999
+    time_formula: str = "n1d7"  # training-time tau: N1.7 (1 - u) * s, or N1.5 "n1d5" (s - u) / s
     num_timestep_buckets: int = 1000
     # torch.compile the DiT velocity step run 4x per chunk ("reduce-overhead" = CUDA graphs on GPU:
     # at batch 1 the per-op launch cost, not the math, bounds the small DiT steps). The backend is
@@ -190,6 +191,8 @@ class DexroamGrootConfig(ChunkPolicyConfigMixin, PreTrainedConfig):
             raise ValueError(f"n_action_steps ({self.n_action_steps}) > chunk_size ({self.chunk_size})")
         if self.vl_self_attention_heads * self.vl_self_attention_head_dim != self.backbone_embedding_dim:
             raise ValueError("vl_self_attention_heads * head_dim must equal the VLM hidden size")
+        if self.time_formula not in ("n1d7", "n1d5"):
+            raise ValueError(f"time_formula {self.time_formula!r}: expected 'n1d7' or 'n1d5'")
         if self.dit_heads * self.dit_head_dim != self.input_embedding_dim:
             raise ValueError("dit_heads * dit_head_dim must equal input_embedding_dim")
         if len(self.embodiment_of_source) != len(layout.SOURCES):

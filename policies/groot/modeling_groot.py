@@ -197,7 +197,8 @@ class DexroamGrootModel(nn.Module):
         state_tokens = self.encode_state(batch, emb)
         noise = torch.randn_like(actions) if noise is None else noise
         if t is None:
-            t = fm.sample_time_groot(b, actions.device, alpha=c.noise_beta_alpha, beta=c.noise_beta_beta, s=c.noise_s)
+            t = fm.sample_time_groot(b, actions.device, alpha=c.noise_beta_alpha, beta=c.noise_beta_beta, s=c.noise_s,
+                                     formula=c.time_formula)
         x_t = fm.make_noisy_actions(actions, noise, t)
         pad = batch.get("action_is_pad")
         pred = self.velocity(x_t, t, state_tokens, vl, vl_mask, image_mask, emb, pad)
