@@ -66,6 +66,20 @@ def test_forward_backward_and_frozen_parts_get_no_grad() -> None:
     assert set(map(id, policy.get_optim_params())) == {id(p) for p in named.values() if p.requires_grad}
 
 
+def test_fresh_vl_adapter_is_the_identity_and_still_learns() -> None:
+    """Zero-init residual branches: at init (and after loading an N1.7 checkpoint, which has no
+    adapter) the DiT sees the LayerNorm'd VL features unchanged; training opens the branches."""
+    policy, pre, _ = make()
+    adapter = policy.model.vl_adapter
+    assert len(adapter.blocks) >= 1
+    x = torch.randn(2, 7, policy.config.backbone_embedding_dim)
+    torch.testing.assert_close(adapter(x, key_mask=torch.ones(2, 7, dtype=torch.bool)), x)
+    loss, _ = policy.forward(pre(raw_batch()))
+    loss.backward()
+    assert adapter.blocks[0].attn.o.weight.grad.abs().sum() > 0  # the closed branch gets gradient
+    assert adapter.blocks[0].ff.fc2.weight.grad.abs().sum() > 0
+
+
 def test_tune_flags_freeze_what_they_name() -> None:
     policy, pre, _ = make(tune_projector=False, tune_diffusion_model=False, tune_visual=True)
     policy.train()

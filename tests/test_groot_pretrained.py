@@ -76,8 +76,12 @@ def test_n1d7_key_map_report_and_values() -> None:
 
     rep = load_with_key_map(model, select_embodiment_slots(src, cfg.pretrained_embodiment_slots), key_map("n1d7"))
     reinit = {k for k, _, _ in rep.reinitialized}
-    assert reinit == {"state_encoder.layer1.weight", "action_encoder.w1.weight",
-                      "action_decoder.layer2.weight", "action_decoder.layer2.bias"}
+    # the resized 53/56-D projections, each as a whole module (weight and bias), never half pretrained
+    assert reinit == {"state_encoder.layer1.weight", "state_encoder.layer1.bias", "action_encoder.w1.weight",
+                      "action_encoder.w1.bias", "action_decoder.layer2.weight", "action_decoder.layer2.bias"}
+    # fresh init (zeros), although the checkpoint has a same-shape bias there
+    assert src["action_head.state_encoder.layer1.b"].abs().sum() > 0
+    torch.testing.assert_close(model.state_encoder.layer1.bias, torch.zeros_like(model.state_encoder.layer1.bias))
     assert rep.missing == []  # every tensor of ours was either loaded or re-initialized
     unused = set(rep.unused)
     assert "backbone.model.lm_head.weight" in unused
@@ -123,8 +127,8 @@ def test_policy_loads_local_checkpoint_dir_and_reports(tmp_path) -> None:
     policy = DexroamGrootPolicy(DexroamGrootConfig(pretrained_groot_path=str(tmp_path),
                                                    pretrained_embodiment_slots=[31, 31]))
     rep = policy.load_report["groot"]
-    assert len(rep.reinitialized) == 4 and rep.missing == []
-    assert "4 re-initialized" in rep.summary()
+    assert len(rep.reinitialized) == 6 and rep.missing == []
+    assert "6 re-initialized" in rep.summary()
     # both sources share slot 31's weights here
     w = policy.model.state_encoder.layer2.weight
     torch.testing.assert_close(w[0], w[1])

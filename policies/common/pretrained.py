@@ -7,7 +7,8 @@ indices). A rule with target `None` drops the key on purpose (listed as unused).
 `load_with_key_map` then sorts every tensor into exactly one bucket:
 - loaded: mapped and shape-compatible, copied into the model;
 - reinitialized: mapped but the shape differs (e.g. 53/56-D projections); the model keeps its
-  fresh initialization;
+  fresh initialization. With `whole_modules` (default) the rest of that module (the bias of a
+  re-initialized weight) is re-initialized with it, never half pretrained;
 - unused: source keys with no rule, a `None` rule, or a target the model does not have;
 - missing: model keys nothing was loaded into (other than the re-initialized ones).
 """
@@ -69,6 +70,7 @@ def load_with_key_map(
     rules: Sequence[KeyRule],
     *,
     strict_unmapped: bool = False,
+    whole_modules: bool = True,
 ) -> LoadReport:
     """Copy `source_state` into `model` through `rules`, returning the report (also logged)."""
     target_state = model.state_dict()
@@ -90,6 +92,8 @@ def load_with_key_map(
             continue
         to_load[dst_key] = tensor.to(dtype=dst.dtype)
         report.renamed[src_key] = dst_key
+    if whole_modules:
+        _reinit_siblings(report, to_load, target_state)
     reinit = {k for k, _, _ in report.reinitialized}
     report.loaded = sorted(to_load)
     report.missing = sorted(k for k in target_state if k not in to_load and k not in reinit)
@@ -99,6 +103,20 @@ def load_with_key_map(
         model.load_state_dict(to_load, strict=False)
     logger.info(report.summary())
     return report
+
+
+def _module_of(key: str) -> str:
+    return key.rsplit(".", 1)[0] if "." in key else ""
+
+
+def _reinit_siblings(report: LoadReport, to_load: dict[str, Tensor], target_state: Mapping[str, Tensor]) -> None:
+    """Keep the fresh init for every tensor of a module one of whose tensors was re-initialized."""
+    modules = {_module_of(k) for k, _, _ in report.reinitialized}
+    for key in [k for k in to_load if _module_of(k) in modules]:
+        shape = tuple(target_state[key].shape)
+        del to_load[key]
+        report.reinitialized.append((key, shape, shape))
+        report.renamed = {s: d for s, d in report.renamed.items() if d != key}
 
 
 def read_state_dict(path: str | Path) -> dict[str, Tensor]:

@@ -156,11 +156,20 @@ class TransformerBlock(nn.Module):
 
 
 class SelfAttentionAdapter(nn.Module):
+    """GR00T's vl_self_attention (N1.5 sizes). Its residual branches start closed (attention
+    output and MLP output projections zero-initialized), so a fresh adapter is the identity: an
+    N1.7 checkpoint (which has no adapter) then feeds its pretrained DiT exactly the LayerNorm'd
+    VL features it was trained on; an N1.5 checkpoint overwrites the adapter with its weights."""
+
     def __init__(self, dim: int, layers: int, heads: int, head_dim: int, dropout: float = 0.0) -> None:
         super().__init__()
         self.blocks = nn.ModuleList(
             TransformerBlock(dim, heads, head_dim, ada=False, dropout=dropout) for _ in range(layers)
         )
+        for block in self.blocks:
+            for out in (block.attn.o, block.ff.fc2):
+                nn.init.zeros_(out.weight)
+                nn.init.zeros_(out.bias)
 
     def forward(self, x: Tensor, key_mask: Tensor | None = None) -> Tensor:
         for block in self.blocks:

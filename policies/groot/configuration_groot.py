@@ -231,5 +231,5 @@ class DexroamGrootConfig(ChunkPolicyConfigMixin, PreTrainedConfig):
             num_warmup_steps=int(self.scheduler_decay_steps * self.scheduler_warmup_ratio),
             num_decay_steps=self.scheduler_decay_steps,
             peak_lr=self.optimizer_lr,
-            decay_lr=self.optimizer_lr * 0.1,
+            decay_lr=0.0,  # Isaac-GR00T: HF "cosine" schedule, to 0 (as +experiment=paper_groot)
         )

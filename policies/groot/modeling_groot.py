@@ -268,8 +268,8 @@ class DexroamGrootPolicy(PreTrainedPolicy):
         self._action_queue: deque[Tensor] = deque(maxlen=self.config.n_action_steps)
 
     def to_inference_dtype(self, dtype: torch.dtype) -> DexroamGrootPolicy:
-        """Cast every weight (VLM, adapter, DiT, encoders) to `dtype` for serving; sampling then
-        draws its noise in that dtype and the postprocessor unnormalizes in float32."""
+        """Cast every weight (VLM, adapter, DiT, encoders) to `dtype` for serving; the noise and
+        the Euler integration stay float32 (one seed, one chunk, in any dtype)."""
         self.to(dtype)
         return self
 

@@ -66,7 +66,6 @@ LEROBOT_PI05_KEY_MAP: list[KeyRule] = [
 ]
 
 # Re-initialized as a whole if any of their tensors has another shape in the checkpoint.
-ACTION_PROJECTIONS = ("model.action_in_proj", "model.action_out_proj")
 
 _EMBED = "paligemma.model.language_model.embed_tokens.weight"
 
@@ -88,27 +87,10 @@ def _untie_embedding(state: dict[str, Tensor]) -> dict[str, Tensor]:
     return state
 
 
-def _reinit_whole_projections(policy: nn.Module, report: LoadReport) -> None:
-    """Move every tensor of a partially re-initialized action projection to re-initialized."""
-    reinit_keys = {k for k, _, _ in report.reinitialized}
-    modules = dict(policy.named_modules())
-    for name in ACTION_PROJECTIONS:
-        own = [f"{name}.weight", f"{name}.bias"]
-        if not any(k in reinit_keys for k in own):
-            continue
-        modules[name].reset_parameters()
-        for key in own:
-            if key in report.loaded:
-                report.loaded.remove(key)
-                shape = tuple(policy.state_dict()[key].shape)
-                report.reinitialized.append((key, shape, shape))
-                report.renamed = {s: d for s, d in report.renamed.items() if d != key}
-
-
 def load_lerobot_pi05_state(policy: nn.Module, state: dict[str, Tensor]) -> LoadReport:
     """Apply LEROBOT_PI05_KEY_MAP to an in-memory state dict (tests use tiny synthetic ones)."""
+    # the 32-D openpi action projections vs our 56-D: re-initialized as whole modules (weight + bias)
     report = load_with_key_map(policy, _untie_embedding(state), LEROBOT_PI05_KEY_MAP)
-    _reinit_whole_projections(policy, report)
     logger.info(report.summary())
     return report
 
