@@ -57,3 +57,23 @@ def test_accelerate_launch_two_cpu_processes(tmp_path):
     assert all(abs(x["samples_per_s"] / x["steps_per_s"] - 4) < 1e-6 for x in lines)
     state = json.loads((out / "checkpoints" / "last" / "training_state" / "sampler_state.json").read_text())
     assert state["consumed"] == 8
+
+
+def test_pi05_ddp_needs_no_unused_parameter_detection(tmp_path):
+    """Every trainable pi0.5 parameter reaches the loss (the prefix-output-only ones are frozen),
+    so DDP with find_unused_parameters=false, PyTorch's default and the fast path, runs."""
+    root = make_dataset(tmp_path / "mixed", ["robot"] * 3 + ["human"] * 2, length=8)
+    acc_cfg = tmp_path / "accelerate.yaml"
+    acc_cfg.write_text(ACCELERATE_CONFIG.replace("29533", "29534"))
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "accelerate.commands.launch", "--config_file", str(acc_cfg),
+           "-m", "dexroam_train", "device=cpu", "policy=pi05_tiny", "recipe=cotrain",
+           "train.find_unused_parameters=false", f"data.mixed_roots=[{root}]", "data.robot.num_val_episodes=1",
+           "train.steps=2", "train.batch_size=2", "data.horizon=4", "validation.max_batches=1",
+           "validation.batch_size=2", "wandb.mode=disabled", "train.progress=false", f"output_dir={out}",
+           f"pretrain.cache_dir={tmp_path / 'cache'}"]
+    proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600,
+                          env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    result = json.loads((out / "results.json").read_text())
+    assert result["status"] == "ok" and result["steps"] == 2
