@@ -31,7 +31,7 @@ train:
   grad_clip_norm: null          # null: policy.optimizer_grad_clip_norm; 0 disables clipping
   mixed_precision: "no"       # no | bf16 | fp16
   num_workers: 0
-  find_unused_parameters: true  # DDP: some policy parameters do not enter every loss
+  find_unused_parameters: false  # DDP: every trainable parameter of both policies reaches the loss (tested); true for custom policies that leave some out
   log_every: 10
   save_every: 500             # checkpoint interval (steps); the final step is always saved
   keep_last: 2                # checkpoints kept besides the final one (null: keep all)
