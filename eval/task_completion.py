@@ -176,7 +176,9 @@ def make_trial(record: dict, specs: dict[str, TaskSpec], where: str, ordered: bo
         reached = tuple(_flag(record[i], f"{where}: column {i!r}") for i in spec.ids)
     success_raw = record.get("success")
     if success_raw is None or (isinstance(success_raw, str) and not success_raw.strip()):
-        success = reached[spec.ids.index(spec.success_milestone)]
+        # the goal is reached when every milestone up to and including the success one is: a log
+        # that names only the last milestone (e.g. "bin undisturbed") is no success
+        success = all(reached[: spec.ids.index(spec.success_milestone) + 1])
     else:
         success = _flag(success_raw, f"{where}: field 'success'")
     return Trial(

@@ -69,6 +69,17 @@ def test_ordered_scoring_and_explicit_success():
     assert tc.make_trial({**rec, "milestones": 3, "success": None}, specs, "x").tcs == pytest.approx(0.6)
 
 
+def test_default_success_needs_every_milestone_up_to_the_goal():
+    specs = tc.load_task_specs()
+    only_last = tc.make_trial({"task": "throw_trash", "strategy": "s", "milestones": ["bin_undisturbed"]}, specs, "x")
+    assert only_last.tcs == pytest.approx(0.1) and not only_last.success
+    gap = tc.make_trial({"task": "deliver_fruit", "strategy": "s", "milestones": [True, False, True, True, True]},
+                        specs, "x")
+    assert not gap.success  # 0.8 TCS, but the basket was never lifted 5 cm
+    full = tc.make_trial({"task": "throw_trash", "strategy": "s", "milestones": 5}, specs, "x")
+    assert full.success and full.tcs == pytest.approx(1.0)
+
+
 def test_bad_logs_name_the_file_and_field(tmp_path):
     specs = tc.load_task_specs()
     bad = tmp_path / "bad.json"

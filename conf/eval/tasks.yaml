@@ -1,7 +1,7 @@
 # Task Completion Score criteria of the paper (appendix, Table "TCS criteria"): five ordered
 # milestones per task with weights summing to 1.0. TCS of a rollout = sum of the weights of the
-# milestones it completed. Success (SR) = the `success` milestone was reached (default: the last
-# one) unless the log states `success` explicitly.
+# milestones it completed. Success (SR) = every milestone up to and including `success_milestone`
+# (default: the last one) was reached, unless the log states `success` explicitly.
 pick_chips_can:
   name: Pick Chips Can
   milestones:
