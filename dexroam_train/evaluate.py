@@ -84,6 +84,8 @@ def run_distribution(cfg: DictConfig) -> dict:
     from dexroam_train.eval.dataset_io import group_by_task, load_episodes
 
     _require(cfg, "human", "robot")
+    if cfg.robot_stage0 and not cfg.human_stage0:
+        raise UsageError("robot_stage0 needs human_stage0 (the human retargeted-absolute dataset) too")
     human, _ = load_episodes(cfg.human, sources=["human"], default_source="human")
     robot, _ = load_episodes(cfg.robot, sources=["robot"], default_source="robot")
     if not human:
@@ -94,7 +96,9 @@ def run_distribution(cfg: DictConfig) -> dict:
     column = (lambda e: e.action) if key == "action" else (lambda e: e.state)
 
     stage0: tuple[list, list] | None = None
+    stage0_origin = None  # "given" datasets, or "derived" from the aligned datasets' states
     if cfg.human_stage0:
+        stage0_origin = "given"
         h0, _ = load_episodes(cfg.human_stage0, sources=["human"], default_source="human")
         if cfg.robot_stage0:
             r0, _ = load_episodes(cfg.robot_stage0, sources=["robot"], default_source="robot")
@@ -104,6 +108,7 @@ def run_distribution(cfg: DictConfig) -> dict:
         stage0_column = (column, column if cfg.robot_stage0 else
                          (lambda e: dist.absolute_actions_from_states(e.state, e.action)))
     elif cfg.derive_stage0 and key == "action":
+        stage0_origin = "derived"
         stage0 = (human, robot)
         derived = lambda e: dist.absolute_actions_from_states(e.state, e.action)
         stage0_column = (derived, derived)
@@ -113,11 +118,17 @@ def run_distribution(cfg: DictConfig) -> dict:
         raw_relative, _ = load_episodes(cfg.human_raw_relative, sources=["human"], default_source="human")
 
     groups: list[tuple[str, set[str] | None]] = []
+    all_tasks: set[str] | None = None
     if cfg.per_task:
         common = sorted(set(group_by_task(human)) & set(group_by_task(robot)))
         groups += [(t, {t}) for t in common]
+        if common:  # pool the tasks both sources have, as the per-task rows do
+            all_tasks = set(common)
+        else:
+            print("warning: no task name is shared by the human and robot datasets; "
+                  "'all tasks' compares every episode of each source", file=sys.stderr)
     if len(groups) != 1:
-        groups.append(("all tasks", None))
+        groups.append(("all tasks", all_tasks))
 
     def pick(eps, tasks, col):
         return [col(e) for e in eps if tasks is None or e.task in tasks]
@@ -160,6 +171,11 @@ def run_distribution(cfg: DictConfig) -> dict:
     )))
     figures.append(str(dist.plot_metric_bars(rows, out / "mmd_swd_bars.png")))
     table = dist.format_table(rows)
+    if stage0_origin == "derived":
+        table += ("\n\nretargeted-abs was DERIVED from the aligned datasets (absolute actions rebuilt "
+                  "from their resampled states): the reductions show the relative-action change only, "
+                  "not temporal alignment. Give human_stage0=<dataset converted with "
+                  "source.reader.stage=retargeted_absolute> for the paper's stage.")
     with_reduction = [r for r in rows if r["stage0"] is not None and r["task"] != "all tasks"]
     if with_reduction:
         mmd_red = np.mean([dist.reduction_percent(r["stage0"].mmd, r["aligned"].mmd) for r in with_reduction])
@@ -178,6 +194,7 @@ def run_distribution(cfg: DictConfig) -> dict:
                   "aligned": r["aligned"].summary(),
                   "raw_relative": None if r["raw_relative"] is None else r["raw_relative"].summary()}
                  for r in rows],
+        "stage0_origin": stage0_origin,
         "figures": figures,
     }
     print(table)

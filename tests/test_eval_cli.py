@@ -29,7 +29,9 @@ def test_distribution_command(datasets, capsys):
     assert rc == 0
     assert "| pick_chips_can |" in text and "| pour_water |" in text and "| all tasks |" in text
     assert "Average reduction over tasks: MMD" in text
+    assert "retargeted-abs was DERIVED" in text  # no stage-0 datasets given: said so
     res = json.loads((out / "distribution.json").read_text())
+    assert res["stage0_origin"] == "derived"
     rows = {r["task"]: r for r in res["rows"]}
     # per task: 2 x 30 human frames vs 2 x 45 robot frames -> balanced at 60 per source
     assert rows["pick_chips_can"]["aligned"]["n_per_source"] == 60
@@ -44,8 +46,10 @@ def test_distribution_command(datasets, capsys):
                         f"robot_stage0={root}", f"human_raw_relative={root}", "per_task=false",
                         f"out_dir={out}/explicit"])
     assert rc == 0
-    assert "Raw relative (no temporal resampling" in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert "Raw relative (no temporal resampling" in text and "DERIVED" not in text
     res2 = json.loads((out / "explicit" / "distribution.json").read_text())
+    assert res2["stage0_origin"] == "given"
     raw = res2["rows"][0]["raw_relative"]
     assert raw["bandwidth"] == res2["rows"][0]["aligned"]["bandwidth"]
     # stage 0 read from the same (relative) datasets with seed 0 vs aligned with seed 1
@@ -87,6 +91,8 @@ def test_tcs_command_and_usage_errors(tmp_path, capsys):
     assert evaluate.main(["distribution", "bogus=1"]) == 2
     assert "unknown keys ['bogus']" in capsys.readouterr().err
     assert evaluate.main(["frobnicate"]) == 2
+    assert evaluate.main(["distribution", f"human={tmp_path}", f"robot={tmp_path}", f"robot_stage0={tmp_path}"]) == 2
+    assert "robot_stage0 needs human_stage0" in capsys.readouterr().err
     assert evaluate.main(["smoothness", f"human={tmp_path}"]) == 2
     assert "not a LeRobot dataset (meta/info.json missing)" in capsys.readouterr().err
 
