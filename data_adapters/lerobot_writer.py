@@ -586,7 +586,7 @@ def write_lerobot_dataset(
                 for episode in episodes:
                     _close_frames(episode)
                 ep_bar.update(1)
-        if builder is None:
+        if builder is None or not sources:  # also when the first episode failed mid-encode
             detail = "; ".join(f"{f}: {r}" for f, r in skipped)
             raise ConversionError(f"no episode could be converted ({detail or 'no input'})")
         builder.finish(action_mode, {"task": task, "repo_id": repo_id, "skipped": skipped,

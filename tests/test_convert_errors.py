@@ -15,6 +15,7 @@ from test_convert_common import LEFT_IMG, leftovers, raw_arrays, write_h5
 
 from dexroam_train.data_adapters.dexroam_hdf5 import DexRoamHDF5Reader
 from dexroam_train.data_adapters.lerobot_writer import (
+    ConversionError,
     OutputExistsError,
     read_episode_metadata,
     write_lerobot_dataset,
@@ -204,6 +205,17 @@ def test_skip_mid_video_read_failure_cleans_encoder_files(tmp_path):
     assert not list(out.glob("encode-*")) and leftovers(tmp_path) == []
     assert sorted(p.name for p in (out / "videos").iterdir()) == [
         "observation.images.head_stereo_left", "observation.images.head_stereo_right"]
+
+
+def test_skip_with_every_episode_failing_mid_encode_writes_nothing(tmp_path):
+    """The first (and only) episode fails while its video is encoded: no empty dataset is
+    published, the error lists the skipped file, nothing is left behind."""
+    bad = DexRoamHDF5Reader().read(write_h5(tmp_path / "in" / "corrupt.hdf5", raw_arrays(T=T, seed=2)))[0]
+    bad.images = {k: _FailingFrames(v) for k, v in bad.images.items()}
+    out = tmp_path / "out"
+    with pytest.raises(ConversionError, match=r"no episode could be converted.*corrupt\.hdf5.*frame 5"):
+        write_lerobot_dataset([bad], out, task=TASK, on_error="skip", show_progress=False)
+    assert not out.exists() and leftovers(tmp_path) == []
 
 
 def test_failure_while_committing_is_not_skipped(tmp_path, monkeypatch):
