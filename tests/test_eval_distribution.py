@@ -117,7 +117,9 @@ def test_compare_sources_protocol_is_seeded_and_detects_alignment(tmp_path):
     far = dist.compare_sources(human_far, robot, "abs", seed=0)
     near = dist.compare_sources(human_near, robot, "aligned", seed=1)
     again = dist.compare_sources(human_near, robot, "aligned", seed=1)
-    assert near.mmd == again.mmd and near.swd == again.swd
+    # same seed, same samples and directions; the kernel sums may run on another thread count
+    # (chosen from the load average), which moves the last bits only
+    assert near.mmd == pytest.approx(again.mmd, rel=1e-12) and near.swd == pytest.approx(again.swd, rel=1e-12)
     assert far.n_per_source == near.n_per_source == 1536  # min(6*256, 8*200)
     assert near.mmd < far.mmd and near.swd < far.swd
     assert dist.reduction_percent(far.mmd, near.mmd) > 0
