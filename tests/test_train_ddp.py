@@ -57,6 +57,13 @@ def test_accelerate_launch_two_cpu_processes(tmp_path):
     assert all(abs(x["samples_per_s"] / x["steps_per_s"] - 4) < 1e-6 for x in lines)
     state = json.loads((out / "checkpoints" / "last" / "training_state" / "sampler_state.json").read_text())
     assert state["consumed"] == 8
+    # one set of random generators per rank, and they differ (seed + rank): a resumed rank 1
+    # continues its own noise stream instead of rank 0's
+    import torch
+
+    rng = torch.load(out / "checkpoints" / "last" / "training_state" / "rng_state.pt", weights_only=False)
+    assert len(rng["per_rank"]) == 2
+    assert not torch.equal(rng["per_rank"][0]["torch"], rng["per_rank"][1]["torch"])
 
 
 def test_pi05_ddp_needs_no_unused_parameter_detection(tmp_path):

@@ -130,3 +130,55 @@ def test_cotrain_grad_accum_bf16_wandb_offline(roots, tmp_path):
     assert not (tmp_path / "cache").exists()  # one-stage recipes never touch the stage-1 cache
     split = json.loads((out / "split.json").read_text())
     assert len(split["val"]) == 1 and split["val"][0] not in split["train"]["robot"]
+
+
+def test_stage2_starts_from_the_stage1_weights(roots, tmp_path):
+    """Stage 1 moves the weights far (lr 1e-2), stage 2 barely at all (lr 1e-9): the final
+    weights must equal stage 1's, which a stage 2 that ignored its init would not (the expert's
+    zero-initialized adaRMS layers would be back at ~0)."""
+    import torch
+    from safetensors.torch import load_file
+
+    from dexroam_train.training.recipes import run
+
+    out = tmp_path / "run"
+    cfg = compose_train(["policy=pi05_tiny", "recipe=pretrain_ft", f"data.robot.roots=[{roots['robot']}]",
+                         f"data.human.roots=[{roots['human']}]", "pretrain.steps=3", "pretrain.lr=1e-2",
+                         "pretrain.warmup_steps=0", "train.steps=1", "train.lr=1e-9", "train.warmup_steps=0",
+                         "validation.every=0", "wandb.mode=disabled", f"output_dir={out}",
+                         f"pretrain.cache_dir={tmp_path / 'cache'}", *TINY])
+    result = run(cfg)
+    s1 = load_file(str(Path(result["stage1"]["checkpoint"]) / "pretrained_model" / "model.safetensors"))
+    s2 = load_file(str(out / "checkpoints" / "last" / "pretrained_model" / "model.safetensors"))
+    ada = [k for k in s1 if "layernorm.dense.weight" in k and ".expert." in k]
+    assert ada and max(float(s1[k].abs().max()) for k in ada) > 1e-3  # stage 1 opened the adaRMS layers
+    assert set(s1) == set(s2)
+    for k in s1:
+        torch.testing.assert_close(s2[k], s1[k], rtol=0, atol=1e-6, msg=k)
+
+
+def test_stage1_cache_key_changes_with_what_changes_stage1(roots, tmp_path):
+    from dexroam_train.training import mixture
+    from dexroam_train.training.recipes import _stage_spec, stage1_key
+
+    def key(overrides: list[str], num_processes: int = 1, human_root: Path = roots["human"]) -> str:
+        cfg = compose_train(["policy=pi05_tiny", "recipe=pretrain_ft", f"data.robot.roots=[{roots['robot']}]",
+                             f"data.human.roots=[{human_root}]", "pretrain.steps=3", f"output_dir={tmp_path}",
+                             f"pretrain.cache_dir={tmp_path / 'cache'}",
+                             *TINY, *overrides])
+        catalog = mixture.build_catalog({"robot": list(cfg.data.robot.roots), "human": list(cfg.data.human.roots)},
+                                        mixed_roots=[], horizon=4, video_backend=cfg.data.video_backend)
+        budgets = {"robot": cfg.data.robot.num_episodes, "human": cfg.data.human.num_episodes}
+        split = mixture.split_episodes(catalog, budgets, 1, int(cfg.data.robot.val_seed), int(cfg.seed))
+        spec = _stage_spec(cfg, "stage1", tmp_path, {"human": 1.0}, None)
+        return stage1_key(cfg, spec, catalog, split, num_processes)
+
+    base = key([])
+    assert key(["data.robot.num_episodes=1"]) == base  # stage 2's robot budget: same stage 1
+    assert key(["train.steps=7"]) == base and key(["validation.every=9"]) == base
+    for changed in (["data.human.num_episodes=1"], ["pretrain.lr=5e-3"], ["pretrain.steps=4"], ["seed=3"]):
+        assert key(changed) != base, changed
+    assert key([], num_processes=2) != base  # another global batch and per-rank stream
+    # a regenerated human dataset with the same counts but other content
+    other = make_dataset(tmp_path / "human_again", ["human"] * 2, length=8, seed=5)
+    assert key([], human_root=other) != key([], human_root=roots["human"])

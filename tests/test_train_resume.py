@@ -66,3 +66,40 @@ def test_sigkill_resume_matches_uninterrupted(tmp_path):
     assert abs(resumed["final_loss"] - reference["final_loss"]) < 1e-5
     events = [json.loads(x) for x in (killed / "metrics.jsonl").read_text().splitlines()]
     assert any(e.get("event") == "resumed" and e["step"] == step_killed for e in events)
+
+
+def test_dangling_last_falls_back_and_stale_files_are_removed(tmp_path):
+    """A kill between the two renames of a re-save leaves `last` dangling: resume then takes the
+    newest complete step (not step 0); `.tmp-*`/`.old-*` leftovers are removed before training."""
+    from dexroam_train.training import checkpoints as ck
+
+    root = tmp_path / "checkpoints"
+    for step in (2, 4):
+        d = root / f"{step:06d}" / "training_state"
+        d.mkdir(parents=True)
+        (d / "training_step.json").write_text(json.dumps({"step": step}))
+    (root / "000006").mkdir()  # no training_state: incomplete, never chosen
+    (root / "last").symlink_to("000008")  # dangling
+    (root / ".tmp-000008-123" / "pretrained_model").mkdir(parents=True)
+    (root / ".old-000008-123").mkdir()
+    assert ck.last_checkpoint(tmp_path) == (root / "000004").resolve()
+    assert ck.remove_stale(tmp_path) == [".old-000008-123", ".tmp-000008-123"]
+    assert sorted(p.name for p in root.iterdir()) == ["000002", "000004", "000006", "last"]
+    assert ck.last_checkpoint(tmp_path / "nowhere") is None
+
+
+def test_each_rank_gets_its_own_generators_back():
+    from dexroam_train.training import checkpoints as ck
+
+    torch.manual_seed(0)
+    r0 = ck.rng_state()
+    torch.manual_seed(1)
+    r1 = ck.rng_state()
+    saved = {"per_rank": [r0, r1]}
+    assert ck.rng_state_of_rank(saved, 1, 2) is r1 and ck.rng_state_of_rank(saved, 0, 2) is r0
+    assert ck.rng_state_of_rank(saved, 0, 4) is None  # another world size: not restored
+    ck.set_rng_state(r1)
+    a = torch.rand(3)
+    ck.set_rng_state(r1)
+    torch.testing.assert_close(torch.rand(3), a)
+    assert ck.rng_state_of_rank(r0, 0, 1) is r0  # an older single-state file, one process

@@ -11,12 +11,14 @@
 
 A checkpoint is first written to `checkpoints/.tmp-<step>-<pid>/` and renamed into place when
 complete, so a run killed while saving leaves either the old or the new checkpoint, never half
-of one. The step directory naming and file names follow lerobot.utils.train_utils/constants.
+of one. The step directory naming and the pretrained_model/ / training_state/ layout follow
+lerobot.utils.train_utils/constants; the training-state files are this project's own (torch/json).
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import os
 import random
 import shutil
@@ -39,15 +41,20 @@ OPTIMIZER_STATE = "optimizer_state.pt"
 SCHEDULER_STATE = "scheduler_state.json"
 RNG_STATE = "rng_state.pt"
 
+logger = logging.getLogger(__name__)
+
 
 def rng_state() -> dict[str, Any]:
+    """This process's generators: Python, numpy, torch CPU and its own (current) CUDA device.
+    Under DDP every rank has its own; the checkpoint keeps one per rank (`rng_states`)."""
     state = {
         "python": random.getstate(),
         "numpy": np.random.get_state(),
         "torch": torch.get_rng_state(),
     }
-    if torch.cuda.is_available():
-        state["cuda"] = torch.cuda.get_rng_state_all()
+    if torch.cuda.is_available() and torch.cuda.is_initialized():
+        state["cuda_device"] = torch.cuda.current_device()
+        state["cuda"] = torch.cuda.get_rng_state()
     return state
 
 
@@ -56,7 +63,20 @@ def set_rng_state(state: dict[str, Any]) -> None:
     np.random.set_state(state["numpy"])
     torch.set_rng_state(state["torch"])
     if "cuda" in state and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all(state["cuda"])
+        cuda = state["cuda"]
+        if isinstance(cuda, list | tuple):  # older checkpoints: every device as seen by rank 0
+            torch.cuda.set_rng_state_all(cuda)
+        else:
+            torch.cuda.set_rng_state(cuda)
+
+
+def rng_state_of_rank(saved: dict[str, Any], rank: int, world_size: int) -> dict[str, Any] | None:
+    """The generators saved for `rank`; None (with the caller warning) when the checkpoint was
+    written by another number of processes. Single-state files (older, one process) are rank 0's."""
+    if "per_rank" not in saved:
+        return saved if rank == 0 and world_size == 1 else None
+    states = saved["per_rank"]
+    return states[rank] if len(states) == world_size else None
 
 
 def checkpoints_dir(output_dir: Path) -> Path:
@@ -75,8 +95,10 @@ def save_checkpoint(
     sampler_state: dict[str, Any] | None,
     config_yaml: str | None = None,
     extra: dict[str, Any] | None = None,
+    rng_states: list[dict[str, Any]] | None = None,
 ) -> Path:
-    """Write checkpoint `step` atomically and point `last` at it. Returns its directory."""
+    """Write checkpoint `step` atomically and point `last` at it. Returns its directory.
+    rng_states: every rank's `rng_state()` (gathered by the caller); None = this process only."""
     ckpt_root = checkpoints_dir(output_dir)
     ckpt_root.mkdir(parents=True, exist_ok=True)
     final = ckpt_root / get_step_identifier(step, total_steps)
@@ -95,7 +117,7 @@ def save_checkpoint(
     state_dir = tmp / TRAINING_STATE_DIR
     state_dir.mkdir(parents=True)
     (state_dir / TRAINING_STEP).write_text(json.dumps({"step": step, **(extra or {})}, indent=2))
-    torch.save(rng_state(), state_dir / RNG_STATE)
+    torch.save({"per_rank": rng_states or [rng_state()]}, state_dir / RNG_STATE)
     if optimizer is not None:
         torch.save(optimizer.state_dict(), state_dir / OPTIMIZER_STATE)
     if scheduler is not None:
@@ -106,13 +128,41 @@ def save_checkpoint(
 
     if final.exists():  # re-saving a step (e.g. after a resume): swap out the old one
         old = ckpt_root / f".old-{final.name}-{os.getpid()}"
-        os.replace(final, old)
+        os.replace(final, old)  # a kill here leaves `last` dangling: last_checkpoint falls back
         os.replace(tmp, final)
         shutil.rmtree(old, ignore_errors=True)
     else:
         os.replace(tmp, final)
+    _fsync_dir(ckpt_root)
     update_last(ckpt_root, final.name)
+    _fsync_dir(ckpt_root)
     return final
+
+
+def _fsync_dir(path: Path) -> None:
+    """Make a rename in `path` durable (a crash right after could otherwise lose it)."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def remove_stale(output_dir: Path) -> list[str]:
+    """Delete `.tmp-*` / `.old-*` / `.last-*` left in checkpoints/ by a killed run (each may be a
+    whole model + optimizer); returns their names. Call from the main process before training."""
+    root = checkpoints_dir(output_dir)
+    if not root.is_dir():
+        return []
+    removed = []
+    for p in root.iterdir():
+        if p.name.startswith((".tmp-", ".old-", ".last-")):
+            if p.is_dir() and not p.is_symlink():
+                shutil.rmtree(p, ignore_errors=True)
+            else:
+                p.unlink(missing_ok=True)
+            removed.append(p.name)
+    return sorted(removed)
 
 
 def _fsync_tree(root: Path) -> None:
@@ -132,10 +182,17 @@ def update_last(ckpt_root: Path, name: str) -> None:
 
 
 def last_checkpoint(output_dir: Path) -> Path | None:
-    link = checkpoints_dir(output_dir) / LAST_CHECKPOINT_LINK
-    if not link.exists():
+    """The checkpoint `last` points at; if the link is missing or dangling (a kill between the
+    renames of a re-save), the newest complete step directory; None if there is none."""
+    root = checkpoints_dir(output_dir)
+    link = root / LAST_CHECKPOINT_LINK
+    if link.exists():
+        return link.resolve()
+    if not root.is_dir():
         return None
-    return link.resolve()
+    steps = sorted((p for p in root.iterdir() if p.is_dir() and not p.is_symlink() and p.name.isdigit()
+                    and (p / TRAINING_STATE_DIR / TRAINING_STEP).is_file()), key=lambda p: int(p.name))
+    return steps[-1].resolve() if steps else None
 
 
 def prune(output_dir: Path, keep_last: int | None, protect: tuple[str, ...] = ()) -> None:
@@ -152,9 +209,10 @@ def prune(output_dir: Path, keep_last: int | None, protect: tuple[str, ...] = ()
 
 
 def load_training_state(
-    ckpt: Path, optimizer: torch.optim.Optimizer, scheduler: Any | None
+    ckpt: Path, optimizer: torch.optim.Optimizer, scheduler: Any | None, rank: int = 0, world_size: int = 1
 ) -> tuple[int, dict[str, Any] | None]:
-    """Restore optimizer, scheduler and RNG from `ckpt/training_state`; returns (step, sampler state)."""
+    """Restore optimizer, scheduler and this rank's RNG from `ckpt/training_state`; returns
+    (step, sampler state)."""
     state_dir = Path(ckpt) / TRAINING_STATE_DIR
     if not state_dir.is_dir():
         raise FileNotFoundError(f"{ckpt}: no {TRAINING_STATE_DIR}/ (not a resumable checkpoint)")
@@ -162,7 +220,12 @@ def load_training_state(
     optimizer.load_state_dict(torch.load(state_dir / OPTIMIZER_STATE, map_location="cpu", weights_only=False))
     if scheduler is not None and (state_dir / SCHEDULER_STATE).exists():
         scheduler.load_state_dict(json.loads((state_dir / SCHEDULER_STATE).read_text()))
-    set_rng_state(torch.load(state_dir / RNG_STATE, weights_only=False))
+    own = rng_state_of_rank(torch.load(state_dir / RNG_STATE, weights_only=False), rank, world_size)
+    if own is not None:
+        set_rng_state(own)
+    else:
+        logger.warning("%s: saved by another number of processes; random generators not restored "
+                       "(data order is, from the sampler state)", ckpt)
     sampler = state_dir / SAMPLER_STATE
     return step, (json.loads(sampler.read_text()) if sampler.exists() else None)
 

@@ -10,6 +10,7 @@ checkpointed, so a killed run resumed with `resume=true` reproduces the uninterr
 from __future__ import annotations
 
 import contextlib
+import gc
 import json
 import logging
 import math
@@ -156,7 +157,9 @@ def train_stage(spec: StageSpec, shared: Shared) -> dict[str, Any]:
     from accelerate.utils import set_seed
 
     acc = shared.accelerator
-    set_seed(spec.seed)
+    # seed + rank: each DDP rank draws its own noise / flow-matching times / dropout masks (rank 0
+    # is the single-process run); the data order comes from the sampler, not from these generators
+    set_seed(spec.seed, device_specific=True)
     train_eps = {s: shared.split.train[s] for s in spec.weights}
     stats_split = mixture.Split(train=train_eps, val=shared.split.val)
     stats = mixture.training_stats(shared.catalog, stats_split, shared.normalization)
@@ -180,10 +183,16 @@ def train_stage(spec: StageSpec, shared: Shared) -> dict[str, Any]:
         frames, spec.weights, seed=spec.seed, rank=acc.process_index, world_size=acc.num_processes
     )
     step = 0
+    if acc.is_main_process:
+        stale = ckpt_io.remove_stale(spec.output_dir)
+        if stale:
+            logger.info("%s: removed unfinished checkpoint files of a killed run: %s", spec.name, stale)
+    acc.wait_for_everyone()
     last = ckpt_io.last_checkpoint(spec.output_dir) if spec.resume else None
     if last is not None:
         ckpt_io.load_policy_weights(policy, last)
-        step, sampler_state = ckpt_io.load_training_state(last, optimizer, scheduler)
+        step, sampler_state = ckpt_io.load_training_state(last, optimizer, scheduler, rank=acc.process_index,
+                                                          world_size=acc.num_processes)
         logger.info("%s: resumed from %s (step %d)", spec.name, last, step)
     samples_per_step = spec.batch_size * spec.grad_accum_steps * acc.num_processes
     sampler.start = step * samples_per_step
@@ -220,13 +229,18 @@ def train_stage(spec: StageSpec, shared: Shared) -> dict[str, Any]:
     def save(at_step: int) -> Path:
         consumed = sampler.start + (at_step - first_step) * samples_per_step
         acc.wait_for_everyone()
+        rng_states = [ckpt_io.rng_state()]
+        if acc.num_processes > 1:  # every rank's generators (a collective: all ranks call it)
+            from accelerate.utils import gather_object
+
+            rng_states = gather_object(rng_states)
         path = None
         if acc.is_main_process:
             path = ckpt_io.save_checkpoint(
                 spec.output_dir, at_step, spec.steps, acc.unwrap_model(model), pre, post,
                 optimizer.optimizer if hasattr(optimizer, "optimizer") else optimizer, scheduler,
                 sampler.state_dict(consumed), spec.config_yaml,
-                extra={"stage": spec.name, "samples_consumed": consumed},
+                extra={"stage": spec.name, "samples_consumed": consumed}, rng_states=rng_states,
             )
             ckpt_io.prune(spec.output_dir, spec.keep_last)
         acc.wait_for_everyone()
@@ -287,6 +301,13 @@ def train_stage(spec: StageSpec, shared: Shared) -> dict[str, Any]:
     log.log({"step": step, "stage": spec.name, "final": True, **{f"val/{k}": v for k, v in val_metrics.items()}})
     final = save(step)
     log.close()
+    # the Accelerator keeps every prepared model/optimizer: release this stage's before the next
+    # stage builds its own (a 3B-parameter stage 1 + AdamW state would otherwise stay on the GPU)
+    model, optimizer = acc.free_memory(model, optimizer)
+    policy = scheduler = loader = val_loader = data = None  # noqa: F841  (drop the last references)
+    gc.collect()
+    if torch.cuda.is_available():
+        torch.cuda.empty_cache()
     return {
         "checkpoint": str(final),
         "val": val_metrics,

@@ -126,15 +126,28 @@ def _stage_spec(cfg: DictConfig, name: str, output_dir: Path, weights: dict[str,
     )
 
 
-def stage1_key(cfg: DictConfig, spec: StageSpec, catalog: mixture.EpisodeCatalog, split: mixture.Split) -> str:
-    """Hash of what determines the stage-1 result (robot data, stage 2 and output paths excluded)."""
+def dataset_fingerprint(root: Path) -> list:
+    """What identifies a dataset's content cheaply: its counts, a hash of its (small) meta/ files
+    (per-episode stats change with any frame's state or action) and the sizes of its data files."""
+    root = Path(root)
+    info = json.loads((root / "meta" / "info.json").read_text())
+    meta = hashlib.sha256()
+    for p in sorted(q for q in (root / "meta").rglob("*") if q.is_file()):
+        meta.update(str(p.relative_to(root)).encode())
+        meta.update(p.read_bytes())
+    data = sorted((str(p.relative_to(root)), p.stat().st_size) for p in (root / "data").rglob("*.parquet"))
+    return [info.get("total_episodes"), info.get("total_frames"), info.get("fps"), meta.hexdigest(), data]
+
+
+def stage1_key(cfg: DictConfig, spec: StageSpec, catalog: mixture.EpisodeCatalog, split: mixture.Split,
+               num_processes: int = 1) -> str:
+    """Hash of what determines the stage-1 result (robot data, stage 2 and output paths excluded).
+    The number of processes is in it: it sets the global batch and each rank's sample stream."""
     human = split.train.get("human", [])
     roots = sorted({str(catalog.roots[e.dataset]) for e in human})
-    fingerprint = {}
-    for r in roots:
-        info = json.loads((Path(r) / "meta" / "info.json").read_text())
-        fingerprint[r] = [info.get("total_episodes"), info.get("total_frames"), info.get("fps")]
+    fingerprint = {r: dataset_fingerprint(Path(r)) for r in roots}
     key = {
+        "num_processes": int(num_processes),
         "policy": OmegaConf.to_container(cfg.policy, resolve=True),
         "horizon": cfg.data.horizon,
         "normalization": cfg.data.normalization,
@@ -236,7 +249,8 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         catalog, budgets, int(cfg.data.robot.num_val_episodes), int(cfg.data.robot.val_seed), int(cfg.seed)
     )
     result["episodes"] = {s: len(v) for s, v in split.train.items()} | {"val": len(split.val)}
-    (out / "split.json").write_text(json.dumps(split.describe(), indent=2))
+    if accelerator.is_main_process:
+        (out / "split.json").write_text(json.dumps(split.describe(), indent=2))
     shared = Shared(
         accelerator=accelerator, catalog=catalog, split=split, dataset=mixture.MixtureDataset(catalog),
         policy_config_factory=factory, normalization=str(cfg.data.normalization),
@@ -251,7 +265,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
             raise ValueError(f"recipe {recipe.name}: stage 1 needs human episodes (data.human.roots is empty?)")
         cache_root = Path(cfg.pretrain.cache_dir)
         probe = _stage_spec(cfg, "stage1", cache_root, w1, None, probe_config)
-        key = stage1_key(cfg, probe, catalog, split)
+        key = stage1_key(cfg, probe, catalog, split, accelerator.num_processes)
         cache = cache_root / key
         probe.output_dir = cache
         done = cache / STAGE1_DONE
