@@ -398,14 +398,15 @@ def fill_gaps(poses: np.ndarray, valid: np.ndarray) -> np.ndarray:
     return poses
 
 
-def _check_rotations(m: np.ndarray, valid: np.ndarray, file: str, field: str) -> None:
-    """Rotation blocks of tracked frames must be orthonormal (a zeroed matrix is not a pose)."""
+def _check_rotations(m: np.ndarray, valid: np.ndarray, file: str, field: str, offset: int = 0) -> None:
+    """Rotation blocks of tracked frames must be orthonormal (a zeroed matrix is not a pose).
+    `offset`: the file frame of m[0] (a split piece), so errors name frames of the file."""
     R = m[..., :3, :3]
     err = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3))
     err = err.max(axis=tuple(range(1, err.ndim)))
     bad = (err > 1e-2) & valid
     if bad.any():
-        frames = np.flatnonzero(bad)
+        frames = np.flatnonzero(bad) + offset
         raise EpisodeReadError(file, f"rotation is not orthonormal on {len(frames)} frame(s), "
                                f"first {frames[0]}, last {frames[-1]}", field, int(frames[0]))
 
@@ -421,12 +422,12 @@ def degenerate_hand_frames(joints: np.ndarray, min_spread: float = MIN_HAND_SPRE
 
 
 def check_hand_keypoints(joints: np.ndarray, file: str, field: str,
-                         min_spread: float = MIN_HAND_SPREAD) -> None:
+                         min_spread: float = MIN_HAND_SPREAD, offset: int = 0) -> None:
     """Degenerate hand keypoints cannot be retargeted: raise naming the frames. (The reader
     treats such frames as tracking loss first; this guards what reaches the retargeter.)"""
     bad = degenerate_hand_frames(joints, min_spread)
     if bad.any():
-        frames = np.flatnonzero(bad)
+        frames = np.flatnonzero(bad) + offset
         raise EpisodeReadError(file, f"degenerate hand keypoints (all 25 joints within "
                                f"{min_spread * 1000:.0f} mm) on {len(frames)} frame(s), frames "
                                f"{frames[0]}-{frames[-1]}", field, int(frames[0]))
@@ -443,7 +444,7 @@ def world_stream(raw: RawCapture, stream: str, config: EmbodimentConfig, frames:
     if joints is not None:
         m = m[:, joints]
     valid = raw.valid[stream][frames]
-    _check_rotations(m, valid, name, stream)
+    _check_rotations(m, valid, name, stream, offset=frames.start or 0)
     try:
         return webxr_to_world(fill_gaps(m, valid), config)
     except ValueError as exc:
@@ -465,7 +466,9 @@ def align_capture_body(raw: RawCapture, config: EmbodimentConfig, frames: slice 
             config=config,
         )
     except ValueError as exc:
-        raise EpisodeReadError(name, str(exc), "body") from exc
+        start = frames.start or 0
+        where = f" (frames counted from file frame {start}, where this piece starts)" if start else ""
+        raise EpisodeReadError(name, f"{exc}{where}", "body") from exc
 
 
 def capture_hand_joints(raw: RawCapture, side: str, config: EmbodimentConfig,
@@ -473,7 +476,7 @@ def capture_hand_joints(raw: RawCapture, side: str, config: EmbodimentConfig,
     """(T, 25, 4, 4) gap-filled WebXR hand joints of one side in the z-up world (retargeter input)."""
     field = f"{side}_hand"
     joints = world_stream(raw, field, config, frames, name)
-    check_hand_keypoints(joints, name, field)
+    check_hand_keypoints(joints, name, field, offset=frames.start or 0)
     return joints
 
 
@@ -777,7 +780,12 @@ class HumanCaptureReader:
             name=name if pieces == 1 else f"{name}[{a}:{b}]",
         )
         if self.target_length is not None:
-            n_r = self.target_length(task, len(episode))
+            total = len(raw.timestamps)
+            n_r = self.target_length(task, total)
+            if pieces > 1:
+                # a piece covers only part of the demonstration: give it its share of the whole
+                # task's N_r (the progress grid assumes a trajectory spans the task), not all of it
+                n_r = max(2, int(round(n_r * (b - a) / total)))
             episode = resample_by_progress(episode, n_r, fps=self.target_length.fps)
             # the settings that chose N_r, without clobbering what was done (target_length, fps)
             done = episode.metadata["alignment"]["temporal"]

@@ -205,6 +205,13 @@ def test_long_gap_splits_the_episode_when_configured(clean, tmp_path):
     assert np.allclose(pieces[1].images[LEFT_VIEW][0], whole.images[LEFT_VIEW][20])
     with pytest.raises(EpisodeReadError, match="min_episode_frames"):
         reader(on_long_gap="split", min_episode_frames=T).read(ep_dir)
+    # resampled to a task length N_r, each piece gets its share of N_r, not all of it
+    n_r = 2 * T
+    resampled = reader(on_long_gap="split", min_episode_frames=5,
+                       temporal={"enabled": True, "target_length": n_r}).read(ep_dir)
+    assert [len(p) for p in resampled] == [round(n_r * 12 / T), round(n_r * (T - 20) / T)]
+    (one,) = reader(temporal={"enabled": True, "target_length": n_r}).read(clean)
+    assert len(one) == n_r
 
 
 def test_bad_inputs_raise_clear_errors(clean, tmp_path):
@@ -246,6 +253,9 @@ def test_bad_inputs_raise_clear_errors(clean, tmp_path):
         from dexroam_train.data_adapters.human_capture import check_hand_keypoints
 
         check_hand_keypoints(np.zeros((2, 25, 4, 4)), "f", "left_hand")
+    with pytest.raises(EpisodeReadError, match=r"frames 40-41") as err:  # a piece starting at file frame 40
+        check_hand_keypoints(np.zeros((2, 25, 4, 4)), "f", "left_hand", offset=40)
+    assert err.value.frame == 40
     # a missing stream, a wrong shape, broken meta
     ep = copy(clean, tmp_path / "shape")
     edit_npz(ep, head=lambda a: a[:, :12])
