@@ -27,9 +27,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from dexroam_train import geometry as geo
-from dexroam_train.data_adapters.episode import LEFT_VIEW, RIGHT_VIEW, Episode
+from dexroam_train.data_adapters.episode import LEFT_VIEW, RIGHT_VIEW, Episode, JointUnitError
 from dexroam_train.data_adapters.reader import EpisodeReadError, discover_files
-from dexroam_train.layout import ACTION, SOURCES, STATE
+from dexroam_train.layout import ACTION, SOURCES, STATE, XHAND_LIMITS
 
 HAND_DIM = STATE["hand_left"].dim  # 12 XHand joints
 HEAD_DIM = STATE["head"].dim  # yaw, pitch: the last HEAD_DIM joint-command columns
@@ -223,6 +223,11 @@ class DexRoamHDF5Reader:
             metadata=metadata,
             name=name,
         )
+        try:
+            episode.check_joint_units()  # e.g. head commands logged in degrees
+        except JointUnitError as exc:
+            key = JOINT_COMMAND_KEY if exc.field == "head" else HAND_KEYS[exc.field]
+            raise EpisodeReadError(name, str(exc), key, exc.frame) from exc
         return episode
 
     def _dataset(self, f: h5py.File, name: str, key: str) -> h5py.Dataset:
@@ -344,7 +349,8 @@ def synthetic_dexroam_arrays(T: int = 40, height: int = 48, width: int = 64,
         rel[:-1] = geo.consecutive_relative(mats)
         out[f"{RELATIVE_GROUP}/{ds_name}"] = geo.matrix_to_pose7(rel)
     for key in HAND_KEYS.values():
-        out[key] = np.rad2deg(rng.uniform(0.0, 1.5, (T, HAND_DIM)))
+        lo, hi = XHAND_LIMITS[:, 0], XHAND_LIMITS[:, 1]  # each joint within its range
+        out[key] = np.rad2deg(lo + (hi - lo) * rng.uniform(0.0, 1.0, (T, HAND_DIM)))
     commands = rng.normal(0.0, 0.3, (T, 16))
     commands[:, -2] = 0.5 * np.sin(t)
     commands[:, -1] = 0.2 * np.cos(t)

@@ -15,7 +15,17 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from dexroam_train.layout import IMAGE_KEYS, STATE
+from dexroam_train.layout import HEAD_LIMITS, IMAGE_KEYS, STATE, XHAND_LIMITS
+
+JOINT_UNIT_MARGIN = 0.35  # rad (20 deg) beyond the joint limits that recorded values may reach
+
+
+class JointUnitError(ValueError):
+    """A joint value no real joint reaches; `field` (hand_left | hand_right | head) and `frame`."""
+
+    def __init__(self, field: str, frame: int, message: str) -> None:
+        super().__init__(message)
+        self.field, self.frame = field, frame
 
 LEFT_VIEW, RIGHT_VIEW = IMAGE_KEYS
 
@@ -81,6 +91,24 @@ class Episode:
         if len(self) < 2:
             return 30.0
         return float((len(self) - 1) / (self.timestamps[-1] - self.timestamps[0]))
+
+    def check_joint_units(self, where: str | None = None) -> None:
+        """Joint values far outside the XHand / head range are a unit mistake (degrees logged as
+        radians, the public release's XHand unit), not motion: refuse them, naming the frame.
+        Readers of recorded joint streams call it (retargeted human hands are clipped anyway)."""
+        where = where or self.name or "<episode>"
+        ranges = {"hand_left": XHAND_LIMITS, "hand_right": XHAND_LIMITS, "head": HEAD_LIMITS}
+        for key, limits in ranges.items():
+            value = np.asarray(getattr(self, key), dtype=np.float64)
+            lo, hi = limits[:, 0] - JOINT_UNIT_MARGIN, limits[:, 1] + JOINT_UNIT_MARGIN
+            bad = (value < lo) | (value > hi)
+            if bad.any():
+                frame, joint = (int(i) for i in np.argwhere(bad)[0])
+                raise JointUnitError(key, frame,
+                    f"{where}: field {key!r} joint {joint} is {value[frame, joint]:.3f} rad at frame {frame}, "
+                    f"outside its range [{limits[joint, 0]:.3f}, {limits[joint, 1]:.3f}] rad by more than "
+                    f"{JOINT_UNIT_MARGIN} rad: degrees where radians are expected?"
+                )
 
     def validate(self) -> None:
         """Check shapes and finiteness; raise ValueError naming the episode, field and frame."""

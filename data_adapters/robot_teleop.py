@@ -535,6 +535,7 @@ class RobotTeleopReader:
         )
         try:
             episode.validate()
+            episode.check_joint_units()  # xhand.csv / head columns logged in degrees
         except ValueError as exc:
             raise EpisodeReadError(name, str(exc)) from exc
         return episode

@@ -54,8 +54,13 @@ def _non_monotonic_time(a):
     a["/time"][9] = a["/time"][8]
 
 
+def _head_in_degrees(a):
+    a["/joints_dict/joints_position_command"][13, -2] = 40.0  # yaw 40 "rad": degrees, not radians
+
+
 # (corruption, key the message must name, frame the message must name or None)
 CASES = {
+    "head_in_degrees": (_head_in_degrees, "/joints_dict/joints_position_command", 13),
     "missing_key": (_missing_key, "/mobile_dict/relative_position", None),
     "wrong_shape": (_wrong_shape, "/dex_hand_dict/left/state", None),
     "wrong_image_shape": (_wrong_image_shape, LEFT_IMG, None),
@@ -65,6 +70,7 @@ CASES = {
     "non_monotonic_time": (_non_monotonic_time, "/time", 9),
 }
 MESSAGE = {
+    "head_in_degrees": "degrees where radians are expected",
     "missing_key": "missing key",
     "wrong_shape": "wrong shape",
     "wrong_image_shape": "wrong shape",

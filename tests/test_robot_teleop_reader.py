@@ -237,6 +237,19 @@ def test_bad_values_name_line_and_column(copy_ep):
         tiny_reader().read(copy_ep)
 
 
+def test_xhand_logged_in_degrees_is_refused(copy_ep):
+    f = copy_ep / rt.XHAND
+    lines = f.read_text().splitlines()
+    header = lines[0].split(",")
+    cols = [i for i, c in enumerate(header) if c != "timestamp"]
+    # every hand column in degrees (the public release's XHand unit) instead of radians
+    lines[1:] = [",".join(c if i not in cols else str(float(c) * 57.2958) for i, c in enumerate(ln.split(",")))
+                 for ln in lines[1:]]
+    f.write_text("\n".join(lines) + "\n")
+    with pytest.raises(EpisodeReadError, match=r"hand_(left|right).*degrees where radians are expected"):
+        tiny_reader().read(copy_ep)
+
+
 def test_simulated_robot_is_slower_than_the_human():
     from dexroam_train.data_adapters.synthetic import MotionParams, simulate_task_motion
 

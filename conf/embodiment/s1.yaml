@@ -14,7 +14,8 @@ pelvis_forward_axis: [0, 0, -1]
 # yaw > 0 = look left, pitch > 0 = look down, as the S1-like model's head joints (docs/human_capture_format.md).
 head_limits: null
 
-# Per component: T_link = Offset(root_offset) @ Scale(position_scale) @ H_T_joint @ [rotation | translation]
+# Per component, with H_T_joint = [R_J | p]: T_link = [R_J R | position_scale * p + root_offset + R_J translation]
+# (the joint position is scaled and offset in F_H; the link offset `translation` is not scaled)
 # rotation columns = the robot link's x, y, z axes written in the human joint frame.
 # WebXR joint frames (headset, hips/chest, hand wrist): -Z forward / along the fingers, +Y up /
 # out of the back of the hand, +X right. Robot link frames (torso, head, EE): x forward / along

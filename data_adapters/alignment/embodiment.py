@@ -76,10 +76,11 @@ def _as_rotation(value: Any, what: str) -> np.ndarray:
 class ComponentCalibration:
     """Fixed transform from a human joint frame (in F_H) to a robot link frame.
 
-    T_link = Offset(root_offset) @ Scale(position_scale) @ H_T_J @ [rotation, translation]:
-    `rotation`/`translation` re-express the joint frame as the link frame (axes convention, e.g.
-    WebXR wrist -Z-along-the-fingers -> robot EE x-forward), `position_scale` and `root_offset`
-    move the position in F_H (human height/arm length vs the robot's).
+    With H_T_J = [R_J | p]:  T_link = [R_J R | s p + root_offset + R_J t]
+    (s = position_scale, R / t = rotation / translation), i.e. the joint position is scaled and
+    offset in F_H, then the joint frame is re-expressed as the link frame by [R | t] (axes
+    convention, e.g. WebXR wrist -Z-along-the-fingers -> robot EE x-forward). The link offset t
+    is NOT scaled: it is a fixed mounting distance on the robot side.
     """
 
     rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
