@@ -451,7 +451,7 @@ class _DatasetBuilder:
             "fps": self.fps,
             "image_size": list(self.image_hw),
             "video": asdict(self.video),
-            "layout": layout.describe(),
+            "layout": layout.describe(action_mode),
             **extra_info,
         }
         (self.root / DEXROAM_INFO).write_text(json.dumps(to_jsonable(info), indent=2))

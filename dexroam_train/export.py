@@ -383,7 +383,7 @@ def export_bundle(
         if train_cfg is not None and not (tmp / "train_config.json").exists():
             (tmp / "train_config.json").write_text(json.dumps(train_cfg, indent=2, default=str))
         (tmp / "normalization_stats.json").write_text(json.dumps(_processor_stats(tmp), indent=1))
-        action_layout = layout.describe()
+        action_layout = layout.describe(mode)
         action_layout.update({"action_mode": mode, "action_mode_source": mode_source})
         (tmp / "action_layout.json").write_text(json.dumps(action_layout, indent=2))
         meta = {

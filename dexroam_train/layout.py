@@ -192,21 +192,29 @@ def join_action(parts: dict[str, np.ndarray]) -> np.ndarray:
     return join(parts, ACTION_COMPONENTS)
 
 
-def describe() -> dict:
-    """A JSON-serializable description of both spaces (saved with datasets and export bundles)."""
+def describe(action_mode: str = "relative") -> dict:
+    """A JSON-serializable description of both spaces (saved with datasets and export bundles).
+    action_mode="absolute" (the paper's ablation): the arm/torso action slots hold the next
+    absolute root-frame pose instead of the relative transform."""
+    if action_mode not in ("relative", "absolute"):
+        raise ValueError(f"action_mode must be 'relative' or 'absolute', got {action_mode!r}")
 
     def comp(c: Component) -> dict:
+        semantics = c.semantics
+        if action_mode == "absolute" and c in ACTION_COMPONENTS and c.kind == "pose9":
+            semantics = "absolute"
         return {
             "start": c.start,
             "end": c.stop,
             "kind": c.kind,
-            "semantics": c.semantics,
+            "semantics": semantics,
             "units": c.units,
             "names": list(c.dim_names),
         }
 
     return {
         "rot6d": "first two rows of the rotation matrix, row-major (r00 r01 r02 r10 r11 r12)",
+        "action_mode": action_mode,
         "relative_pose": "dT_t = T_t^-1 T_{t+1}, targets compose as T_t @ dT_t",
         "planar": "(dx, dy, dtheta) of the next base pose in the current base frame",
         "state": {"dim": STATE_DIM, "components": {c.name: comp(c) for c in STATE_COMPONENTS}},

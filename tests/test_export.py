@@ -94,7 +94,7 @@ def test_bundle_contents_and_model_card():
     assert meta["policy_type"] == "dexroam_pi05" and meta["horizon"] == fx.HORIZON
     assert meta["n_parameters"] > 1000
     act_layout = json.loads((out / "action_layout.json").read_text())
-    assert act_layout["action"] == layout.describe()["action"]
+    assert act_layout["action"] == layout.describe("absolute")["action"]  # the fixture trained absolute actions
     assert act_layout["action_mode"] == "absolute"
     assert act_layout["action_mode_source"].endswith("meta/dexroam.json")
     stats = json.loads((out / "normalization_stats.json").read_text())

@@ -50,5 +50,13 @@ def test_describe_is_consistent():
     assert d["action"]["components"]["base"] == {
         "start": 53, "end": 56, "kind": "planar", "semantics": "relative",
         "units": "m, m, rad", "names": ["dx", "dy", "dtheta"]}
+    assert d["action"]["components"]["arm_left"]["semantics"] == "relative" and d["action_mode"] == "relative"
+    ab = layout.describe("absolute")  # the ablation: arm/torso slots hold the next absolute pose
+    assert {n: c["semantics"] for n, c in ab["action"]["components"].items()} == {
+        "hand_left": "absolute", "hand_right": "absolute", "arm_left": "absolute", "arm_right": "absolute",
+        "torso": "absolute", "head": "absolute", "base": "relative"}
+    assert ab["state"] == d["state"]
+    with pytest.raises(ValueError, match="action_mode"):
+        layout.describe("delta")
     assert layout.XHAND_LIMITS.shape == (12, 2)
     assert (layout.XHAND_LIMITS[:, 0] < layout.XHAND_LIMITS[:, 1]).all()
