@@ -248,6 +248,18 @@ class ReplayResult:
     ik_failures: dict[str, int]
     joints: np.ndarray  # (T, nq) solved configurations
     failed_frames: dict[str, list[int]] = field(default_factory=dict)
+    # frames whose residual stayed above 10x the solver tolerance: within the failure threshold
+    # (so not failures) but not converged either, reported apart
+    not_converged: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def num_frames(self) -> int:
+        return len(self.joints)
+
+    @property
+    def failure_frames(self) -> list[int]:
+        """Distinct frames at which any component failed."""
+        return sorted({t for frames in self.failed_frames.values() for t in frames})
 
     @property
     def completed(self) -> bool:
@@ -273,6 +285,7 @@ def replay(targets: Targets, robot: S1Like | None = None, settings: IKSettings |
     rot = {c: np.zeros(T) for c in REPORT_COMPONENTS}
     failures = {c: 0 for c in POSE_TARGETS}
     failed_frames: dict[str, list[int]] = {c: [] for c in POSE_TARGETS}
+    not_converged = {c: 0 for c in POSE_TARGETS}
     joints = np.zeros((T, robot.model.nq))
     was_converged = {c: True for c in POSE_TARGETS}
     for t in range(T):
@@ -298,6 +311,8 @@ def replay(targets: Targets, robot: S1Like | None = None, settings: IKSettings |
             if not _ok(e_p, e_r, c, settings):
                 failures[c] += 1
                 failed_frames[c].append(t)
+            elif not converged:
+                not_converged[c] += 1
         # The head is commanded in joint space: clipping to the limits is its only error.
         head_cols = robot.joint_idx["head"]
         q[head_cols] = np.clip(targets.head[t], robot.lower[head_cols], robot.upper[head_cols])
@@ -305,7 +320,7 @@ def replay(targets: Targets, robot: S1Like | None = None, settings: IKSettings |
             _head_rotation(q[head_cols]).T @ _head_rotation(targets.head[t])
         ))
         joints[t] = q
-    return ReplayResult(targets.name, targets.task, pos, rot, failures, joints, failed_frames)
+    return ReplayResult(targets.name, targets.task, pos, rot, failures, joints, failed_frames, not_converged)
 
 
 def _restart(robot: S1Like, q: np.ndarray, first: tuple, c: str, target: np.ndarray,
@@ -333,14 +348,19 @@ def _ok(e_p: float, e_r: float, c: str, s: IKSettings, strict: bool = False) -> 
 # --------------------------------------------------------------------------- report
 def summarize(results: Sequence[ReplayResult]) -> dict:
     """Mean position (mm) / rotation (deg) error per component over all frames of all episodes,
-    IK failures (frames) per component, completed episodes."""
+    IK failures and not-converged frames per component, distinct failing frames and their rate
+    over all frames, completed episodes."""
     out: dict = {"episodes": len(results), "completed": sum(r.completed for r in results)}
+    frames = sum(r.num_frames for r in results)
+    failing = sum(len(r.failure_frames) for r in results)
+    out.update(frames=frames, ik_failure_frames=failing, ik_failure_rate=failing / frames if frames else 0.0)
     for c in REPORT_COMPONENTS:
         if c in POSE_TARGETS:
             p = np.concatenate([r.position_mm[c] for r in results])
             out[f"{c}.position_mm"] = float(p.mean())
             out[f"{c}.position_mm_max"] = float(p.max())
             out[f"{c}.ik_failures"] = int(sum(r.ik_failures[c] for r in results))
+            out[f"{c}.not_converged"] = int(sum(r.not_converged.get(c, 0) for r in results))
         rr = np.concatenate([r.rotation_deg[c] for r in results])
         out[f"{c}.rotation_deg"] = float(rr.mean())
         out[f"{c}.rotation_deg_max"] = float(rr.max())
@@ -377,8 +397,12 @@ def format_table(by_task: dict[str, Sequence[ReplayResult]]) -> str:
         vals = [f"{summaries[t][key]:.2f}" for t in tasks]
         avg = np.mean([summaries[t][key] for t in tasks])
         lines.append(f"| {comp} | {metric} | " + " | ".join(vals) + f" | {avg:.2f} |")
-    fails = [str(summaries[t]["ik_failures"]) for t in tasks]
-    lines.append("| IK failures (frames) | | " + " | ".join(fails) + f" | {everything['ik_failures']} |")
+    fails = [f"{summaries[t]['ik_failure_frames']} ({100 * summaries[t]['ik_failure_rate']:.1f}%)" for t in tasks]
+    lines.append("| IK failure frames (rate) | | " + " | ".join(fails)
+                 + f" | {everything['ik_failure_frames']} ({100 * everything['ik_failure_rate']:.1f}%) |")
+    nc = [str(sum(summaries[t][f"{c}.not_converged"] for c in POSE_TARGETS)) for t in tasks]
+    lines.append("| IK not converged (component-frames) | | " + " | ".join(nc)
+                 + f" | {sum(everything[f'{c}.not_converged'] for c in POSE_TARGETS)} |")
     done = [f"{summaries[t]['completed']}/{summaries[t]['episodes']}" for t in tasks]
     lines.append(
         "| Completed | | " + " | ".join(done)

@@ -59,6 +59,14 @@ def test_unreachable_targets_are_reported_as_ik_failures():
     assert res.rotation_deg["head"] == pytest.approx(np.full(10, np.degrees(1.5 - 1.22)), abs=1e-6)
     table = rp.format_table({"synthetic": [res]})
     assert "0/1" in table and "| Head | Rotation |" in table
+    summary = rp.summarize([res])
+    assert summary["ik_failure_frames"] == 5 and summary["ik_failure_rate"] == pytest.approx(0.5)
+    assert "| IK failure frames (rate) | | 5 (50.0%) |" in table
+    # two components failing at the same frames count once per frame
+    both = rp.ReplayResult(res.name, res.task, res.position_mm, res.rotation_deg,
+                           {**res.ik_failures, "arm_left": 5}, res.joints,
+                           {**res.failed_frames, "arm_left": [5, 6, 7, 8, 9]}, res.not_converged)
+    assert rp.summarize([both])["ik_failure_frames"] == 5 and rp.summarize([both])["ik_failures"] == 10
 
 
 def test_targets_from_states_and_composed_actions_agree():
