@@ -84,6 +84,8 @@ def test_sampler_weights_episodes_resume_and_ranks(catalog):
     assert other.start == 640
     with pytest.raises(ValueError, match="seed"):
         mixture.MixtureSampler(frames, {"robot": 0.8, "human": 0.2}, seed=4).load_state_dict(state)
+    with pytest.raises(ValueError, match="mixture weights"):  # changed weights: another data stream
+        mixture.MixtureSampler(frames, {"robot": 0.5, "human": 0.5}, seed=3).load_state_dict(state)
 
 
 def test_batch_contract_and_pad_masks(catalog):

@@ -124,7 +124,13 @@ def test_cotrain_grad_accum_bf16_wandb_offline(roots, tmp_path):
     lines = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
     train_lines = [x for x in lines if "loss" in x]
     assert [x["step"] for x in train_lines] == [1, 2, 3]
-    assert train_lines[0]["samples_per_s"] > 0 and train_lines[-1]["lr"] < train_lines[0]["lr"] + 1e-12
+    assert train_lines[0]["samples_per_s"] > 0
+    # the logged lr is the one each update used: warmup (ceil(0.05 * 3) = 0 steps here), then cosine
+    from dexroam_train.training.loop import lr_lambda
+
+    base = result["optimizer"]["lr"]
+    expected = [base * lr_lambda(0, 3, 0.0)(k) for k in range(3)]
+    assert [x["lr"] for x in train_lines] == pytest.approx(expected) and expected[0] == base
     assert any("val/arm_left.pos_mm" in x and x["step"] == 2 for x in lines)  # periodic validation
     assert (out / "wandb").is_dir() and list((out / "wandb").glob("offline-run-*"))
     assert not (tmp_path / "cache").exists()  # one-stage recipes never touch the stage-1 cache

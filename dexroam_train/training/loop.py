@@ -269,6 +269,7 @@ def train_stage(spec: StageSpec, shared: Shared) -> dict[str, Any]:
                 acc.backward(loss / spec.grad_accum_steps)
             loss_sum += float(loss.detach()) / spec.grad_accum_steps
         grad_norm = acc.clip_grad_norm_(model.parameters(), spec.grad_clip_norm) if spec.grad_clip_norm else None
+        lr_used = scheduler.get_last_lr()[0]  # the rate this update used (logged below)
         optimizer.step()
         scheduler.step()
         optimizer.zero_grad(set_to_none=True)
@@ -281,7 +282,7 @@ def train_stage(spec: StageSpec, shared: Shared) -> dict[str, Any]:
             now = time.perf_counter()
             sps = (step - step_last) / max(now - t_last, 1e-9)
             t_last, step_last = now, step
-            rec = {"step": step, "stage": spec.name, "loss": loss_value, "lr": scheduler.get_last_lr()[0],
+            rec = {"step": step, "stage": spec.name, "loss": loss_value, "lr": lr_used,
                    "grad_norm": float(grad_norm) if grad_norm is not None else None,
                    "steps_per_s": sps, "samples_per_s": sps * samples_per_step, "human_frac": human_frac}
             log.log(rec)

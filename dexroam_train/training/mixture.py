@@ -312,6 +312,9 @@ class MixtureSampler(Sampler[int]):
         for key in ("seed", "sources", "num_frames"):
             if state[key] != mine[key]:
                 raise ValueError(f"sampler state mismatch on {key!r}: checkpoint {state[key]} vs run {mine[key]}")
+        if "probs" in state and not np.allclose(state["probs"], mine["probs"], rtol=0, atol=1e-9):
+            raise ValueError(f"sampler state mismatch on the mixture weights: checkpoint {state['probs']} vs run "
+                             f"{mine['probs']} (resuming would change the data stream; start a new run)")
         self.start = int(state["consumed"])
 
     # --- stream ------------------------------------------------------------------------------
@@ -378,6 +381,9 @@ def _episode_stats(root: Path) -> dict[int, dict[str, dict[str, np.ndarray]]]:
     return out
 
 
+_WARNED_GLOBAL_STATS: set[int] = set()
+
+
 def training_stats(catalog: EpisodeCatalog, split: Split, mode: str = "per_source") -> dict[str, Any]:
     """Stats for the policy processors: `{"robot": stats, "human": stats}` (per_source) or one
     pooled LeRobot stats dict. Computed over the training episodes only (validation excluded);
@@ -395,7 +401,12 @@ def training_stats(catalog: EpisodeCatalog, split: Split, mode: str = "per_sourc
                 cache[e.dataset] = _episode_stats(catalog.roots[e.dataset])
             st = cache[e.dataset].get(e.episode_index)
             if not st or any(f not in st for f in _STAT_FEATURES):
-                # no per-episode stats: fall back to the dataset's global stats
+                # no per-episode stats: fall back to the dataset's global stats, which also cover
+                # its validation episodes; say so once per dataset
+                if e.dataset not in _WARNED_GLOBAL_STATS:
+                    _WARNED_GLOBAL_STATS.add(e.dataset)
+                    logger.warning("%s has no per-episode stats: normalization uses its global stats "
+                                   "(validation episodes included)", catalog.roots[e.dataset])
                 st = {f: {k: np.asarray(v) for k, v in catalog.datasets[e.dataset].meta.stats[f].items()} for f in _STAT_FEATURES}
             stats_list.append(st)
         if stats_list:
