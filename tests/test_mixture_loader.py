@@ -56,6 +56,31 @@ def test_budgets_deterministic_nested_and_val_held_out(catalog):
         mixture.split_episodes(catalog, {"robot": 5}, 2, 0, 0)
 
 
+def test_budgets_per_task(tmp_path):
+    """budget_per_task: every count applies to each task (the paper's 50 human demos per task)."""
+    roots = {task: make_dataset(tmp_path / task.replace(" ", "_"), ["robot"] * 4 + ["human"] * 3, length=LEN,
+                                task=task, seed=i)
+             for i, task in enumerate(["pour water", "throw trash"])}
+    cat = mixture.build_catalog({}, mixed_roots=list(roots.values()), horizon=H)
+
+    def tasks(eps):
+        return sorted(e.task for e in eps)
+
+    sp = mixture.split_episodes(cat, {"robot": 2, "human": 1}, 1, 0, 0, per_task=True)
+    assert tasks(sp.val) == ["pour water", "throw trash"]  # one held-out robot demo per task
+    assert tasks(sp.train["robot"]) == ["pour water"] * 2 + ["throw trash"] * 2
+    assert tasks(sp.train["human"]) == ["pour water", "throw trash"]
+    assert not {e.key for e in sp.val} & {e.key for e in sp.train["robot"]}
+    bigger = mixture.split_episodes(cat, {"robot": 3, "human": 2}, 1, 0, 0, per_task=True)
+    assert {e.key for e in sp.train["robot"]} <= {e.key for e in bigger.train["robot"]}  # nested per task
+    assert [e.key for e in bigger.val] == [e.key for e in sp.val]
+    with pytest.raises(ValueError, match=r"data.human.num_episodes \(task 'pour water'\)=4 but only 3"):
+        mixture.split_episodes(cat, {"human": 4}, 1, 0, 0, per_task=True)
+    # without it the count is over all tasks
+    flat = mixture.split_episodes(cat, {"robot": 2}, 1, 0, 0)
+    assert len(flat.train["robot"]) == 2 and len(flat.val) == 1
+
+
 def test_sampler_weights_episodes_resume_and_ranks(catalog):
     ds = mixture.MixtureDataset(catalog)
     sp = mixture.split_episodes(catalog, {"robot": 3, "human": None}, 2, 0, 0)

@@ -4,6 +4,7 @@ horizon: null                   # action-chunk length (delta_timestamps); null: 
 video_backend: pyav
 normalization: per_source       # per_source | pooled
 drop_last_frames: 0             # episode-aware sampling: skip windows starting in the last N frames
+budget_per_task: false          # true: num_episodes / num_val_episodes count per task (multi-task data)
 mixed_roots: []
 robot:
   roots: []

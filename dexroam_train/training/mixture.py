@@ -19,6 +19,7 @@ Pieces, each small:
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 from collections.abc import Iterator, Mapping, Sequence
@@ -199,25 +200,45 @@ def _take(episodes: list[EpisodeRef], n: int | None, seed: int, what: str) -> li
     return [episodes[i] for i in keep]
 
 
+def _task_seed(seed: int, task: str) -> int:
+    """A stable per-task stream of `seed` (Python's hash() is salted per process)."""
+    return seed * 7919 + int.from_bytes(hashlib.sha256(task.encode()).digest()[:4], "little")
+
+
+def _take_per_task(episodes: list[EpisodeRef], n: int | None, seed: int, what: str) -> list[EpisodeRef]:
+    """`_take` within each task (n per task; nested and deterministic per task), catalog order."""
+    by_task: dict[str, list[EpisodeRef]] = {}
+    for e in episodes:
+        by_task.setdefault(e.task, []).append(e)
+    keep = {e.key for task, eps in by_task.items()
+            for e in _take(eps, n, _task_seed(seed, task), f"{what} (task {task!r})")}
+    return [e for e in episodes if e.key in keep]
+
+
 def split_episodes(
     catalog: EpisodeCatalog,
     budgets: Mapping[str, int | None],
     num_val_episodes: int,
     val_seed: int,
     seed: int,
+    per_task: bool = False,
 ) -> Split:
+    """Validation episodes (robot, by `val_seed`) and the training budgets per source. With
+    `per_task` (the paper's "50 human demos per task") every count applies to each task: the
+    budgets and the validation hold-out are drawn task by task."""
     robot = catalog.of("robot")
-    if num_val_episodes > len(robot):
+    take = _take_per_task if per_task else _take
+    if not per_task and num_val_episodes > len(robot):
         raise ValueError(
             f"data.robot.num_val_episodes={num_val_episodes} but only {len(robot)} robot episodes exist "
             f"in {[str(r) for r in catalog.roots]} (validation needs held-out robot episodes)"
         )
-    val = _take(robot, num_val_episodes, val_seed, "data.robot.num_val_episodes")
+    val = take(robot, num_val_episodes, val_seed, "data.robot.num_val_episodes")
     val_keys = {e.key for e in val}
     pool = {"robot": [e for e in robot if e.key not in val_keys], "human": list(catalog.of("human"))}
     # Each source gets its own stream of the seed so that changing one budget leaves the other alone.
     train = {
-        s: _take(pool[s], budgets.get(s), seed * 1009 + layout.source_id(s), f"data.{s}.num_episodes")
+        s: take(pool[s], budgets.get(s), seed * 1009 + layout.source_id(s), f"data.{s}.num_episodes")
         for s in layout.SOURCES
     }
     return Split(train=train, val=val)

@@ -246,7 +246,8 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         mixed_roots=list(cfg.data.mixed_roots), horizon=int(horizon), video_backend=cfg.data.video_backend,
     )
     split = mixture.split_episodes(
-        catalog, budgets, int(cfg.data.robot.num_val_episodes), int(cfg.data.robot.val_seed), int(cfg.seed)
+        catalog, budgets, int(cfg.data.robot.num_val_episodes), int(cfg.data.robot.val_seed), int(cfg.seed),
+        per_task=bool(cfg.data.get("budget_per_task", False)),
     )
     result["episodes"] = {s: len(v) for s, v in split.train.items()} | {"val": len(split.val)}
     if accelerator.is_main_process:
