@@ -31,6 +31,7 @@ import datetime as _dt
 import hashlib
 import io
 import json
+import logging
 import os
 import shutil
 import sys
@@ -44,6 +45,8 @@ import numpy as np
 from dexroam_train import layout
 from dexroam_train.action_decoder import ACTION_MODES, ActionDecoder
 
+logger = logging.getLogger(__name__)
+
 BUNDLE_FORMAT = "dexroam-bundle"
 BUNDLE_VERSION = 1
 MANIFEST = "manifest.json"
@@ -55,6 +58,7 @@ CONFIG = "config.json"
 _TRAIN_CONFIG_NAMES = ("train_config.json", "train_config.yaml")
 
 
+ROT6D_TOLERANCE = 0.05  # |norm - 1| and |row0 . row1| of a state's rot6d rows
 INFERENCE_DTYPES = ("float32", "bfloat16")  # load_bundle(dtype=...): torch dtype names
 
 
@@ -164,9 +168,9 @@ def _dataset_roots(train_cfg: dict | None) -> list[Path]:
 def resolve_action_mode(
     explicit: str | None, policy_cfg: dict, train_cfg: dict | None, roots: list[Path]
 ) -> tuple[str, str]:
-    """(action_mode, where it came from). Order: explicit, dataset meta, train config, policy
-    config, default "relative" (what the converters write unless told otherwise). Datasets that
-    disagree are an error unless the mode is given explicitly."""
+    """(action_mode, where it came from). Order: explicit, dataset meta, train config (the trainer
+    records `data.action_mode`), policy config. Nothing recorded, or datasets that disagree, is an
+    error unless the mode is given explicitly."""
     datasets: list[tuple[str, str]] = []
     for root in roots:
         for name in ("dexroam.json", "info.json", "modality.json"):
@@ -190,7 +194,16 @@ def resolve_action_mode(
         mode = _find_key(cfg, "action_mode") if cfg else None
         if mode:
             found.append((mode, what))
-    mode, origin = found[0] if found else ("relative", "default (no action_mode recorded)")
+    if not found:
+        raise BundleError(
+            "no action_mode is recorded for this checkpoint (its training datasets are not here and "
+            "its configs do not name one): pass --action-mode relative|absolute; decoding absolute "
+            "actions as relative would send the arms to wrong targets"
+        )
+    mode, origin = found[0]
+    recorded = [(m, w) for m, w in found[1:] if m != mode]
+    if explicit and recorded:
+        logger.warning("--action-mode %s overrides %r recorded in %s", explicit, recorded[0][0], recorded[0][1])
     if mode not in ACTION_MODES:
         raise BundleError(f"action_mode {mode!r} from {origin} is not one of {ACTION_MODES}")
     return mode, origin
@@ -242,10 +255,20 @@ def verify_manifest(directory: Path) -> None:
     if not manifest_path.is_file():
         raise BundleError(f"{directory}: no {MANIFEST}; not an export bundle")
     manifest = json.loads(manifest_path.read_text())
-    for rel, entry in manifest.get("files", {}).items():
+    listed = manifest.get("files", {})
+    on_disk = {str(p.relative_to(directory)) for p in directory.rglob("*") if p.is_file() and p.name != MANIFEST}
+    for required in (BUNDLE_META, CONFIG, WEIGHTS):
+        if required not in listed:
+            raise BundleError(f"{manifest_path}: does not list {required} (incomplete manifest)")
+    extra = sorted(on_disk - set(listed))
+    if extra:
+        raise BundleError(f"{directory}: files not in {MANIFEST} (added after export?): {extra[:5]}")
+    for rel, entry in listed.items():
         p = directory / rel
         if not p.is_file():
             raise BundleError(f"{p}: listed in {MANIFEST} but missing")
+        if "bytes" in entry and p.stat().st_size != int(entry["bytes"]):
+            raise BundleError(f"{p}: size differs from {MANIFEST} (corrupted or edited)")
         if _sha256(p) != entry["sha256"]:
             raise BundleError(f"{p}: sha256 differs from {MANIFEST} (corrupted or edited)")
 
@@ -639,6 +662,7 @@ class BundlePolicy:
         self.meta = meta
         self.device = device
         self.decoder = ActionDecoder(meta.get("action_mode", "relative"))
+        self._warned_sizes: set[tuple[int, ...]] = set()
         self.action_layout = json.loads((directory / "action_layout.json").read_text())
 
     @property
@@ -685,10 +709,32 @@ class BundlePolicy:
                 f"observation[{layout.STATE_KEY!r}]: non-finite values at "
                 f"{np.flatnonzero(~np.isfinite(state)).tolist()}"
             )
-        if not isinstance(observation.get("task", ""), str):
-            raise ValueError(
-                f"observation['task'] must be a str, got {type(observation['task']).__name__}"
-            )
+        task = observation.get("task")
+        if not isinstance(task, str) or not task.strip():
+            got = "missing" if task is None else f"{type(task).__name__} {task!r}"[:80]
+            raise ValueError(f"observation['task'] must be the task instruction (a non-empty str), got {got}")
+        for name in layout.POSE_COMPONENTS:  # rot6d = two rows of a rotation: unit, orthogonal
+            sl = layout.state_slice(name)
+            r = state[sl][3:9].astype(np.float64).reshape(2, 3)
+            n0, n1, dot = np.linalg.norm(r[0]), np.linalg.norm(r[1]), float(r[0] @ r[1])
+            if abs(n0 - 1) > ROT6D_TOLERANCE or abs(n1 - 1) > ROT6D_TOLERANCE or abs(dot) > ROT6D_TOLERANCE:
+                raise ValueError(
+                    f"observation[{layout.STATE_KEY!r}][{sl.start}:{sl.stop}] ({name}): the rot6d part "
+                    f"[{sl.start + 3}:{sl.stop}] is not two orthonormal rotation rows (norms {n0:.3f}, "
+                    f"{n1:.3f}, dot {dot:.3f})"
+                )
+        self._check_image_size(observation)
+
+    def _check_image_size(self, observation: dict) -> None:
+        """Other camera sizes are letterboxed by the policy, but they shift its inputs from what it
+        was trained on: say so once per size."""
+        for key in layout.IMAGE_KEYS:
+            trained = (self.meta.get("input_features", {}).get(key) or [])[-2:]
+            got = list(np.asarray(observation[key]).shape[:2])
+            if len(trained) == 2 and got != list(trained) and tuple(got) not in self._warned_sizes:
+                self._warned_sizes.add(tuple(got))
+                logger.warning("%s is %dx%d, the policy was trained on %dx%d (letterboxed, but the "
+                               "inputs differ from training)", key, got[1], got[0], trained[1], trained[0])
 
     def to_batch(self, observation: dict) -> dict:
         """LeRobot batch of one: images (1, 3, H, W) float in [0, 1], state (1, 53), task [str]."""
@@ -701,7 +747,7 @@ class BundlePolicy:
         batch[layout.STATE_KEY] = torch.as_tensor(
             np.asarray(observation[layout.STATE_KEY], dtype=np.float32)
         ).unsqueeze(0)
-        batch["task"] = [observation.get("task", "")]
+        batch["task"] = [observation["task"]]
         # A deployed policy drives the robot: its embodiment / normalization source is "robot".
         batch[layout.SOURCE_ID_KEY] = torch.tensor([layout.source_id("robot")], dtype=torch.long)
         return batch

@@ -108,6 +108,7 @@ class RequestHandler:
     def __init__(self, policy: ServablePolicy):
         self.policy = policy
         self._lock = threading.Lock()
+        self._count_lock = threading.Lock()
         self.requests = 0
         self.errors = 0
 
@@ -116,7 +117,8 @@ class RequestHandler:
 
     def handle(self, raw: bytes | str) -> bytes:
         endpoint = "unknown"
-        self.requests += 1
+        with self._count_lock:  # not the inference lock: a ping must not wait for a chunk
+            self.requests += 1
         try:
             if isinstance(raw, str):
                 raise RequestError("expected a binary msgpack message, got a text frame")
@@ -130,7 +132,8 @@ class RequestHandler:
             data = self._dispatch(endpoint, msg)
             return packb({"status": "ok", "endpoint": endpoint, "data": data})
         except Exception as e:
-            self.errors += 1
+            with self._count_lock:
+                self.errors += 1
             if isinstance(e, (RequestError, ValueError, KeyError, TypeError)):  # the client's input
                 log.warning("bad %s request: %s: %s", endpoint, type(e).__name__, e)
             else:  # our side: keep the traceback in the server log
@@ -164,7 +167,7 @@ class RequestHandler:
         if not isinstance(obs, dict):
             raise RequestError(f"'data' must be an observation map, got {type(obs).__name__}")
         seed = msg.get("seed")
-        if seed is not None and not isinstance(seed, int):
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
             raise RequestError(f"'seed' must be an integer, got {type(seed).__name__}")
         with self._lock:
             t0 = time.perf_counter()
@@ -175,6 +178,9 @@ class RequestHandler:
 
 
 # ---------------------------------------------------------------------------- servers
+DEFAULT_MAX_MESSAGE_BYTES = 64 * 2**20
+
+
 class PolicyServer:
     """Serves a policy in a background thread (`start`/`stop`) or in the caller (`serve_forever`).
 
@@ -187,11 +193,13 @@ class PolicyServer:
         host: str = "0.0.0.0",
         port: int = 8000,
         transport: str = "websocket",
+        max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES,
     ):
         if transport not in TRANSPORTS:
             raise ValueError(f"transport must be one of {TRANSPORTS}, got {transport!r}")
         self.handler = RequestHandler(policy)
         self.host, self.port, self.transport = host, int(port), transport
+        self.max_message_bytes = int(max_message_bytes)
         self._thread: threading.Thread | None = None
         self._ready = threading.Event()
         self._stop = threading.Event()
@@ -260,9 +268,10 @@ class PolicyServer:
             except ConnectionClosed:
                 pass
 
-        # No compression (arrays compress badly and it costs latency), no message size limit
-        # (two 640x480 images are ~1.8 MB).
-        with serve(on_connection, self.host, self.port, compression=None, max_size=None) as server:
+        # No compression (arrays compress badly and it costs latency); a size limit well above an
+        # observation (two 640x480 images are ~1.8 MB) so one oversized frame cannot exhaust memory.
+        with serve(on_connection, self.host, self.port, compression=None,
+                   max_size=self.max_message_bytes) as server:
             self._ws_server = server
             self.port = server.socket.getsockname()[1]
             log.info("serving websocket on %s", self.address)
@@ -276,6 +285,7 @@ class PolicyServer:
         ctx = zmq.Context.instance()
         sock = ctx.socket(zmq.REP)
         sock.setsockopt(zmq.LINGER, 0)
+        sock.setsockopt(zmq.MAXMSGSIZE, self.max_message_bytes)  # larger requests drop the peer
         try:
             if self.port == 0:
                 self.port = sock.bind_to_random_port(f"tcp://{self.host}")
@@ -446,6 +456,10 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("--no-verify", action="store_true", help="skip the manifest sha256 check")
     parser.add_argument(
+        "--max-message-mb", type=float, default=DEFAULT_MAX_MESSAGE_BYTES / 2**20,
+        help="largest request accepted (MiB); larger ones close the connection",
+    )
+    parser.add_argument(
         "--dtype", choices=["float32", "bfloat16"], default=None,
         help="cast the weights for inference (default: as trained; bfloat16 on a GPU)",
     )
@@ -471,7 +485,8 @@ def main(argv: list[str] | None = None) -> None:
         log.info(
             "warm-up inference on %s: %.1f ms", policy.device, (time.perf_counter() - t0) * 1e3
         )
-    server = PolicyServer(policy, args.host, args.port, args.transport).start()
+    server = PolicyServer(policy, args.host, args.port, args.transport,
+                          max_message_bytes=int(args.max_message_mb * 2**20)).start()
     meta = policy.metadata
     print(
         f"serving {meta.get('policy_type')} (horizon {meta.get('horizon')}, action_mode "

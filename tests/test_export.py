@@ -167,9 +167,25 @@ def test_corrupted_bundle_is_refused(tmp_path):
     cfg = json.loads(original)
     cfg["chunk_size"] = 7
     (broken / "config.json").write_text(json.dumps(cfg))
-    with pytest.raises(BundleError, match=r"config.json: sha256 differs"):
+    with pytest.raises(BundleError, match=r"config.json: (size|sha256) differs"):
         load_bundle(broken)
+    cfg["chunk_size"], cfg["n_action_steps"] = 8, 8  # same length, other content
+    edited = json.dumps(cfg)
+    if len(edited) == len(original):
+        (broken / "config.json").write_text(edited)
+        with pytest.raises(BundleError, match=r"config.json: sha256 differs"):
+            load_bundle(broken)
     (broken / "config.json").write_text(original)
+    (broken / "tokenizer_extra.json").write_text("{}")  # a file added after export
+    with pytest.raises(BundleError, match=r"files not in manifest.json.*tokenizer_extra.json"):
+        load_bundle(broken)
+    (broken / "tokenizer_extra.json").unlink()
+    manifest = json.loads((broken / "manifest.json").read_text())
+    (broken / "manifest.json").write_text(json.dumps({**manifest, "files": {}}))
+    with pytest.raises(BundleError, match="incomplete manifest"):
+        load_bundle(broken)
+    (broken / "manifest.json").write_text(json.dumps(manifest))
+    load_bundle(broken)  # restored: loads again
     (broken / "model.safetensors").unlink()
     with pytest.raises(BundleError, match="model.safetensors: listed in manifest.json but missing"):
         load_bundle(broken, verify=True)
@@ -271,10 +287,11 @@ def test_action_mode_resolution(tmp_path):
         return tmp_path / name
 
     rel, ab, silent = dataset("rel", "relative"), dataset("abs", "absolute"), dataset("none", None)
-    assert resolve_action_mode(None, {}, None, []) == (
-        "relative",
-        "default (no action_mode recorded)",
-    )
+    with pytest.raises(BundleError, match="no action_mode is recorded.*--action-mode"):
+        resolve_action_mode(None, {}, None, [])  # never guessed: absolute decoded as relative is wrong
+    assert resolve_action_mode("absolute", {}, None, []) == ("absolute", "command line")
+    # the trainer records data.action_mode in train_config.yaml: found without the datasets
+    assert resolve_action_mode(None, {}, {"data": {"action_mode": "absolute"}}, []) == ("absolute", "training config")
     mode, where = resolve_action_mode(None, {}, {"x": {"action_mode": "relative"}}, [silent, ab])
     assert mode == "absolute" and where.endswith("abs/meta/dexroam.json")
     assert resolve_action_mode(None, {"action_mode": "absolute"}, None, [silent]) == (

@@ -70,6 +70,8 @@ def test_malformed_requests_get_error_replies_and_serving_continues(bundle_polic
     bad_state = {**good, layout.STATE_KEY: np.zeros(52, dtype=np.float32)}
     no_image = {k: v for k, v in good.items() if k != layout.IMAGE_KEYS[1]}
     nan_state = {**good, layout.STATE_KEY: np.full(53, np.nan, dtype=np.float32)}
+    no_task = {k: v for k, v in good.items() if k != "task"}
+    zero_rot = {**good, layout.STATE_KEY: np.zeros(53, dtype=np.float32)}  # rot6d of zeros is no rotation
     pickled = msgpack.packb(
         {"endpoint": "infer", "data": np.array([object()], dtype=object)},
         default=msgpack_numpy.encode,
@@ -88,6 +90,9 @@ def test_malformed_requests_get_error_replies_and_serving_continues(bundle_polic
                 (packb({"endpoint": "infer", "data": no_image}), "KeyError", "head_stereo_right"),
                 (packb({"endpoint": "infer", "data": nan_state}), "ValueError", "non-finite"),
                 (packb({"endpoint": "infer", "data": good, "seed": "x"}), "RequestError", "'seed'"),
+                (packb({"endpoint": "infer", "data": good, "seed": True}), "RequestError", "'seed'"),
+                (packb({"endpoint": "infer", "data": no_task}), "ValueError", "task instruction"),
+                (packb({"endpoint": "infer", "data": zero_rot}), "ValueError", "[0:9] (arm_left): the rot6d part"),
                 (pickled, "RequestError", "refusing numpy payload"),
             ]
             for payload, err_type, fragment in cases:
@@ -107,6 +112,25 @@ def test_malformed_requests_get_error_replies_and_serving_continues(bundle_polic
                 assert reply["status"] == "error" and "text frame" in reply["error"]["message"]
             assert client.infer(good, seed=0)["actions"].shape == (fx.HORIZON, layout.ACTION_DIM)
         assert server.handler.errors >= len(cases) + 1
+
+
+@pytest.mark.parametrize("transport", ["websocket", "zmq"])
+def test_oversized_requests_are_refused_and_serving_continues(bundle_policy, transport):
+    good = fx.observation(13)
+    with PolicyServer(bundle_policy, "127.0.0.1", 0, transport, max_message_bytes=4 * 2**20) as server:
+        huge = packb({"endpoint": "infer", "data": {**good, "padding": np.zeros(8 * 2**20, np.uint8)}})
+        if transport == "websocket":
+            from websockets.exceptions import ConnectionClosed
+
+            with PolicyClient("127.0.0.1", server.port, transport, timeout_s=60) as client:
+                with pytest.raises(ConnectionClosed):  # closed with "message too big"
+                    client.send_raw(huge)
+        else:
+            with PolicyClient("127.0.0.1", server.port, transport, timeout_s=5) as client:
+                with pytest.raises(TimeoutError):  # zmq drops the oversized peer's message
+                    client.send_raw(huge)
+        with PolicyClient("127.0.0.1", server.port, transport, timeout_s=120) as client:
+            assert client.infer(good, seed=0)["actions"].shape == (fx.HORIZON, layout.ACTION_DIM)
 
 
 def test_codec_is_msgpack_numpy_compatible_and_safe():
@@ -194,6 +218,27 @@ def test_websocket_concurrent_clients_and_shutdown_with_open_connection(bundle_p
     for _ in range(2):  # interleaved requests on two connections get their own answers
         np.testing.assert_array_equal(a.infer(obs_a, seed=1)["actions"], direct_a["actions"])
         np.testing.assert_array_equal(b.infer(obs_b, seed=2)["actions"], direct_b["actions"])
+    # overlapping requests from two threads: each still gets its own seeded chunk (the server
+    # serializes reseeding + inference; without its lock the seeds would interleave)
+    import threading
+
+    got: dict[str, list] = {"a": [], "b": []}
+
+    def hammer(client, obs, seed, name):
+        for _ in range(3):
+            got[name].append(client.infer(obs, seed=seed)["actions"])
+
+    threads = [threading.Thread(target=hammer, args=(a, obs_a, 1, "a")),
+               threading.Thread(target=hammer, args=(b, obs_b, 2, "b"))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=300)
+    assert len(got["a"]) == len(got["b"]) == 3
+    for x in got["a"]:
+        np.testing.assert_array_equal(x, direct_a["actions"])
+    for x in got["b"]:
+        np.testing.assert_array_equal(x, direct_b["actions"])
     t0 = time.monotonic()
     server.stop()
     assert time.monotonic() - t0 < 15 and not server._thread.is_alive()

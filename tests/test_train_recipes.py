@@ -121,6 +121,9 @@ def test_cotrain_grad_accum_bf16_wandb_offline(roots, tmp_path):
                          f"pretrain.cache_dir={tmp_path / 'cache'}", *TINY])
     result = run(cfg)
     assert result["status"] == "ok" and result["weights"] == {"robot": 0.75, "human": 0.25}
+    # the datasets' action semantics travel with every checkpoint (export reads them from here)
+    saved = (out / "checkpoints" / "last" / "pretrained_model" / "train_config.yaml").read_text()
+    assert result["action_mode"] == "relative" and "action_mode: relative" in saved
     lines = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
     train_lines = [x for x in lines if "loss" in x]
     assert [x["step"] for x in train_lines] == [1, 2, 3]
@@ -188,3 +191,19 @@ def test_stage1_cache_key_changes_with_what_changes_stage1(roots, tmp_path):
     # a regenerated human dataset with the same counts but other content
     other = make_dataset(tmp_path / "human_again", ["human"] * 2, length=8, seed=5)
     assert key([], human_root=other) != key([], human_root=roots["human"])
+
+
+def test_datasets_must_agree_on_action_mode(tmp_path):
+    from dexroam_train.training.recipes import datasets_action_mode
+
+    def dataset(name: str, mode: str | None) -> Path:
+        (tmp_path / name / "meta").mkdir(parents=True)
+        info = {"converter": "dexroam_train.convert", **({"action_mode": mode} if mode else {})}
+        (tmp_path / name / "meta" / "dexroam.json").write_text(json.dumps(info))
+        return tmp_path / name
+
+    rel, ab, plain = dataset("rel", "relative"), dataset("abs", "absolute"), dataset("plain", None)
+    assert datasets_action_mode([ab, ab]) == "absolute"
+    assert datasets_action_mode([rel, plain]) == "relative"  # unrecorded = the converters' default
+    with pytest.raises(ValueError, match="disagree on action_mode"):
+        datasets_action_mode([rel, ab])

@@ -25,10 +25,11 @@ import json
 import logging
 import os
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 from dexroam_train.training import mixture
 from dexroam_train.training.loop import Shared, StageSpec, train_stage, warmup_steps_for
@@ -124,6 +125,22 @@ def _stage_spec(cfg: DictConfig, name: str, output_dir: Path, weights: dict[str,
         config_yaml=OmegaConf.to_yaml(cfg, resolve=True),
         wandb=OmegaConf.to_container(cfg.wandb, resolve=True),
     )
+
+
+def datasets_action_mode(roots: Sequence[Path]) -> str:
+    """The action_mode (relative | absolute) the converters recorded in every dataset's
+    meta/dexroam.json; datasets that disagree cannot be trained together. Datasets without the
+    record (not written by our converter) count as relative, the converters' default."""
+    modes: dict[str, list[str]] = {}
+    for root in roots:
+        meta = Path(root) / "meta" / "dexroam.json"
+        mode = json.loads(meta.read_text()).get("action_mode", "relative") if meta.is_file() else "relative"
+        modes.setdefault(str(mode), []).append(str(root))
+    if len(modes) > 1:
+        detail = "; ".join(f"{m}: {r}" for m, r in modes.items())
+        raise ValueError(f"datasets disagree on action_mode ({detail}): relative and absolute actions "
+                         "cannot be trained into one policy; reconvert with one action_mode")
+    return next(iter(modes), "relative")
 
 
 def dataset_fingerprint(root: Path) -> list:
@@ -245,6 +262,12 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         {"robot": list(cfg.data.robot.roots), "human": list(cfg.data.human.roots)},
         mixed_roots=list(cfg.data.mixed_roots), horizon=int(horizon), video_backend=cfg.data.video_backend,
     )
+    # every dataset must carry the same action semantics; the mode is recorded with the run (and
+    # so with every checkpoint's train_config.yaml), which the export and the ActionDecoder read
+    action_mode = datasets_action_mode(catalog.roots)
+    with open_dict(cfg):
+        cfg.data.action_mode = action_mode
+    result["action_mode"] = action_mode
     split = mixture.split_episodes(
         catalog, budgets, int(cfg.data.robot.num_val_episodes), int(cfg.data.robot.val_seed), int(cfg.seed),
         per_task=bool(cfg.data.get("budget_per_task", False)),
