@@ -27,7 +27,7 @@ import torch
 
 def _make_data(root: Path, episodes: int, length: int) -> Path:
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-    from _train_data import make_dataset
+    from _train_data import make_dataset  # synthetic HDF5 -> the project converter
 
     sources = ["robot"] * (episodes // 2) + ["human"] * (episodes - episodes // 2)
     return make_dataset(root, sources, length=length, fps=30)

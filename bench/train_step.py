@@ -127,7 +127,7 @@ def main(argv: list[str] | None = None) -> None:
             continue
         try:
             r = bench_policy(name, a.steps, a.batch_size, a.horizon, device, a.bf16 or (device == "cuda" and not name.endswith("_tiny")))
-        except Exception as e:
+        except Exception as e:  # report and continue with the next policy
             print(f"{name:12s} failed: {type(e).__name__}: {e}")
             continue
         mem = f", peak {r['peak_mem_GiB']:.1f} GiB" if "peak_mem_GiB" in r else ""

@@ -207,7 +207,7 @@ def test_invalid_frames_hold_last(retargeters):
     np.testing.assert_allclose(out[7], out[6])
     np.testing.assert_allclose(out[9], out[8])
     assert np.isfinite(out).all()
-    tips = lambda q: H.xhand_fk("right", q)
+    tips = lambda q: H.xhand_fk("right", q)  # joints may differ in null directions
     np.testing.assert_allclose(tips(out[2:5]), tips(clean[2:5]), atol=3e-3)
 
 
