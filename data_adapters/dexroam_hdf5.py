@@ -101,7 +101,7 @@ class HDF5Frames:
     def close(self) -> None:
         try:
             self.dataset.file.close()
-        except Exception:
+        except Exception:  # already closed
             pass
 
 

@@ -396,7 +396,7 @@ class _DatasetBuilder:
             for _, fut in futures.values():
                 try:
                     fut.result()
-                except BaseException:
+                except BaseException:  # the first error is re-raised below
                     pass
             for d in tmp_dirs.values():
                 shutil.rmtree(d, ignore_errors=True)
@@ -659,5 +659,5 @@ def _close_frames(episode: Episode) -> None:
         if callable(close):
             try:
                 close()
-            except Exception:
+            except Exception:  # closing twice is harmless
                 pass

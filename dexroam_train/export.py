@@ -390,7 +390,7 @@ def export_bundle(
             )
     try:
         n_parameters = _count_parameters(src / WEIGHTS)
-    except Exception as e:
+    except Exception as e:  # safetensors raises its own error type
         raise BundleError(f"{src / WEIGHTS}: not a readable safetensors file ({e})") from e
     train_cfg, train_cfg_path = find_train_config(src)
     mode, mode_source = resolve_action_mode(
@@ -436,7 +436,7 @@ def export_bundle(
                 _check_bundle(tmp, check_device)
             except BundleError:
                 raise
-            except Exception as e:
+            except Exception as e:  # any load/infer failure means a bad bundle
                 raise BundleError(
                     f"{src}: the exported bundle failed its load-and-infer check: "
                     f"{type(e).__name__}: {e}"
