@@ -402,7 +402,7 @@ def _episode_stats(root: Path) -> dict[int, dict[str, dict[str, np.ndarray]]]:
     return out
 
 
-_WARNED_GLOBAL_STATS: set[int] = set()
+_WARNED_GLOBAL_STATS: set[str] = set()  # dataset roots already warned about
 
 
 def training_stats(catalog: EpisodeCatalog, split: Split, mode: str = "per_source") -> dict[str, Any]:
@@ -424,8 +424,8 @@ def training_stats(catalog: EpisodeCatalog, split: Split, mode: str = "per_sourc
             if not st or any(f not in st for f in _STAT_FEATURES):
                 # no per-episode stats: fall back to the dataset's global stats, which also cover
                 # its validation episodes; say so once per dataset
-                if e.dataset not in _WARNED_GLOBAL_STATS:
-                    _WARNED_GLOBAL_STATS.add(e.dataset)
+                if str(catalog.roots[e.dataset]) not in _WARNED_GLOBAL_STATS:
+                    _WARNED_GLOBAL_STATS.add(str(catalog.roots[e.dataset]))
                     logger.warning("%s has no per-episode stats: normalization uses its global stats "
                                    "(validation episodes included)", catalog.roots[e.dataset])
                 st = {f: {k: np.asarray(v) for k, v in catalog.datasets[e.dataset].meta.stats[f].items()} for f in _STAT_FEATURES}
