@@ -11,6 +11,7 @@ sidecar with each episode's `source`.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from dexroam_train.data_adapters.dexroam_hdf5 import (
@@ -43,4 +44,14 @@ def make_dataset(
         episodes += DexRoamHDF5Reader(source_tag=source, task=task).read(path)
     write_lerobot_dataset(episodes, root, repo_id=f"test/{root.name}", fps=fps, task=task,
                           encode_workers=1, show_progress=False)
+    return root
+
+
+def meta_only_dataset(root: Path, action_mode: str | None) -> Path:
+    """A directory with just the converter's meta/dexroam.json (recording `action_mode`, or not):
+    enough for the code that reads a dataset's action semantics."""
+    root = Path(root)
+    (root / "meta").mkdir(parents=True)
+    info = {"converter": "dexroam_train.convert", **({"action_mode": action_mode} if action_mode else {})}
+    (root / "meta" / "dexroam.json").write_text(json.dumps(info))
     return root

@@ -8,7 +8,6 @@ import json
 import subprocess
 import sys
 import textwrap
-from pathlib import Path
 
 import _deploy_fixtures as fx
 import numpy as np
@@ -278,15 +277,12 @@ def test_bundle_is_self_contained_with_a_local_tokenizer(tmp_path):
 
 
 def test_action_mode_resolution(tmp_path):
+    from _train_data import meta_only_dataset
+
     from dexroam_train.export import resolve_action_mode
 
-    def dataset(name: str, mode: str | None) -> Path:
-        (tmp_path / name / "meta").mkdir(parents=True)
-        info = {"converter": "dexroam_train.convert", **({"action_mode": mode} if mode else {})}
-        (tmp_path / name / "meta" / "dexroam.json").write_text(json.dumps(info))
-        return tmp_path / name
-
-    rel, ab, silent = dataset("rel", "relative"), dataset("abs", "absolute"), dataset("none", None)
+    rel, ab, silent = (meta_only_dataset(tmp_path / n, m) for n, m in
+                       (("rel", "relative"), ("abs", "absolute"), ("none", None)))
     with pytest.raises(BundleError, match="no action_mode is recorded.*--action-mode"):
         resolve_action_mode(None, {}, None, [])  # never guessed: absolute decoded as relative is wrong
     assert resolve_action_mode("absolute", {}, None, []) == ("absolute", "command line")

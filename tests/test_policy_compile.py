@@ -7,7 +7,7 @@ from __future__ import annotations
 import _policy_util
 import pytest
 import torch
-from _pi05_util import randomize_adarms, tiny_policy
+from _pi05_util import randomize_adarms, single_thread, tiny_policy  # noqa: F401  (fixture)
 
 from dexroam_train import layout
 from dexroam_train.policies.factory import make_policy_and_processors
@@ -16,12 +16,7 @@ from dexroam_train.policies.groot.configuration_groot import DexroamGrootConfig
 H = 8
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("single_thread")  # tiny models: one thread on the shared cores
 
 
 def test_groot_compiled_sampling_equals_eager() -> None:

@@ -194,15 +194,12 @@ def test_stage1_cache_key_changes_with_what_changes_stage1(roots, tmp_path):
 
 
 def test_datasets_must_agree_on_action_mode(tmp_path):
+    from _train_data import meta_only_dataset
+
     from dexroam_train.training.recipes import datasets_action_mode
 
-    def dataset(name: str, mode: str | None) -> Path:
-        (tmp_path / name / "meta").mkdir(parents=True)
-        info = {"converter": "dexroam_train.convert", **({"action_mode": mode} if mode else {})}
-        (tmp_path / name / "meta" / "dexroam.json").write_text(json.dumps(info))
-        return tmp_path / name
-
-    rel, ab, plain = dataset("rel", "relative"), dataset("abs", "absolute"), dataset("plain", None)
+    rel, ab, plain = (meta_only_dataset(tmp_path / n, m) for n, m in
+                      (("rel", "relative"), ("abs", "absolute"), ("plain", None)))
     assert datasets_action_mode([ab, ab]) == "absolute"
     assert datasets_action_mode([rel, plain]) == "relative"  # unrecorded = the converters' default
     with pytest.raises(ValueError, match="disagree on action_mode"):
