@@ -104,6 +104,21 @@ def _time_train_steps(policy, params: list, batch: dict, device: torch.device, r
     return times, peak
 
 
+def _report_train(r: dict) -> None:
+    print(f"train step (batch {r['train_batch']}, fwd+bwd+AdamW):  {_fmt(r['train'])}"
+          f"  -> {1 / statistics.median(r['train']):.2f} steps/s")
+    if r["train_peak"] == r["train_peak"]:  # nan on CPU
+        print(f"train peak memory: {r['train_peak']:.2f} GiB")
+
+
+def _report_inference_tail(r: dict, eager: list[float], compiled_name: str, eager_name: str) -> None:
+    if r["infer_peak"] == r["infer_peak"]:
+        print(f"inference peak memory: {r['infer_peak']:.2f} GiB")
+    if r.get("compiled"):
+        ratio = statistics.median(eager) / statistics.median(r["compiled"])
+        print(f"chunk latency, {compiled_name}: {_fmt(r['compiled'])}  ({ratio:.2f}x vs {eager_name})")
+
+
 # ----------------------------------------------------------------------------------------- pi05
 def _pi05_batch(config, batch_size: int, device: torch.device, hw=(480, 640)) -> dict:
     """A preprocessed batch: stereo views at the dataset's 640x480 (letterboxed inside the
@@ -160,20 +175,13 @@ def _pi05_measure(config, device: torch.device, train_batch: int, repeats: int, 
 def _pi05_report(title: str, r: dict, config) -> None:
     steps = config.num_inference_steps
     print(f"\n== pi05 {title}: {r['params'] / 1e6:.2f}M params (built in {r['build_s']:.1f} s) ==")
-    print(f"train step (batch {r['train_batch']}, fwd+bwd+AdamW):  {_fmt(r['train'])}"
-          f"  -> {1 / statistics.median(r['train']):.2f} steps/s")
-    if r["train_peak"] == r["train_peak"]:
-        print(f"train peak memory: {r['train_peak']:.2f} GiB")
+    _report_train(r)
     print(f"chunk latency, KV cache, {steps} Euler steps (batch 1): {_fmt(r['cached'])}")
     print(f"chunk latency incl. letterbox/_inputs (predict_action_chunk): {_fmt(r['full'])}")
     print(f"baseline, no KV cache (joint pass per step):      {_fmt(r['uncached'])}")
     ratio = statistics.median(r["uncached"]) / statistics.median(r["cached"])
     print(f"KV-cache speed-up vs baseline: {ratio:.2f}x")
-    if r["infer_peak"] == r["infer_peak"]:
-        print(f"inference peak memory: {r['infer_peak']:.2f} GiB")
-    if r.get("compiled"):
-        print(f"chunk latency, KV cache + compiled step:         {_fmt(r['compiled'])}"
-              f"  ({statistics.median(r['cached']) / statistics.median(r['compiled']):.2f}x vs eager cached)")
+    _report_inference_tail(r, r["cached"], "KV cache + compiled step", "eager cached")
 
 
 def bench_pi05(args: argparse.Namespace) -> None:
@@ -294,20 +302,13 @@ def _groot_measure(config, device: torch.device, train_batch: int, repeats: int,
 def _groot_report(title: str, r: dict, config) -> None:
     print(f"\n== groot {title}: {r['params'] / 1e6:.2f}M params, {r['trainable'] / 1e6:.2f}M trainable "
           f"(built in {r['build_s']:.1f} s) ==")
-    print(f"train step (batch {r['train_batch']}, fwd+bwd+AdamW):  {_fmt(r['train'])}"
-          f"  -> {1 / statistics.median(r['train']):.2f} steps/s")
-    if r["train_peak"] == r["train_peak"]:
-        print(f"train peak memory: {r['train_peak']:.2f} GiB")
+    _report_train(r)
     print(f"chunk latency, {config.num_inference_steps} Euler steps (batch 1, incl. letterbox): {_fmt(r['chunk'])}")
     print(f"  of which VLM + adapter (once per chunk):            {_fmt(r['backbone'])}")
     print(f"baseline, VLM re-run in every Euler step:             {_fmt(r['baseline'])}")
     ratio = statistics.median(r["baseline"]) / statistics.median(r["chunk"])
     print(f"speed-up of computing VL features once vs baseline: {ratio:.2f}x")
-    if r["infer_peak"] == r["infer_peak"]:
-        print(f"inference peak memory: {r['infer_peak']:.2f} GiB")
-    if r.get("compiled"):
-        print(f"chunk latency, compiled DiT step:                     {_fmt(r['compiled'])}"
-              f"  ({statistics.median(r['chunk']) / statistics.median(r['compiled']):.2f}x vs eager)")
+    _report_inference_tail(r, r["chunk"], "compiled DiT step", "eager")
 
 
 def bench_groot(args: argparse.Namespace) -> None:

@@ -52,7 +52,7 @@ def test_compiled_bundle_gives_the_eager_actions():
     obs = fx.observation(3)
     np.testing.assert_allclose(compiled.infer(obs, seed=3)["actions"], eager.infer(obs, seed=3)["actions"],
                                atol=1e-5, rtol=1e-5)
-    assert compiled.policy.model._compiled_velocity is not None
+    assert compiled.policy.model.sampling_velocity.compiled is not None
 
 
 @pytest.mark.parametrize("policy_type", POLICY_TYPES)

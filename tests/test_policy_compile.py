@@ -28,7 +28,7 @@ def test_groot_compiled_sampling_equals_eager() -> None:
     eager = policy.predict_action_chunk(batch, noise=noise)
     policy.config.compile_sampling, policy.config.compile_backend = True, "aot_eager"
     compiled = policy.predict_action_chunk(batch, noise=noise)
-    assert policy.model._compiled_velocity is not None  # the compiled path really ran
+    assert policy.model.sampling_velocity.compiled is not None  # the compiled path really ran
     torch.testing.assert_close(compiled, eager, atol=1e-5, rtol=1e-5)
     again = policy.predict_action_chunk(batch, noise=torch.randn_like(noise))  # reused, new input
     assert again.shape == eager.shape and (again - compiled).abs().max() > 1e-4
@@ -43,7 +43,7 @@ def test_pi05_compiled_sampling_equals_eager() -> None:
     eager = policy.predict_action_chunk(batch, noise=noise)
     policy.config.compile_sampling, policy.config.compile_backend = True, "aot_eager"
     compiled = policy.predict_action_chunk(batch, noise=noise)
-    assert policy.model._compiled_step is not None
+    assert policy.model.denoise_step.compiled is not None
     torch.testing.assert_close(compiled, eager, atol=1e-5, rtol=1e-5)
     again = policy.predict_action_chunk(batch, noise=torch.randn_like(noise))
     assert (again - compiled).abs().max() > 1e-4

@@ -25,7 +25,7 @@ from transformers import Qwen3VLConfig, Qwen3VLModel
 from dexroam_train import layout
 from dexroam_train.policies.common import flow_matching as fm
 from dexroam_train.policies.common import vision
-from dexroam_train.policies.common.compile import compile_step
+from dexroam_train.policies.common.compile import SamplingStep
 from dexroam_train.policies.groot import processor_groot as _processor  # noqa: F401  (registers steps)
 from dexroam_train.policies.groot.action_head import (
     AlternatingDiT,
@@ -80,7 +80,7 @@ class DexroamGrootModel(nn.Module):
             output_dim=c.hidden_size, dropout=c.dropout, alternate_vl=c.use_alternate_vl_dit,
             attend_text_every_n_blocks=c.attend_text_every_n_blocks,
         )
-        self._compiled_velocity = None
+        self.sampling_velocity = SamplingStep(self.velocity, config)  # eager or compiled
         self.register_buffer("embodiment_of_source", torch.tensor(c.embodiment_of_source, dtype=torch.long),
                              persistent=False)
         self.set_trainable_parameters()
@@ -206,14 +206,6 @@ class DexroamGrootModel(nn.Module):
         loss, _ = fm.masked_mse(pred, target, pad)
         return loss, {"loss": loss.item()}
 
-    def _sampling_velocity(self):
-        """The DiT velocity step of sampling, compiled once on first use if configured."""
-        if not self.config.compile_sampling:
-            return self.velocity
-        if self._compiled_velocity is None:
-            self._compiled_velocity = compile_step(self.velocity, self.config)
-        return self._compiled_velocity
-
     @torch.no_grad()
     def sample(self, batch: dict[str, Any], noise: Tensor | None = None) -> Tensor:
         c = self.config
@@ -225,10 +217,8 @@ class DexroamGrootModel(nn.Module):
         if noise is None:  # drawn and integrated in float32: one seed gives one chunk in any dtype
             noise = torch.randn(b, c.chunk_size, layout.ACTION_DIM, device=state.device)
 
-        velocity = self._sampling_velocity()
-
         def velocity_fn(x: Tensor, t: Tensor) -> Tensor:
-            return -velocity(x, t, state_tokens, vl, vl_mask, image_mask, emb)
+            return -self.sampling_velocity(x, t, state_tokens, vl, vl_mask, image_mask, emb)
 
         return fm.euler_integrate(velocity_fn, noise.float(), c.num_inference_steps)
 

@@ -30,7 +30,7 @@ from transformers.models.gemma.modeling_gemma import GemmaRMSNorm
 
 from dexroam_train import layout
 from dexroam_train.policies.common import flow_matching as fm
-from dexroam_train.policies.common.compile import compile_step
+from dexroam_train.policies.common.compile import SamplingStep
 from dexroam_train.policies.common.vision import prepare_views
 from dexroam_train.policies.pi05.backbone import AdaRMSNorm, PaliGemmaWithExpert, make_att_2d_masks
 from dexroam_train.policies.pi05.configuration_pi05 import DexroamPi05Config
@@ -65,7 +65,7 @@ class Pi05FlowModel(nn.Module):
         self.action_out_proj = nn.Linear(width, config.action_dim)
         self.time_mlp_in = nn.Linear(width, width)
         self.time_mlp_out = nn.Linear(width, width)
-        self._compiled_step = None
+        self.denoise_step = SamplingStep(self.velocity_cached, config)  # eager or compiled
 
     @property
     def dtype(self) -> torch.dtype:
@@ -173,14 +173,6 @@ class Pi05FlowModel(nn.Module):
         )
         return self.action_out_proj(suffix_out).float()
 
-    def _denoise_step(self):
-        """The cached denoising step, compiled once on first use if configured."""
-        if not self.config.compile_sampling:
-            return self.velocity_cached
-        if self._compiled_step is None:
-            self._compiled_step = compile_step(self.velocity_cached, self.config)
-        return self._compiled_step
-
     @torch.no_grad()
     def sample_actions(
         self,
@@ -202,7 +194,7 @@ class Pi05FlowModel(nn.Module):
         if use_kv_cache:
             kv = self.prefix_kv_cache(prefix)
             mask, positions = self.suffix_mask_and_positions(prefix[1], noise.shape[1])
-            step = self._denoise_step()
+            step = self.denoise_step
             return fm.euler_integrate(lambda x, t: step(kv, mask, positions, x, t), noise.float(), steps)
         return fm.euler_integrate(lambda x, t: self.velocity_joint(prefix, x, t), noise.float(), steps)
 
