@@ -12,7 +12,7 @@
 A checkpoint is first written to `checkpoints/.tmp-<step>-<pid>/` and renamed into place when
 complete, so a run killed while saving leaves either the old or the new checkpoint, never half
 of one. The step directory naming and the pretrained_model/ / training_state/ layout follow
-lerobot.utils.train_utils/constants; the training-state files are this project's own (torch/json).
+lerobot.common.train_utils and lerobot.utils.constants; the training-state files are this project's own (torch/json).
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ from lerobot.utils.constants import (
     TRAINING_STATE_DIR,
     TRAINING_STEP,
 )
-from lerobot.utils.train_utils import get_step_identifier
+from lerobot.common.train_utils import get_step_identifier
 
 SAMPLER_STATE = "sampler_state.json"
 OPTIMIZER_STATE = "optimizer_state.pt"

@@ -25,7 +25,7 @@ import numpy as np
 import torch
 from lerobot.configs.types import FeatureType, NormalizationMode, PipelineFeatureType, PolicyFeature
 from lerobot.processor import ProcessorStep, ProcessorStepRegistry
-from lerobot.processor.core import EnvTransition, TransitionKey
+from lerobot.processor import EnvTransition, TransitionKey
 from torch import Tensor
 
 from dexroam_train import layout

@@ -20,7 +20,7 @@ from lerobot.processor.converters import (
     transition_to_batch,
     transition_to_policy_action,
 )
-from lerobot.processor.core import EnvTransition, TransitionKey
+from lerobot.processor import EnvTransition, TransitionKey
 from lerobot.utils.constants import (
     OBS_LANGUAGE_ATTENTION_MASK,
     OBS_LANGUAGE_TOKENS,

@@ -21,7 +21,7 @@ from lerobot.processor import (
     ProcessorStepRegistry,
     RenameObservationsProcessorStep,
 )
-from lerobot.processor.core import EnvTransition
+from lerobot.processor import EnvTransition
 
 from dexroam_train.policies.common.processing import (
     PromptTokensStep,

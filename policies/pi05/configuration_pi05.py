@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
 
+import torch
+
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.configs.types import NormalizationMode
 from lerobot.optim.schedulers import CosineDecayWithWarmupSchedulerConfig
@@ -88,7 +90,9 @@ class DexroamPi05Config(ChunkPolicyConfigMixin, PreTrainedConfig):
     expert_mlp_dim: int | None = None
     rope_theta: float = 10000.0
     rms_norm_eps: float = 1e-6
-    dtype: str = "float32"  # "float32" | "bfloat16" (norm statistics stay float32 either way)
+    # LeRobot's own `dtype` field (a torch.dtype); Hydra/YAML may give "float32" | "bfloat16".
+    # Norm statistics stay float32 either way.
+    dtype: torch.dtype | None = torch.float32
     gradient_checkpointing: bool = False
     # torch.compile the denoising step reused 10x per chunk ("reduce-overhead" = CUDA graphs on
     # GPU: removes the per-op launch cost that dominates the small expert steps at batch 1)
@@ -134,6 +138,10 @@ class DexroamPi05Config(ChunkPolicyConfigMixin, PreTrainedConfig):
     scheduler_decay_lr: float = 2.5e-6
 
     def __post_init__(self) -> None:
+        if isinstance(self.dtype, str):
+            if self.dtype not in ("float32", "bfloat16"):
+                raise ValueError(f"DexroamPi05Config.dtype: {self.dtype!r} is not 'float32' or 'bfloat16'")
+            self.dtype = getattr(torch, self.dtype)
         super().__post_init__()
         if self.variant not in PRESETS:
             raise ValueError(f"DexroamPi05Config.variant: unknown {self.variant!r}; expected {sorted(PRESETS)}")
@@ -144,8 +152,8 @@ class DexroamPi05Config(ChunkPolicyConfigMixin, PreTrainedConfig):
             raise ValueError(
                 f"DexroamPi05Config.n_action_steps ({self.n_action_steps}) > chunk_size ({self.chunk_size})"
             )
-        if self.dtype not in ("float32", "bfloat16"):
-            raise ValueError(f"DexroamPi05Config.dtype: {self.dtype!r} is not 'float32' or 'bfloat16'")
+        if self.dtype not in (None, torch.float32, torch.bfloat16):
+            raise ValueError(f"DexroamPi05Config.dtype: {self.dtype!r} is not float32 or bfloat16")
         for width_field in ("vlm_width", "expert_width"):
             if getattr(self, width_field) % 2:
                 raise ValueError(f"DexroamPi05Config.{width_field} must be even (sinusoidal time embedding)")

@@ -214,7 +214,7 @@ class DexroamPi05Policy(PreTrainedPolicy):
         # needs no find_unused_parameters, and the optimizer holds no state for them.
         for p in self.model.paligemma_with_expert.prefix_output_only_parameters():
             p.requires_grad_(False)
-        if config.dtype == "bfloat16":
+        if config.dtype == torch.bfloat16:
             self._to_bfloat16_keep_norms_fp32()
         self.load_report = None
         if config.pretrained_weights_path and not _SKIP_PRETRAINED_INIT.get():

@@ -21,7 +21,7 @@ from lerobot.processor import (
     ProcessorStep,
     ProcessorStepRegistry,
 )
-from lerobot.processor.core import EnvTransition, TransitionKey
+from lerobot.processor import EnvTransition, TransitionKey
 from torch import Tensor
 
 from dexroam_train import layout
