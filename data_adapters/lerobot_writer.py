@@ -82,6 +82,16 @@ class VideoSettings:
     # (on 2 cores, 1 thread per encoder: x264's own threading only adds overhead there).
     threads: int | None = None
 
+    def lerobot_encoder(self):
+        """The same settings as LeRobot's `RGBEncoderConfig`, so that `info.json` records the
+        encoder that really wrote the videos."""
+        from lerobot.configs.video import RGBEncoderConfig
+
+        return RGBEncoderConfig(
+            vcodec=self.vcodec, pix_fmt=self.pix_fmt, g=self.gop, crf=self.crf,
+            preset=self.preset if self.vcodec != "libsvtav1" or isinstance(self.preset, int) else None,
+        )
+
     def encoder_threads(self) -> int:
         return self.threads if self.threads is not None else max(1, (os.cpu_count() or 2) // 2)
 
@@ -330,11 +340,12 @@ def episodes_by_source(root: str | Path) -> dict[str, list[int]]:
 # ---------------------------------------------------------------------------------- builder
 @contextlib.contextmanager
 def _fast_embed_images():
-    """lerobot 0.4.4's `_save_episode_data` runs `embed_images` (a per-row `datasets.map`, ~6 ms
-    a frame) to inline image bytes. Our datasets have no `image` features (views are videos), so
-    that pass changes nothing; skip it while we save (the original runs when images exist)."""
+    """LeRobot's `DatasetWriter._save_episode_data` runs `embed_images` (a per-row
+    `datasets.map`, ~6 ms a frame) to inline image bytes. Our datasets have no `image` features
+    (views are videos), so that pass changes nothing; skip it while we save (the original runs
+    when images exist)."""
     import datasets
-    import lerobot.datasets.lerobot_dataset as lrd
+    import lerobot.datasets.dataset_writer as lrd
 
     original = lrd.embed_images
 
@@ -370,7 +381,7 @@ class _DatasetBuilder:
         self.features = dataset_features(self.image_hw)
         self.ds = LeRobotDataset.create(
             repo_id=repo_id, fps=self.fps, features=self.features, root=root,
-            robot_type=robot_type, use_videos=True, vcodec=video.vcodec,
+            robot_type=robot_type, use_videos=True, rgb_encoder=video.lerobot_encoder(),
         )
         self.records: list[dict] = []
         self.pool = ThreadPoolExecutor(max_workers=max(1, encode_workers))
@@ -427,10 +438,10 @@ class _DatasetBuilder:
         for key, (_, image_stats) in videos.items():
             ep_stats[key] = image_stats
         with _fast_embed_images():
-            ep_metadata = ds._save_episode_data(buffer)
+            ep_metadata = ds.writer._save_episode_data(buffer)
         for key, (path, _) in videos.items():
             _quiet_ffmpeg()
-            ep_metadata.update(ds._save_episode_video(key, ep_index, temp_path=path))
+            ep_metadata.update(ds.writer._save_episode_video(key, ep_index, temp_path=path))
         record = episode_record(episode, ep_index, task)
         ep_metadata.update(_lerobot_columns(record))
         meta.save_episode(ep_index, T, [task], ep_stats, ep_metadata)
