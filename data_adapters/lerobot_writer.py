@@ -48,6 +48,7 @@ from dexroam_train.data_adapters.alignment.action_semantic import episode_to_arr
 from dexroam_train.data_adapters.episode import Episode, FrameSource
 from dexroam_train.data_adapters.reader import EpisodeReader, EpisodeReadError
 from dexroam_train.jsonable import to_jsonable
+from dexroam_train.stats import dataset_frame_stats, write_dataset_stats
 
 logger = logging.getLogger(__name__)
 
@@ -466,6 +467,9 @@ class _DatasetBuilder:
             **extra_info,
         }
         (self.root / DEXROAM_INFO).write_text(json.dumps(to_jsonable(info), indent=2))
+        # LeRobot's stats.json averages per-episode quantiles; replace state/action with stats of
+        # the frames themselves (exact quantiles), and record that in dexroam.json.
+        write_dataset_stats(self.root, dataset_frame_stats(self.root))
         for leftover in self.root.glob("encode-*"):
             shutil.rmtree(leftover, ignore_errors=True)
 

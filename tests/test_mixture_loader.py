@@ -148,7 +148,17 @@ def test_stats_per_source_pooled_and_training_episodes_only(catalog, mixed_root)
         actions = np.stack(df[df["episode_index"].isin(eps)]["action"].to_numpy())
         np.testing.assert_allclose(per[source]["action"]["mean"], actions.mean(0), rtol=1e-5, atol=1e-5)
         assert int(per[source]["action"]["count"][0]) == len(actions)
+        # quantiles of the training frames themselves (openpi), not averages of per-episode ones
+        for name, q in (("q01", 0.01), ("q50", 0.5), ("q99", 0.99)):
+            np.testing.assert_allclose(per[source]["action"][name], np.quantile(actions, q, axis=0),
+                                       rtol=1e-6, atol=1e-6)
+        states = np.stack(df[df["episode_index"].isin(eps)]["observation.state"].to_numpy())
+        np.testing.assert_allclose(per[source]["observation.state"]["q01"], np.quantile(states, 0.01, axis=0),
+                                   rtol=1e-6, atol=1e-6)
     pooled = mixture.training_stats(catalog, sp, "pooled")
+    train_eps = {e.episode_index for es in sp.train.values() for e in es}
+    all_train = np.stack(df[df["episode_index"].isin(train_eps)]["action"].to_numpy())
+    np.testing.assert_allclose(pooled["action"]["q99"], np.quantile(all_train, 0.99, axis=0), rtol=1e-6, atol=1e-6)
     assert int(pooled["action"]["count"][0]) == sum(len(v) for v in sp.train.values()) * LEN
     # a source without training episodes borrows the other's stats (robot-only stage-1 style)
     human_only = mixture.Split(train={"human": sp.train["human"]}, val=sp.val)

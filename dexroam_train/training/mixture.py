@@ -13,8 +13,8 @@ Pieces, each small:
                      training episodes only. The stream is a pure function of (seed, position), so
                      the sampler's whole state is the number of samples consumed; resuming skips to
                      that position. DDP ranks take interleaved positions of the one global stream.
-- `training_stats`   per-source (or pooled) normalization stats over the training episodes only,
-                     aggregated from LeRobot's per-episode stats.
+- `training_stats`   per-source (or pooled) normalization stats over the frames of the training
+                     episodes only (exact quantiles, `dexroam_train.stats`).
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ import torch
 from torch.utils.data import Dataset, Sampler
 
 from dexroam_train import layout
+from dexroam_train.stats import features_stats, read_frames
 
 logger = logging.getLogger(__name__)
 
@@ -380,62 +381,34 @@ class MixtureSampler(Sampler[int]):
 # ----------------------------------------------------------------------------------------------
 # Normalization stats over the training episodes
 # ----------------------------------------------------------------------------------------------
-_STAT_FEATURES = (layout.STATE_KEY, layout.ACTION_KEY)
-
-
-def _episode_stats(root: Path) -> dict[int, dict[str, dict[str, np.ndarray]]]:
-    """LeRobot v3.0 per-episode stats (`stats/<feature>/<stat>` columns of meta/episodes)."""
-    import pandas as pd
-
-    files = sorted((Path(root) / "meta" / "episodes").glob("*/*.parquet"))
-    out: dict[int, dict[str, dict[str, np.ndarray]]] = {}
-    for f in files:
-        df = pd.read_parquet(f)
-        for _, row in df.iterrows():
-            st: dict[str, dict[str, np.ndarray]] = {}
-            for feat in _STAT_FEATURES:
-                prefix = f"stats/{feat}/"
-                vals = {c[len(prefix):]: np.asarray(row[c], dtype=np.float64) for c in df.columns if c.startswith(prefix)}
-                if vals:
-                    st[feat] = vals
-            out[int(row["episode_index"])] = st
-    return out
-
-
-_WARNED_GLOBAL_STATS: set[str] = set()  # dataset roots already warned about
-
-
 def training_stats(catalog: EpisodeCatalog, split: Split, mode: str = "per_source") -> dict[str, Any]:
     """Stats for the policy processors: `{"robot": stats, "human": stats}` (per_source) or one
-    pooled LeRobot stats dict. Computed over the training episodes only (validation excluded);
-    a source without training episodes borrows the other's stats."""
-    from lerobot.datasets.compute_stats import aggregate_stats
-
+    pooled LeRobot-style stats dict, computed from the frames of the training episodes only
+    (validation excluded): exact quantiles, as openpi's norm stats (`dexroam_train.stats`).
+    A source without training episodes borrows the other's stats."""
     if mode not in ("per_source", "pooled"):
         raise ValueError(f"data.normalization must be per_source or pooled, got {mode!r}")
-    cache: dict[int, dict] = {}
-    per_source: dict[str, dict] = {}
+    frames_by_source: dict[str, dict[str, list[np.ndarray]]] = {}
     for source, eps in split.train.items():
-        stats_list = []
+        by_dataset: dict[int, list[int]] = {}
         for e in eps:
-            if e.dataset not in cache:
-                cache[e.dataset] = _episode_stats(catalog.roots[e.dataset])
-            st = cache[e.dataset].get(e.episode_index)
-            if not st or any(f not in st for f in _STAT_FEATURES):
-                # no per-episode stats: fall back to the dataset's global stats, which also cover
-                # its validation episodes; say so once per dataset
-                if str(catalog.roots[e.dataset]) not in _WARNED_GLOBAL_STATS:
-                    _WARNED_GLOBAL_STATS.add(str(catalog.roots[e.dataset]))
-                    logger.warning("%s has no per-episode stats: normalization uses its global stats "
-                                   "(validation episodes included)", catalog.roots[e.dataset])
-                st = {f: {k: np.asarray(v) for k, v in catalog.datasets[e.dataset].meta.stats[f].items()} for f in _STAT_FEATURES}
-            stats_list.append(st)
-        if stats_list:
-            per_source[source] = aggregate_stats(stats_list)
-    if not per_source:
+            by_dataset.setdefault(e.dataset, []).append(e.episode_index)
+        for dataset, episode_indices in by_dataset.items():
+            frames = read_frames(catalog.roots[dataset], episode_indices)
+            for feature, values in frames.items():
+                frames_by_source.setdefault(source, {}).setdefault(feature, []).append(values)
+    if not frames_by_source:
         raise ValueError("no training episodes in any source: nothing to compute stats from")
     if mode == "pooled":
-        return aggregate_stats(list(per_source.values())) if len(per_source) > 1 else next(iter(per_source.values()))
+        pooled: dict[str, list[np.ndarray]] = {}
+        for per_feature in frames_by_source.values():
+            for feature, parts in per_feature.items():
+                pooled.setdefault(feature, []).extend(parts)
+        return features_stats({f: np.concatenate(p) for f, p in pooled.items()})
+    per_source = {
+        source: features_stats({f: np.concatenate(p) for f, p in per_feature.items()})
+        for source, per_feature in frames_by_source.items()
+    }
     for s in layout.SOURCES:
         if s not in per_source:
             other = next(iter(per_source))
