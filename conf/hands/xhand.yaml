@@ -1,19 +1,13 @@
-# Hand retargeting: 25 WebXR hand joints -> 12-DoF XHand (dex-retargeting on our XHand1 URDF).
+# Hand retargeting: 25 WebXR hand joints (wrist-local, XHand hand-link axes) -> 12 XHand joints,
+# dex-retargeting vector retargeting with the public DexRoam alignment's settings.
 # Built with dexroam_train.data_adapters.alignment.hands.build_hand_retargeters(cfg) -> {left, right}.
-retargeting_type: vector   # vector (wrist->tip + wrist->PIP vectors) | dexpilot
-scaling_factor: 1.15       # robot/human hand size ratio applied to the human vectors
-low_pass_alpha: -1         # dex-retargeting's low-pass filter; -1 = off (offline conversion)
-objective: numpy           # numpy (same loss/gradient, ~6x faster) | torch (dex-retargeting's own); dexpilot: torch
-on_invalid: hold           # hold | raise: frames with tracking loss / NaN / degenerate keypoints
-min_hand_span: 0.03        # m; keypoints all closer to the wrist than this are degenerate
-max_hand_span: 0.5         # m; farther than this is implausible
-# 3x3 rotation WebXR wrist frame -> XHand hand link per side; null = half turn about z
-# (WebXR: -Z along the fingers, +Y dorsal; XHand: fingers -z, palm +y).
-calibration:
-  left: null
-  right: null
-# Robot hand-link origin relative to the scaled human wrist joint, hand-link axes (m), per side;
-# null = coincident.
-wrist_offset:
-  left: null
-  right: null
+retargeting_type: vector  # 5 wrist -> fingertip vectors (the only type)
+scaling_factor: 1.2     # robot/human size ratio applied to the 5 wrist -> fingertip vectors
+huber_delta: 0.02       # Huber beta of the per-vector distance (m)
+normal_delta: 0.008     # pull toward the previous frame's solution
+low_pass_alpha: 0.5     # first-order low-pass on the output (y += alpha (x - y)); outside [0, 1] = off
+objective: numpy        # numpy (the library's loss/gradient in numpy, ~4x faster) | torch (dex-retargeting's own)
+on_invalid: hold        # hold the previous output | raise, on frames with NaN/inf or degenerate key points
+clip_to_limits: false   # the optimizer's bounds are 1e-3 rad wider than the limits; the public output is not clipped
+min_hand_span: 0.03     # m; key points all closer to the wrist than this are degenerate
+max_hand_span: 0.5      # m; any farther than this is implausible

@@ -1,51 +1,48 @@
-"""Our own XHand1-like kinematic model (DESIGN section 8), written as URDF text.
+"""Kinematic XHand1 model (both hands), written as URDF text from the real model's numbers.
 
-No public XHand description ships with dex-retargeting and the vendor files carry no licence, so
-the model is generated here from the public numbers: 12 revolute joints in SDK order, the joint
-limits of `layout.XHAND_LIMITS`, the finger/thumb offsets and link lengths. No meshes.
+The numbers (joint origins, rpy, axes, limits, fingertip offsets) are those of the public XHand
+URDF that the public DexRoam alignment retargets onto; the files are written by this module, with
+no meshes and placeholder inertias (retargeting uses kinematics only).
 
-Hand-link convention (right hand): fingers extend along -z, flex about +x (positive = toward the
-palm), the palm faces +y and the thumb sits on +x. The left hand is the mirror image across the
-hand's x = 0 plane (thumb on -x), every name prefixed with `left_`; mirroring keeps the joint
-semantics (positive flexion curls toward the palm, positive index abduction spreads toward the
-thumb) so one SDK joint vector means the same pose on both hands.
+Frame of the root link `{side}_hand_link` (the wrist flange): z along the fingers, fingers flex
+about +y toward +x (the palm faces +x), thumb on -y for the left hand and +y for the right hand.
+Every link and joint is named `{side}_hand_<name>`; the fingertip frames used for retargeting
+are `thumb_rota_tip`, `index_rota_tip`, `mid_tip`, `ring_tip`, `pinky_tip`.
 
-Frames for retargeting: `<p>hand_link` (root, the wrist), `<p><finger>_tip` fingertips and the
-link origins at every joint (e.g. `index_link2` = the PIP-like joint). Run this module to rewrite
-`xhand_right.urdf` / `xhand_left.urdf` next to it (tests check the files match the generator).
+The right hand is the left hand mirrored across the hand's y = 0 plane (M = diag(1, -1, 1)):
+origins y -> -y, rpy (r, p, y) -> (-r, p, -y), axes a -> -M a (an axis is a pseudo-vector, so
+that a positive angle keeps its meaning: flexion still curls toward the palm). That gives the
+real file's axis flips (thumb_bend z, thumb_rota x, index_bend x); only the thumb tip length
+differs between the real hands (0.0499881 left, 0.0502276 right).
+
+Run this module to rewrite `xhand_left.urdf` / `xhand_right.urdf` next to it (a test checks the
+committed files equal the generator's text).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
-
-import numpy as np
 
 from dexroam_train import layout
 
 ASSET_DIR = Path(__file__).resolve().parent
-FINGERS = ("thumb", "index", "mid", "ring", "pinky")
-TIP_LINKS = tuple(f"{f}_tip" for f in FINGERS)
-# Link whose origin is the second flexion joint (thumb IP-like, finger PIP-like).
-MIDDLE_LINKS = ("thumb_rota_link2", "index_link2", "mid_link2", "ring_link2", "pinky_link2")
-BASE_LINK = "hand_link"
+SIDES = ("left", "right")
+BASE_LINK = "hand_link"  # written `{side}_hand_link`
+TIP_LINKS = ("thumb_rota_tip", "index_rota_tip", "mid_tip", "ring_tip", "pinky_tip")
+"""Fingertip frames (thumb, index, middle, ring, pinky), without the `{side}_hand_` prefix."""
 
-_THUMB_YAW = np.deg2rad(40.0)  # thumb metacarpal direction: 50 deg from the finger axis toward +x
-_THUMB_TILT = np.deg2rad(-15.0)  # rota1 frame tilted about the thumb axis (DESIGN: ~15 deg)
-_PROXIMAL = 0.0558
-_DISTAL_TO_TIP = 0.04225
-_MCP = {  # first flexion joint of each long finger in the hand link
-    "mid": (0.004, 0.0065, -0.1082),
-    "ring": (-0.016, 0.0065, -0.1052),
-    "pinky": (-0.036, 0.0065, -0.1022),
-}
-_INDEX_BEND = (0.0265, 0.0065, -0.0899)
-_INDEX_BEND_TO_MCP = 0.0178
+_PROXIMAL = 0.0558  # joint1 -> joint2 of every long finger
+_DISTAL_TO_TIP = 0.0422483  # joint2 -> fingertip, along +z of link2
+_THUMB_TIP = {"left": 0.0499881, "right": 0.0502276}  # thumb_rota_link2 -> tip, along -y / +y
+_FLANGE = 0.065  # fixed ee/back frames on the hand link's z axis
+_THUMB_ROTA1_RPY = (0.0, 0.2618, 0.0407)  # left hand; 15 deg about y plus a small yaw
+# Effort/velocity are not used by kinematics; the real file uses two pairs, one is written here.
+_EFFORT, _VELOCITY = 1.1, 8.63
 
 
 @dataclass(frozen=True)
-class _Joint:
+class Joint:
     name: str
     parent: str
     child: str
@@ -60,101 +57,133 @@ def _limit(name: str) -> tuple[float, float]:
     return float(lo), float(hi)
 
 
-def _right_hand_joints() -> list[_Joint]:
-    # Thumb opposition axis = the hand's +z, expressed in the (pitched) thumb base frame.
-    bend_axis = (-float(np.sin(_THUMB_YAW)), 0.0, float(np.cos(_THUMB_YAW)))
-    j = [
-        _Joint("thumb_bend_joint", BASE_LINK, "thumb_bend_link", (0.0228, 0.0095, -0.0305),
-               (0.0, float(_THUMB_YAW), 0.0), bend_axis, _limit("thumb_bend_joint")),
-        _Joint("thumb_rota_joint1", "thumb_bend_link", "thumb_rota_link1", (0.0286, 0.0, 0.0),
-               (float(_THUMB_TILT), 0.0, 0.0), (0.0, 0.0, 1.0), _limit("thumb_rota_joint1")),
-        _Joint("thumb_rota_joint2", "thumb_rota_link1", "thumb_rota_link2", (0.0553, 0.0, 0.0),
-               axis=(0.0, 0.0, 1.0), limit=_limit("thumb_rota_joint2")),
-        _Joint("thumb_tip_joint", "thumb_rota_link2", "thumb_tip", (0.0502, 0.0, 0.0)),
-        # Index: abduction (about -y: positive spreads toward the thumb), then two flexions.
-        _Joint("index_bend_joint", BASE_LINK, "index_bend_link", _INDEX_BEND,
-               axis=(0.0, -1.0, 0.0), limit=_limit("index_bend_joint")),
-        _Joint("index_joint1", "index_bend_link", "index_link1", (0.0, 0.0, -_INDEX_BEND_TO_MCP),
-               axis=(1.0, 0.0, 0.0), limit=_limit("index_joint1")),
-        _Joint("index_joint2", "index_link1", "index_link2", (0.0, 0.0, -_PROXIMAL),
-               axis=(1.0, 0.0, 0.0), limit=_limit("index_joint2")),
-        _Joint("index_tip_joint", "index_link2", "index_tip", (0.0, 0.0, -_DISTAL_TO_TIP)),
+def _revolute(name, parent, child, xyz, axis, rpy=(0.0, 0.0, 0.0)) -> Joint:
+    return Joint(name, parent, child, xyz, rpy, axis, _limit(name))
+
+
+def _left_hand_joints() -> list[Joint]:
+    """Left hand, unprefixed names, SDK joint order (the real file's order)."""
+    y_axis = (0.0, 1.0, 0.0)
+    joints = [
+        _revolute("thumb_bend_joint", BASE_LINK, "thumb_bend_link",
+                  (0.0095, -0.0228, 0.0305), (0.0, 0.0, 1.0)),
+        _revolute("thumb_rota_joint1", "thumb_bend_link", "thumb_rota_link1",
+                  (0.0083177, -0.028599, -0.00178), (-1.0, 0.0, 0.0), _THUMB_ROTA1_RPY),
+        _revolute("thumb_rota_joint2", "thumb_rota_link1", "thumb_rota_link2",
+                  (0.0, -0.0553, 0.0), (-1.0, 0.0, 0.0)),
+        _revolute("index_bend_joint", BASE_LINK, "index_bend_link",
+                  (0.0065, -0.0265, 0.0899), (1.0, 0.0, 0.0)),
+        _revolute("index_joint1", "index_bend_link", "index_rota_link1", (0.0, 0.0, 0.0178), y_axis),
+        _revolute("index_joint2", "index_rota_link1", "index_rota_link2", (0.0, 0.0, _PROXIMAL),
+                  y_axis),
     ]
-    for finger, mcp in _MCP.items():
-        j += [
-            _Joint(f"{finger}_joint1", BASE_LINK, f"{finger}_link1", mcp,
-                   axis=(1.0, 0.0, 0.0), limit=_limit(f"{finger}_joint1")),
-            _Joint(f"{finger}_joint2", f"{finger}_link1", f"{finger}_link2", (0.0, 0.0, -_PROXIMAL),
-                   axis=(1.0, 0.0, 0.0), limit=_limit(f"{finger}_joint2")),
-            _Joint(f"{finger}_tip_joint", f"{finger}_link2", f"{finger}_tip",
-                   (0.0, 0.0, -_DISTAL_TO_TIP)),
+    for finger, mcp in (("mid", (0.0065, -0.004, 0.1082)), ("ring", (0.0065, 0.016, 0.1052)),
+                        ("pinky", (0.0065, 0.036, 0.1022))):
+        joints += [
+            _revolute(f"{finger}_joint1", BASE_LINK, f"{finger}_link1", mcp, y_axis),
+            _revolute(f"{finger}_joint2", f"{finger}_link1", f"{finger}_link2",
+                      (0.0, 0.0, _PROXIMAL), y_axis),
         ]
-    return j
+    joints.append(Joint("thumb_rota_tip_joint", "thumb_rota_link2", "thumb_rota_tip",
+                        (0.0, -_THUMB_TIP["left"], 0.0)))
+    for finger, link2 in (("index_rota", "index_rota_link2"), ("mid", "mid_link2"),
+                          ("ring", "ring_link2"), ("pinky", "pinky_link2")):
+        joints.append(Joint(f"{finger}_tip_joint", link2, f"{finger}_tip",
+                            (0.0, 0.0, _DISTAL_TO_TIP)))
+    joints += [Joint("ee_joint", BASE_LINK, "ee_link", (0.0, 0.0, _FLANGE)),
+               Joint("back_joint", BASE_LINK, "back_link", (0.0, 0.0, _FLANGE))]
+    return joints
 
 
-def _mirror(joint: _Joint, prefix: str) -> _Joint:
-    """Reflect across the x = 0 plane (M = diag(-1, 1, 1)): translations x -> -x, frame rotations
-    R -> M R M (rpy (r, p, y) -> (r, -p, -y)), axes a -> -M a (a pseudo-vector, so that positive
-    angles keep their meaning)."""
+def _mirror_y(joint: Joint) -> Joint:
     x, y, z = joint.xyz
     r, p, w = joint.rpy
-    axis = None if joint.axis is None else (joint.axis[0], -joint.axis[1], -joint.axis[2])
-    return _Joint(prefix + joint.name, prefix + joint.parent, prefix + joint.child,
-                  (-x, y, z), (r, -p, -w), axis, joint.limit)
+    axis = None if joint.axis is None else (-joint.axis[0], joint.axis[1], -joint.axis[2])
+    return replace(joint, xyz=(x, -y, z), rpy=(-r, p, -w), axis=axis)
 
 
-def hand_joints(side: str) -> list[_Joint]:
-    if side == "right":
-        return _right_hand_joints()
-    if side == "left":
-        return [_mirror(j, "left_") for j in _right_hand_joints()]
-    raise ValueError(f"side must be 'left' or 'right', got {side!r}")
+def _prefixed(joint: Joint, side: str) -> Joint:
+    p = link_prefix(side)
+    parent = base_link(side) if joint.parent == BASE_LINK else p + joint.parent
+    return replace(joint, name=p + joint.name, parent=parent, child=p + joint.child)
+
+
+def check_side(side: str) -> str:
+    if side not in SIDES:
+        raise ValueError(f"side must be 'left' or 'right', got {side!r}")
+    return side
+
+
+def hand_joints(side: str) -> list[Joint]:
+    """All joints of one hand (revolute first, in SDK order, then the fixed ones), prefixed."""
+    joints = _left_hand_joints()
+    if check_side(side) == "right":
+        joints = [_mirror_y(j) for j in joints]
+        joints = [replace(j, xyz=(0.0, _THUMB_TIP["right"], 0.0))
+                  if j.name == "thumb_rota_tip_joint" else j for j in joints]
+    return [_prefixed(j, side) for j in joints]
 
 
 def link_prefix(side: str) -> str:
-    return "left_" if side == "left" else ""
+    return f"{check_side(side)}_hand_"
+
+
+def joint_names(side: str) -> list[str]:
+    """The 12 revolute joint names of `side`, SDK order."""
+    return [link_prefix(side) + n for n in layout.XHAND_JOINTS]
+
+
+def base_link(side: str) -> str:
+    return link_prefix(side) + "link"
+
+
+def tip_links(side: str) -> list[str]:
+    return [link_prefix(side) + t for t in TIP_LINKS]
 
 
 def _fmt(v: tuple[float, ...]) -> str:
-    return " ".join(f"{float(a):.6g}" for a in v)
+    return " ".join(f"{float(a):.9g}" for a in v)
 
 
 def urdf_text(side: str) -> str:
     joints = hand_joints(side)
-    prefix = link_prefix(side)
-    links = [prefix + BASE_LINK] + [j.child for j in joints]
-    lines = ['<?xml version="1.0"?>', f'<robot name="xhand1_{side}">',
-             "  <!-- Generated by dexroam_train.data_adapters.assets.xhand_urdf; XHand1-like "
-             "kinematics from public numbers, no meshes. -->"]
+    links = [base_link(side)] + [j.child for j in joints]
+    lines = ['<?xml version="1.0"?>', f'<robot name="xhand_{side}">',
+             "  <!-- Generated by dexroam_train.data_adapters.assets.xhand_urdf: XHand1 "
+             "kinematics from the real model's numbers, no meshes. -->"]
     for link in links:
-        # Tiny inertias keep every URDF consumer happy; kinematics ignore them.
+        # Placeholder inertias keep every URDF consumer happy; kinematics ignore them.
         lines += [f'  <link name="{link}">', "    <inertial>",
-                  '      <mass value="0.01"/>', '      <origin xyz="0 0 0" rpy="0 0 0"/>',
+                  '      <origin xyz="0 0 0" rpy="0 0 0"/>', '      <mass value="0.01"/>',
                   '      <inertia ixx="1e-6" ixy="0" ixz="0" iyy="1e-6" iyz="0" izz="1e-6"/>',
                   "    </inertial>", "  </link>"]
     for j in joints:
         kind = "fixed" if j.axis is None else "revolute"
         lines += [f'  <joint name="{j.name}" type="{kind}">',
-                  f'    <parent link="{j.parent}"/>', f'    <child link="{j.child}"/>',
-                  f'    <origin xyz="{_fmt(j.xyz)}" rpy="{_fmt(j.rpy)}"/>']
+                  f'    <origin xyz="{_fmt(j.xyz)}" rpy="{_fmt(j.rpy)}"/>',
+                  f'    <parent link="{j.parent}"/>', f'    <child link="{j.child}"/>']
         if j.axis is not None:
             lo, hi = j.limit
             lines += [f'    <axis xyz="{_fmt(j.axis)}"/>',
-                      f'    <limit lower="{lo:.6g}" upper="{hi:.6g}" effort="1.0" velocity="5.0"/>']
+                      f'    <limit lower="{lo:.9g}" upper="{hi:.9g}" effort="{_EFFORT}" '
+                      f'velocity="{_VELOCITY}"/>']
         lines.append("  </joint>")
     lines.append("</robot>")
     return "\n".join(lines) + "\n"
 
 
 def urdf_path(side: str) -> Path:
-    if side not in ("left", "right"):
-        raise ValueError(f"side must be 'left' or 'right', got {side!r}")
-    return ASSET_DIR / f"xhand_{side}.urdf"
+    return ASSET_DIR / f"xhand_{check_side(side)}.urdf"
+
+
+def retargeting_config_path(side: str) -> Path:
+    """dex-retargeting yml with the public vector settings (urdf_path relative to the yml)."""
+    return ASSET_DIR / f"xhand_{check_side(side)}.yml"
 
 
 def write_urdfs(directory: Path = ASSET_DIR) -> list[Path]:
     out = []
-    for side in ("right", "left"):
+    for side in SIDES:
         path = Path(directory) / f"xhand_{side}.urdf"
         path.write_text(urdf_text(side))
         out.append(path)
