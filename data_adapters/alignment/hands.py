@@ -200,7 +200,9 @@ def _numpy_vector_optimizer_class():
                     g_pos = np.zeros((n_links, 3))
                     np.add.at(g_pos, task, g_diff)
                     np.add.at(g_pos, origin, -g_diff)
-                    jac = np.stack([pin.getFrameJacobian(model, data, f, world)[:3] for f in frames])
+                    jac = np.stack(
+                        [pin.getFrameJacobian(model, data, f, world)[:3] for f in frames]
+                    )
                     if self.adaptor is not None:
                         jac = self.adaptor.backward_jacobian(jac)
                     else:
@@ -260,8 +262,10 @@ class HandRetargeter:
 
         self.side = _check_side(side)
         if retargeting_type != "vector":
-            raise ValueError(f"retargeting_type must be 'vector' (the public alignment's), got "
-                             f"{retargeting_type!r}")
+            raise ValueError(
+                f"retargeting_type must be 'vector' (the public alignment's), got "
+                f"{retargeting_type!r}"
+            )
         if on_invalid not in ("hold", "raise"):
             raise ValueError(f"on_invalid must be 'hold' or 'raise', got {on_invalid!r}")
         if objective not in ("numpy", "torch"):
@@ -272,10 +276,15 @@ class HandRetargeter:
 
         cfg = load_retargeting_dict(config_path or retargeting_config_path(self.side))
         if cfg.get("type", "vector").lower() != "vector":
-            raise ValueError(f"{config_path}: only vector retargeting is supported, got "
-                             f"type {cfg.get('type')!r}")
-        cfg.update(scaling_factor=float(scaling_factor), huber_delta=float(huber_delta),
-                   normal_delta=float(normal_delta), low_pass_alpha=float(low_pass_alpha))
+            raise ValueError(
+                f"{config_path}: only vector retargeting is supported, got type {cfg.get('type')!r}"
+            )
+        cfg.update(
+            scaling_factor=float(scaling_factor),
+            huber_delta=float(huber_delta),
+            normal_delta=float(normal_delta),
+            low_pass_alpha=float(low_pass_alpha),
+        )
         if urdf_path is not None:
             cfg["urdf_path"] = str(Path(urdf_path).resolve())
         cfg.update(dict(overrides or {}))
@@ -337,8 +346,10 @@ class HandRetargeter:
         if arr.ndim == 4 and arr.shape[1:] == (25, 4, 4):
             arr = wrist_local_keypoints(arr, self.side)
         if arr.ndim != 3 or arr.shape[1:] != (25, 3):
-            raise ValueError(f"{where}: key points must have shape (T, 25, 3) (or world hand "
-                             f"matrices (T, 25, 4, 4)), got {arr.shape}")
+            raise ValueError(
+                f"{where}: key points must have shape (T, 25, 3) (or world hand "
+                f"matrices (T, 25, 4, 4)), got {arr.shape}"
+            )
         kp = arr.astype(np.float64, copy=False)
         T = len(kp)
         if T == 0:
@@ -367,9 +378,21 @@ class HandRetargeter:
         return out
 
 
-_HAND_KEYS = ("retargeting_type", "scaling_factor", "huber_delta", "normal_delta", "low_pass_alpha", "objective",
-              "on_invalid", "clip_to_limits", "min_hand_span", "max_hand_span", "urdf_path",
-              "config_path", "overrides")
+_HAND_KEYS = (
+    "retargeting_type",
+    "scaling_factor",
+    "huber_delta",
+    "normal_delta",
+    "low_pass_alpha",
+    "objective",
+    "on_invalid",
+    "clip_to_limits",
+    "min_hand_span",
+    "max_hand_span",
+    "urdf_path",
+    "config_path",
+    "overrides",
+)
 
 
 def build_hand_retargeters(cfg: Mapping[str, Any] | None = None) -> dict[str, HandRetargeter]:
@@ -382,8 +405,10 @@ def build_hand_retargeters(cfg: Mapping[str, Any] | None = None) -> dict[str, Ha
         raise ValueError(f"hands config: unknown keys {unknown}; known: {list(_HAND_KEYS)}")
 
     def for_side(side: str) -> dict[str, Any]:
-        return {k: (v.get(side) if isinstance(v, Mapping) and k != "overrides" else v)
-                for k, v in cfg.items()}
+        return {
+            k: (v.get(side) if isinstance(v, Mapping) and k != "overrides" else v)
+            for k, v in cfg.items()
+        }
 
     return {side: HandRetargeter(side, **for_side(side)) for side in SIDES}
 
@@ -432,11 +457,30 @@ def xhand_fk(side: Side, q: np.ndarray, urdf_path: str | Path | None = None) -> 
 # Robot links standing in for each of the 25 WebXR joints (None = interpolated).
 _XHAND_FOR_WEBXR = (
     "link",
-    "thumb_bend_link", "thumb_rota_link1", "thumb_rota_link2", "thumb_rota_tip",
-    None, "index_rota_link1", "index_rota_link2", None, "index_rota_tip",
-    None, "mid_link1", "mid_link2", None, "mid_tip",
-    None, "ring_link1", "ring_link2", None, "ring_tip",
-    None, "pinky_link1", "pinky_link2", None, "pinky_tip",
+    "thumb_bend_link",
+    "thumb_rota_link1",
+    "thumb_rota_link2",
+    "thumb_rota_tip",
+    None,
+    "index_rota_link1",
+    "index_rota_link2",
+    None,
+    "index_rota_tip",
+    None,
+    "mid_link1",
+    "mid_link2",
+    None,
+    "mid_tip",
+    None,
+    "ring_link1",
+    "ring_link2",
+    None,
+    "ring_tip",
+    None,
+    "pinky_link1",
+    "pinky_link2",
+    None,
+    "pinky_tip",
 )
 
 

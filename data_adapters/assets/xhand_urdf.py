@@ -65,33 +65,78 @@ def _left_hand_joints() -> list[Joint]:
     """Left hand, unprefixed names, SDK joint order (the real file's order)."""
     y_axis = (0.0, 1.0, 0.0)
     joints = [
-        _revolute("thumb_bend_joint", BASE_LINK, "thumb_bend_link",
-                  (0.0095, -0.0228, 0.0305), (0.0, 0.0, 1.0)),
-        _revolute("thumb_rota_joint1", "thumb_bend_link", "thumb_rota_link1",
-                  (0.0083177, -0.028599, -0.00178), (-1.0, 0.0, 0.0), _THUMB_ROTA1_RPY),
-        _revolute("thumb_rota_joint2", "thumb_rota_link1", "thumb_rota_link2",
-                  (0.0, -0.0553, 0.0), (-1.0, 0.0, 0.0)),
-        _revolute("index_bend_joint", BASE_LINK, "index_bend_link",
-                  (0.0065, -0.0265, 0.0899), (1.0, 0.0, 0.0)),
-        _revolute("index_joint1", "index_bend_link", "index_rota_link1", (0.0, 0.0, 0.0178), y_axis),
-        _revolute("index_joint2", "index_rota_link1", "index_rota_link2", (0.0, 0.0, _PROXIMAL),
-                  y_axis),
+        _revolute(
+            "thumb_bend_joint",
+            BASE_LINK,
+            "thumb_bend_link",
+            (0.0095, -0.0228, 0.0305),
+            (0.0, 0.0, 1.0),
+        ),
+        _revolute(
+            "thumb_rota_joint1",
+            "thumb_bend_link",
+            "thumb_rota_link1",
+            (0.0083177, -0.028599, -0.00178),
+            (-1.0, 0.0, 0.0),
+            _THUMB_ROTA1_RPY,
+        ),
+        _revolute(
+            "thumb_rota_joint2",
+            "thumb_rota_link1",
+            "thumb_rota_link2",
+            (0.0, -0.0553, 0.0),
+            (-1.0, 0.0, 0.0),
+        ),
+        _revolute(
+            "index_bend_joint",
+            BASE_LINK,
+            "index_bend_link",
+            (0.0065, -0.0265, 0.0899),
+            (1.0, 0.0, 0.0),
+        ),
+        _revolute(
+            "index_joint1", "index_bend_link", "index_rota_link1", (0.0, 0.0, 0.0178), y_axis
+        ),
+        _revolute(
+            "index_joint2", "index_rota_link1", "index_rota_link2", (0.0, 0.0, _PROXIMAL), y_axis
+        ),
     ]
-    for finger, mcp in (("mid", (0.0065, -0.004, 0.1082)), ("ring", (0.0065, 0.016, 0.1052)),
-                        ("pinky", (0.0065, 0.036, 0.1022))):
+    for finger, mcp in (
+        ("mid", (0.0065, -0.004, 0.1082)),
+        ("ring", (0.0065, 0.016, 0.1052)),
+        ("pinky", (0.0065, 0.036, 0.1022)),
+    ):
         joints += [
             _revolute(f"{finger}_joint1", BASE_LINK, f"{finger}_link1", mcp, y_axis),
-            _revolute(f"{finger}_joint2", f"{finger}_link1", f"{finger}_link2",
-                      (0.0, 0.0, _PROXIMAL), y_axis),
+            _revolute(
+                f"{finger}_joint2",
+                f"{finger}_link1",
+                f"{finger}_link2",
+                (0.0, 0.0, _PROXIMAL),
+                y_axis,
+            ),
         ]
-    joints.append(Joint("thumb_rota_tip_joint", "thumb_rota_link2", "thumb_rota_tip",
-                        (0.0, -_THUMB_TIP["left"], 0.0)))
-    for finger, link2 in (("index_rota", "index_rota_link2"), ("mid", "mid_link2"),
-                          ("ring", "ring_link2"), ("pinky", "pinky_link2")):
-        joints.append(Joint(f"{finger}_tip_joint", link2, f"{finger}_tip",
-                            (0.0, 0.0, _DISTAL_TO_TIP)))
-    joints += [Joint("ee_joint", BASE_LINK, "ee_link", (0.0, 0.0, _FLANGE)),
-               Joint("back_joint", BASE_LINK, "back_link", (0.0, 0.0, _FLANGE))]
+    joints.append(
+        Joint(
+            "thumb_rota_tip_joint",
+            "thumb_rota_link2",
+            "thumb_rota_tip",
+            (0.0, -_THUMB_TIP["left"], 0.0),
+        )
+    )
+    for finger, link2 in (
+        ("index_rota", "index_rota_link2"),
+        ("mid", "mid_link2"),
+        ("ring", "ring_link2"),
+        ("pinky", "pinky_link2"),
+    ):
+        joints.append(
+            Joint(f"{finger}_tip_joint", link2, f"{finger}_tip", (0.0, 0.0, _DISTAL_TO_TIP))
+        )
+    joints += [
+        Joint("ee_joint", BASE_LINK, "ee_link", (0.0, 0.0, _FLANGE)),
+        Joint("back_joint", BASE_LINK, "back_link", (0.0, 0.0, _FLANGE)),
+    ]
     return joints
 
 
@@ -119,8 +164,12 @@ def hand_joints(side: str) -> list[Joint]:
     joints = _left_hand_joints()
     if check_side(side) == "right":
         joints = [_mirror_y(j) for j in joints]
-        joints = [replace(j, xyz=(0.0, _THUMB_TIP["right"], 0.0))
-                  if j.name == "thumb_rota_tip_joint" else j for j in joints]
+        joints = [
+            replace(j, xyz=(0.0, _THUMB_TIP["right"], 0.0))
+            if j.name == "thumb_rota_tip_joint"
+            else j
+            for j in joints
+        ]
     return [_prefixed(j, side) for j in joints]
 
 
@@ -148,25 +197,42 @@ def _fmt(v: tuple[float, ...]) -> str:
 def urdf_text(side: str) -> str:
     joints = hand_joints(side)
     links = [base_link(side)] + [j.child for j in joints]
-    lines = ['<?xml version="1.0"?>', f'<robot name="xhand_{side}">',
-             "  <!-- Generated by dexroam_train.data_adapters.assets.xhand_urdf: XHand1 "
-             "kinematics from the real model's numbers, no meshes. -->"]
+    lines = [
+        '<?xml version="1.0"?>',
+        f'<robot name="xhand_{side}">',
+        (
+            "  <!-- Generated by dexroam_train.data_adapters.assets.xhand_urdf: XHand1 "
+            "kinematics from the real model's numbers, no meshes. -->"
+        ),
+    ]
     for link in links:
         # Placeholder inertias keep every URDF consumer happy; kinematics ignore them.
-        lines += [f'  <link name="{link}">', "    <inertial>",
-                  '      <origin xyz="0 0 0" rpy="0 0 0"/>', '      <mass value="0.01"/>',
-                  '      <inertia ixx="1e-6" ixy="0" ixz="0" iyy="1e-6" iyz="0" izz="1e-6"/>',
-                  "    </inertial>", "  </link>"]
+        lines += [
+            f'  <link name="{link}">',
+            "    <inertial>",
+            '      <origin xyz="0 0 0" rpy="0 0 0"/>',
+            '      <mass value="0.01"/>',
+            '      <inertia ixx="1e-6" ixy="0" ixz="0" iyy="1e-6" iyz="0" izz="1e-6"/>',
+            "    </inertial>",
+            "  </link>",
+        ]
     for j in joints:
         kind = "fixed" if j.axis is None else "revolute"
-        lines += [f'  <joint name="{j.name}" type="{kind}">',
-                  f'    <origin xyz="{_fmt(j.xyz)}" rpy="{_fmt(j.rpy)}"/>',
-                  f'    <parent link="{j.parent}"/>', f'    <child link="{j.child}"/>']
+        lines += [
+            f'  <joint name="{j.name}" type="{kind}">',
+            f'    <origin xyz="{_fmt(j.xyz)}" rpy="{_fmt(j.rpy)}"/>',
+            f'    <parent link="{j.parent}"/>',
+            f'    <child link="{j.child}"/>',
+        ]
         if j.axis is not None:
             lo, hi = j.limit
-            lines += [f'    <axis xyz="{_fmt(j.axis)}"/>',
-                      f'    <limit lower="{lo:.9g}" upper="{hi:.9g}" effort="{_EFFORT}" '
-                      f'velocity="{_VELOCITY}"/>']
+            lines += [
+                f'    <axis xyz="{_fmt(j.axis)}"/>',
+                (
+                    f'    <limit lower="{lo:.9g}" upper="{hi:.9g}" effort="{_EFFORT}" '
+                    f'velocity="{_VELOCITY}"/>'
+                ),
+            ]
         lines.append("  </joint>")
     lines.append("</robot>")
     return "\n".join(lines) + "\n"
