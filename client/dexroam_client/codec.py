@@ -1,0 +1,128 @@
+"""The wire codec of the policy servers and their clients: msgpack with numpy arrays.
+
+Two array layouts are in use by the clients these servers speak to, and both are written here
+from their published formats:
+
+- ``"openpi"`` (openpi's ``openpi_client.msgpack_numpy``): an array is the map
+  ``{b"__ndarray__": True, b"data": raw C-order bytes, b"dtype": dtype.str, b"shape": [...]}``,
+  a numpy scalar ``{b"__npgeneric__": True, b"data": <native value>, b"dtype": dtype.str}``.
+- ``"msgpack_numpy"`` (the `msgpack-numpy` package, which Isaac-GR00T's ZMQ service uses): an
+  array is ``{b"nd": True, b"type": dtype.str, b"kind": b"", b"shape": [...], b"data": bytes}``,
+  a scalar ``{b"nd": False, b"type": dtype.str, b"kind": b"", b"data": bytes}``.
+
+`unpackb` reads both. Object, structured and complex dtypes are refused in both directions: the
+msgpack-numpy package would pickle object arrays, and nothing read from a network may be
+unpickled. Decoded arrays are writable copies (a policy may normalize them in place).
+
+Only numpy and msgpack: this module is shared by the light client and the servers.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import msgpack
+import numpy as np
+
+ArrayLayout = Literal["openpi", "msgpack_numpy"]
+ARRAY_LAYOUTS = ("openpi", "msgpack_numpy")
+_REFUSED_KINDS = ("O", "V", "c")  # object, structured/void, complex
+
+
+class CodecError(ValueError):
+    """A message that is not valid msgpack, or an array payload this codec refuses."""
+
+
+def _check_dtype(dtype: np.dtype) -> np.dtype:
+    if dtype.kind in _REFUSED_KINDS:
+        raise CodecError(f"refusing numpy payload of dtype {dtype} (object/structured/complex)")
+    return dtype
+
+
+def _encode_openpi(obj: Any) -> Any:
+    if isinstance(obj, np.ndarray):
+        _check_dtype(obj.dtype)
+        arr = np.ascontiguousarray(obj)
+        return {
+            b"__ndarray__": True,
+            b"data": arr.tobytes(),
+            b"dtype": arr.dtype.str,
+            b"shape": list(arr.shape),
+        }
+    if isinstance(obj, np.generic):
+        _check_dtype(obj.dtype)
+        return {b"__npgeneric__": True, b"data": obj.item(), b"dtype": obj.dtype.str}
+    raise TypeError(f"cannot serialize object of type {type(obj).__name__}")
+
+
+def _encode_msgpack_numpy(obj: Any) -> Any:
+    if isinstance(obj, np.ndarray):
+        _check_dtype(obj.dtype)
+        arr = np.ascontiguousarray(obj)
+        return {
+            b"nd": True,
+            b"type": arr.dtype.str,
+            b"kind": b"",
+            b"shape": list(arr.shape),
+            b"data": arr.tobytes(),
+        }
+    if isinstance(obj, np.generic):
+        _check_dtype(obj.dtype)
+        return {b"nd": False, b"type": obj.dtype.str, b"kind": b"", b"data": obj.tobytes()}
+    raise TypeError(f"cannot serialize object of type {type(obj).__name__}")
+
+
+_ENCODERS = {"openpi": _encode_openpi, "msgpack_numpy": _encode_msgpack_numpy}
+
+
+def _text(value: Any) -> str:
+    return value.decode() if isinstance(value, bytes) else str(value)
+
+
+def _array(data: Any, dtype_str: Any, shape: Any) -> np.ndarray:
+    dtype = _check_dtype(np.dtype(_text(dtype_str)))
+    if not isinstance(data, (bytes, bytearray, memoryview)):
+        raise CodecError(f"array payload must be bytes, got {type(data).__name__}")
+    shape = tuple(int(s) for s in shape)
+    if any(s < 0 for s in shape) or len(data) != int(np.prod(shape)) * dtype.itemsize:
+        raise CodecError(f"array payload of {len(data)} bytes does not fit shape {shape} {dtype}")
+    return np.frombuffer(data, dtype=dtype).reshape(shape).copy()
+
+
+def _decode(obj: dict) -> Any:
+    try:
+        if b"__ndarray__" in obj:
+            return _array(obj[b"data"], obj[b"dtype"], obj[b"shape"])
+        if b"__npgeneric__" in obj:
+            dtype = _check_dtype(np.dtype(_text(obj[b"dtype"])))
+            return dtype.type(obj[b"data"])
+        if b"nd" in obj:
+            kind = obj.get(b"kind", b"")
+            if kind not in (b"", ""):
+                raise CodecError(f"refusing numpy payload of kind {kind!r} (pickled object data)")
+            if obj[b"nd"] is True:
+                return _array(obj[b"data"], obj[b"type"], obj[b"shape"])
+            dtype = _check_dtype(np.dtype(_text(obj[b"type"])))
+            return np.frombuffer(obj[b"data"], dtype=dtype)[0]
+    except CodecError:
+        raise
+    except (KeyError, TypeError, ValueError, IndexError) as e:
+        raise CodecError(f"malformed numpy payload: {type(e).__name__}: {e}") from e
+    return obj
+
+
+def packb(obj: Any, layout: ArrayLayout = "openpi") -> bytes:
+    """msgpack bytes; numpy arrays/scalars in `layout` ("openpi" or "msgpack_numpy")."""
+    if layout not in _ENCODERS:
+        raise ValueError(f"layout must be one of {ARRAY_LAYOUTS}, got {layout!r}")
+    return msgpack.packb(obj, default=_ENCODERS[layout], use_bin_type=True)
+
+
+def unpackb(data: bytes) -> Any:
+    """Inverse of `packb` for either layout; str keys stay str. Raises `CodecError`."""
+    try:
+        return msgpack.unpackb(data, object_hook=_decode, raw=False)
+    except CodecError:
+        raise
+    except Exception as e:  # msgpack's own errors (ExtraData, FormatError, ...) and bad UTF-8
+        raise CodecError(f"not a valid msgpack message: {type(e).__name__}: {e}") from e

@@ -1,0 +1,40 @@
+"""Deployment: bundles, the one runtime, and the policy servers.
+
+- `export`: checkpoint -> bundle (atomic, manifest, recorded action mode, model card from
+  `templates/model_card.md`); `manifest`: file names and integrity checks.
+- `runtime`: `load_policy(dir)` -> `DeployedPolicy` (observation -> batch -> chunk ->
+  ActionDecoder), used by the servers, the offline evaluation and the export check.
+- `inputs`: client observations (openpi keys, Isaac-GR00T modalities) -> the runtime's.
+- `websocket_server` (openpi's protocol), `zmq_server` (Isaac-GR00T's protocol), `serve` (CLI).
+
+Attributes load lazily, so `import dexroam_train.deploy` stays cheap (no torch, no servers).
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_EXPORTS = {
+    "BundleError": "manifest",
+    "verify_manifest": "manifest",
+    "export_bundle": "export",
+    "ExportSummary": "export",
+    "find_pretrained_dir": "export",
+    "resolve_action_mode": "export",
+    "load_policy": "runtime",
+    "load_bundle": "runtime",
+    "DeployedPolicy": "runtime",
+    "InputMapping": "inputs",
+    "WebsocketPolicyServer": "websocket_server",
+    "ZmqPolicyServer": "zmq_server",
+    "make_server": "serve",
+}
+
+__all__ = list(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
