@@ -612,7 +612,7 @@ def write_lerobot_dataset(
             builder.close()
             # LeRobot flushes buffered episode metadata when the dataset is garbage-collected,
             # which would re-create `tmp` (meta/episodes/...) after the rmtree below
-            builder.ds.meta.metadata_buffer.clear()
+            builder.ds.meta._metadata_buffer.clear()
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     finally:

@@ -61,8 +61,8 @@ def run_lerobot_train(dataset_root: Path, output_dir: Path, policy_args: list[st
         "--num_workers=0",
         f"--save_freq={steps}",
         "--log_freq=1",
-        "--eval_freq=0",
-        "--wandb.enable=false",
+        "--env_eval_freq=0",
+        "--trackio.enable=false",
         f"--output_dir={output_dir}",
     ]
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "offline", "OMP_NUM_THREADS": "1"}

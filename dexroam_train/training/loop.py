@@ -13,6 +13,7 @@ import contextlib
 import gc
 import json
 import logging
+import secrets
 import math
 import time
 from dataclasses import dataclass, field
@@ -118,7 +119,7 @@ class MetricsLog:
             import wandb
 
             id_file = path.parent / "wandb_id.txt"
-            run_id = id_file.read_text().strip() if id_file.exists() else wandb.util.generate_id()
+            run_id = id_file.read_text().strip() if id_file.exists() else secrets.token_hex(4)
             id_file.write_text(run_id)
             self.run = wandb.init(
                 project=wandb_cfg.get("project", "dexroam"),
