@@ -17,10 +17,8 @@ LeRobot-layout `pretrained_model/` directory and a LeRobot dataset.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -173,32 +171,6 @@ def held_out_episodes(checkpoint: str | Path, dataset: str | Path) -> list[int]:
     return episodes
 
 
-def load_policy(checkpoint: str | Path, device: str = "cpu") -> tuple[Any, Any, Any, dict]:
-    """(policy, preprocessor, postprocessor, config dict) from a LeRobot-layout directory
-    (`pretrained_model/`, a `checkpoints/<step>/` dir or an export bundle)."""
-    from lerobot.configs.policies import PreTrainedConfig
-
-    from dexroam_train.policies.common.processing import load_pre_post_processors
-    from dexroam_train.policies.factory import get_policy_class, get_processor_factory
-
-    directory = pretrained_dir(checkpoint)
-    config_dict = json.loads((directory / "config.json").read_text())
-    policy_type = config_dict.get("type")
-    if not policy_type:
-        raise KeyError(f"{directory / 'config.json'}: field 'type' missing")
-    policy_cls = get_policy_class(policy_type)  # imports register config + processor steps
-    get_processor_factory(policy_type)
-    config = PreTrainedConfig.from_pretrained(directory)
-    config.device = device
-    policy = policy_cls.from_pretrained(directory, config=config)
-    policy.eval()
-    spec = json.loads((directory / "policy_preprocessor.json").read_text())
-    overrides = {s["registry_name"]: {"device": device} for s in spec.get("steps", [])
-                 if s.get("registry_name") == "device_processor"}
-    pre, post = load_pre_post_processors(directory, overrides=overrides)
-    return policy, pre, post, config_dict
-
-
 def evaluate_checkpoint(
     checkpoint: str | Path,
     dataset: str | Path,
@@ -208,7 +180,7 @@ def evaluate_checkpoint(
     stride: int = 8,
     batch_size: int = 8,
     compose: bool = True,
-    action_mode: str = "relative",
+    action_mode: str | None = None,
     seed: int = 0,
     device: str = "cpu",
     plot_dir: str | Path | None = None,
@@ -216,16 +188,22 @@ def evaluate_checkpoint(
 ) -> dict:
     """Predict a chunk every `stride` frames of the held-out episodes and compare with the
     recorded chunks. episodes: indices, "val" (the training run's own validation episodes, see
-    `held_out_episodes`) or None (every episode of `sources`). Returns {"per_step": {metric: (H,)}, "summary": ..., "frames": n,
+    `held_out_episodes`) or None (every episode of `sources`). The policy is loaded by the
+    deployment runtime (`dexroam_train.deploy.load_policy`: an export bundle or a
+    `pretrained_model/` checkpoint), so what is evaluated is what a robot runs. action_mode: None
+    takes the bundle's recorded mode ("relative" for a plain checkpoint); a bundle refuses another.
+    Returns {"per_step": {metric: (H,)}, "summary": ..., "frames": n,
     "episodes": [...], "plots": [...]}."""
     import torch
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from tqdm.auto import tqdm
 
+    from dexroam_train.deploy.runtime import load_policy
     from dexroam_train.eval.dataset_io import _sidecar
 
-    policy, pre, post, cfg = load_policy(checkpoint, device)
-    horizon = int(horizon or cfg.get("chunk_size") or cfg.get("horizon") or cfg.get("n_action_steps") or 32)
+    deployed = load_policy(pretrained_dir(checkpoint), device=device, action_mode=action_mode)
+    action_mode = deployed.action_mode or "relative"
+    horizon = int(horizon or deployed.horizon or 32)
     root = Path(dataset)
     tags = _sidecar(root)
     if isinstance(episodes, str):
@@ -259,9 +237,7 @@ def evaluate_checkpoint(
         )
         target = batch.pop(layout.ACTION_KEY)
         is_pad = batch.pop(f"{layout.ACTION_KEY}_is_pad", None)
-        with torch.inference_mode():
-            chunk = post(policy.predict_action_chunk(pre(dict(batch))))
-        chunk = chunk.detach().float().cpu().numpy()[:, :horizon]
+        chunk = deployed.predict_batch(batch)[:, :horizon]
         preds.append(chunk)
         targets.append(target.numpy()[:, : chunk.shape[1]])
         pads.append(np.zeros(chunk.shape[:2], bool) if is_pad is None else is_pad.numpy()[:, : chunk.shape[1]])
@@ -279,6 +255,7 @@ def evaluate_checkpoint(
                 title=f"{root.name} episode {e}: predicted chunks vs recorded actions",
                 starts=frame_col[picks][sel],
             )))
-    return {"per_step": per_step, "summary": summarize_errors(per_step), "frames": int(len(pred)),
+    return {"per_step": per_step, "summary": summarize_errors(per_step), "frames": len(pred),
             "episodes": [int(e) for e in episodes], "horizon": horizon, "plots": plots,
+            "action_mode": action_mode,
             "pred": pred, "target": target, "is_pad": pad, "episode_of_chunk": ep_of_pick}
