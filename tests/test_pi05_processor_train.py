@@ -24,9 +24,10 @@ pytestmark = pytest.mark.usefixtures("single_thread")
 def test_discretize_state_matches_openpi_digitize() -> None:
     x = torch.tensor([[-1.0, -0.999, 0.0, 0.5, 0.99999, 1.0, 3.0, -3.0]])
     edges = np.linspace(-1, 1, 256 + 1)[:-1]
-    expected = np.clip(np.digitize(x.numpy(), bins=edges) - 1, 0, 255)
+    expected = np.digitize(x.numpy(), bins=edges) - 1  # openpi and LeRobot do not clip
     assert torch.equal(discretize_state(x), torch.as_tensor(expected))
-    assert discretize_state(x)[0].tolist() == [0, 0, 128, 192, 255, 255, 255, 0]
+    # above 1 stays in the last bin; below -1 is -1 (as openpi writes it into the prompt)
+    assert discretize_state(x)[0].tolist() == [0, 0, 128, 192, 255, 255, 255, -1]
 
 
 def test_prompt_format_and_quantile_normalized_state_tokens() -> None:
@@ -55,7 +56,9 @@ def test_prompt_format_and_quantile_normalized_state_tokens() -> None:
     a_q99 = torch.as_tensor(st[layout.ACTION_KEY]["q99"])
     expected = 2 * (raw[layout.ACTION_KEY] - a_q01) / (a_q99 - a_q01) - 1
     torch.testing.assert_close(out[layout.ACTION_KEY], expected, atol=1e-4, rtol=1e-4)
-    torch.testing.assert_close(post(out[layout.ACTION_KEY]), raw[layout.ACTION_KEY], atol=1e-4, rtol=1e-4)
+    torch.testing.assert_close(
+        post(out[layout.ACTION_KEY]), raw[layout.ACTION_KEY], atol=1e-4, rtol=1e-4
+    )
 
 
 def test_missing_task_or_state_is_a_clear_error() -> None:
@@ -78,16 +81,25 @@ def test_stock_lerobot_train_two_steps_on_a_converted_dataset(tmp_path) -> None:
     root = converted_dataset(tmp_path / "ds")
     out = tmp_path / "run"
     proc = run_lerobot_train(
-        root, out,
-        ["--policy.type=dexroam_pi05", "--policy.variant=tiny", "--policy.chunk_size=8",
-         "--policy.n_action_steps=8"],
+        root,
+        out,
+        [
+            "--policy.type=dexroam_pi05",
+            "--policy.variant=tiny",
+            "--policy.chunk_size=8",
+            "--policy.n_action_steps=8",
+        ],
     )
     assert proc.returncode == 0, (proc.stdout[-2000:], proc.stderr[-4000:])
     log = proc.stdout + proc.stderr
     assert "step:2" in log and "loss:" in log
     ckpt = out / "checkpoints" / "000002" / "pretrained_model"
     config = json.loads((ckpt / "config.json").read_text())
-    assert config["type"] == "dexroam_pi05" and config["chunk_size"] == 8 and config["variant"] == "tiny"
+    assert (
+        config["type"] == "dexroam_pi05"
+        and config["chunk_size"] == 8
+        and config["variant"] == "tiny"
+    )
     # the checkpoint loads back and predicts unnormalized 56-D chunks for a dataset frame
     policy = DexroamPi05Policy.from_pretrained(ckpt)
     pre, post = load_pre_post_processors(ckpt)
@@ -99,7 +111,9 @@ def test_stock_lerobot_train_two_steps_on_a_converted_dataset(tmp_path) -> None:
     assert chunk.shape == (1, 8, layout.ACTION_DIM) and torch.isfinite(chunk).all()
 
 
-@pytest.mark.parametrize(("name", "variant", "width"), [("pi05", "real", 2048), ("pi05_tiny", "tiny", 64)])
+@pytest.mark.parametrize(
+    ("name", "variant", "width"), [("pi05", "real", 2048), ("pi05_tiny", "tiny", 64)]
+)
 def test_hydra_policy_configs_build_the_config(name: str, variant: str, width: int) -> None:
     from importlib.resources import files
 
@@ -109,15 +123,24 @@ def test_hydra_policy_configs_build_the_config(name: str, variant: str, width: i
     node = OmegaConf.load(str(files("dexroam_train.conf") / "policy" / f"{name}.yaml"))
     config = instantiate(node, _convert_="all")
     assert isinstance(config, DexroamPi05Config)
-    assert (config.variant, config.vlm_width, config.chunk_size, config.num_inference_steps) == (variant, width, 32, 10)
+    assert (config.variant, config.vlm_width, config.chunk_size, config.num_inference_steps) == (
+        variant,
+        width,
+        32,
+        10,
+    )
     assert config.type == "dexroam_pi05"
 
 
 def test_per_source_stats_select_the_state_tokens_by_source_id() -> None:
     cfg = tiny_config(per_source_stats=True)
     per_source = {"robot": stats(0), "human": stats(1)}
-    per_source["human"][layout.STATE_KEY]["q01"] = per_source["human"][layout.STATE_KEY]["q01"] + 0.5
-    per_source["human"][layout.STATE_KEY]["q99"] = per_source["human"][layout.STATE_KEY]["q99"] + 0.5
+    per_source["human"][layout.STATE_KEY]["q01"] = (
+        per_source["human"][layout.STATE_KEY]["q01"] + 0.5
+    )
+    per_source["human"][layout.STATE_KEY]["q99"] = (
+        per_source["human"][layout.STATE_KEY]["q99"] + 0.5
+    )
     pre, _ = make_dexroam_pi05_pre_post_processors(cfg, dataset_stats=per_source)
     raw = raw_batch(horizon=cfg.chunk_size)
     raw[layout.STATE_KEY][1] = raw[layout.STATE_KEY][0]  # same state, different sources

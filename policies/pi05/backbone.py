@@ -15,7 +15,6 @@ RMSNorm and every gate is 0 (adaLN-Zero: the expert's residual branches start cl
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import torch
@@ -82,7 +81,9 @@ class AdaRMSNorm(nn.Module):
         if x.dim() == 3:
             modulation = modulation[:, None, :]
         scale, shift, gate = modulation.chunk(3, dim=-1)
-        out = torch.addcmul(shift.float(), normed, 1.0 + scale.float())  # normed * (1 + scale) + shift
+        out = torch.addcmul(
+            shift.float(), normed, 1.0 + scale.float()
+        )  # normed * (1 + scale) + shift
         return out.to(dtype), gate.to(dtype)
 
 
@@ -105,7 +106,9 @@ class ActionExpert(nn.Module):
     def __init__(self, config: GemmaConfig, cond_dim: int):
         super().__init__()
         self.config = config
-        self.layers = nn.ModuleList(GemmaDecoderLayer(config, i) for i in range(config.num_hidden_layers))
+        self.layers = nn.ModuleList(
+            GemmaDecoderLayer(config, i) for i in range(config.num_hidden_layers)
+        )
         eps = config.rms_norm_eps
         for layer in self.layers:
             layer.input_layernorm = AdaRMSNorm(config.hidden_size, cond_dim, eps)
@@ -130,7 +133,9 @@ class PaliGemmaWithExpert(nn.Module):
             raise ValueError("DexroamPi05Config.vocab_size is unset (tokenizer not resolved)")
         self.vision_tower = SiglipVisionModel(vision_config(cfg))
         self.multi_modal_projector = nn.Linear(cfg.vision_width, cfg.vlm_width, bias=True)
-        self.language_model = GemmaModel(gemma_config(cfg, width=cfg.vlm_width, mlp_dim=cfg.vlm_mlp_dim))
+        self.language_model = GemmaModel(
+            gemma_config(cfg, width=cfg.vlm_width, mlp_dim=cfg.vlm_mlp_dim)
+        )
         expert_cfg = gemma_config(cfg, width=cfg.expert_width, mlp_dim=cfg.expert_mlp_dim)
         self.expert = ActionExpert(expert_cfg, cond_dim=cfg.expert_width)
         self.num_layers = cfg.vlm_depth
@@ -142,8 +147,13 @@ class PaliGemmaWithExpert(nn.Module):
         VLM layer's query, output projection, post-attention norm and MLP, and the final norm
         (that layer's keys/values are all the suffix uses). They get no gradient by structure."""
         last = self.language_model.layers[self.num_layers - 1]
-        modules = [last.self_attn.q_proj, last.self_attn.o_proj, last.post_attention_layernorm, last.mlp,
-                   self.language_model.norm]
+        modules = [
+            last.self_attn.q_proj,
+            last.self_attn.o_proj,
+            last.post_attention_layernorm,
+            last.mlp,
+            self.language_model.norm,
+        ]
         return [p for m in modules for p in m.parameters()]
 
     # ---- embeddings ----
@@ -158,8 +168,8 @@ class PaliGemmaWithExpert(nn.Module):
         return self.multi_modal_projector(feats)
 
     def embed_tokens(self, tokens: Tensor) -> Tensor:
-        emb = self.language_model.embed_tokens(tokens)
-        return emb * math.sqrt(emb.shape[-1])  # Gemma's embedding normalizer
+        # transformers 5's Gemma embedding applies Gemma's sqrt(width) normalizer itself
+        return self.language_model.embed_tokens(tokens)
 
     # ---- shared-attention layer loop ----
     def _layer_pairs(self, layer_idx: int) -> tuple[nn.Module, nn.Module]:
@@ -265,7 +275,15 @@ class PaliGemmaWithExpert(nn.Module):
             drop = (not prefix_output) and prefix is not None and i == self.num_layers - 1
             if self.gradient_checkpointing and self.training:
                 streams, kv = checkpoint(
-                    self._layer, i, streams, attention_mask, cos, sin, past, drop, use_reentrant=False
+                    self._layer,
+                    i,
+                    streams,
+                    attention_mask,
+                    cos,
+                    sin,
+                    past,
+                    drop,
+                    use_reentrant=False,
                 )
             else:
                 streams, kv = self._layer(i, streams, attention_mask, cos, sin, past, drop)

@@ -12,7 +12,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields
 
 import torch
-
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.configs.types import NormalizationMode
 from lerobot.optim.schedulers import CosineDecayWithWarmupSchedulerConfig
@@ -25,45 +24,45 @@ from dexroam_train.policies.common.config import ChunkPolicyConfigMixin, default
 # 2048, MLP 16384, 8 heads, 1 KV head, head_dim 256, vocab 257152). Action expert = openpi
 # `gemma_300m` (18 layers, width 1024, MLP 4096, 8 heads, 1 KV head, head_dim 256).
 PRESETS: dict[str, dict[str, object]] = {
-    "real": dict(
-        image_size=224,
-        vision_patch_size=14,
-        vision_width=1152,
-        vision_depth=27,
-        vision_mlp_dim=4304,
-        vision_num_heads=16,
-        vlm_width=2048,
-        vlm_depth=18,
-        vlm_mlp_dim=16384,
-        num_heads=8,
-        num_kv_heads=1,
-        head_dim=256,
-        vocab_size=257152,
-        expert_width=1024,
-        expert_mlp_dim=4096,
+    "real": {
+        "image_size": 224,
+        "vision_patch_size": 14,
+        "vision_width": 1152,
+        "vision_depth": 27,
+        "vision_mlp_dim": 4304,
+        "vision_num_heads": 16,
+        "vlm_width": 2048,
+        "vlm_depth": 18,
+        "vlm_mlp_dim": 16384,
+        "num_heads": 8,
+        "num_kv_heads": 1,
+        "head_dim": 256,
+        "vocab_size": 257152,
+        "expert_width": 1024,
+        "expert_mlp_dim": 4096,
         # openpi uses 200 for <= 32 state dims; Gemma splits digits, so 53 bins need ~215 tokens
-        tokenizer_max_length=256,
-        tokenizer_path=None,  # a local PaliGemma tokenizer directory must be given
-    ),
-    "tiny": dict(
-        image_size=32,
-        vision_patch_size=8,
-        vision_width=32,
-        vision_depth=2,
-        vision_mlp_dim=64,
-        vision_num_heads=2,
-        vlm_width=64,
-        vlm_depth=2,
-        vlm_mlp_dim=128,
-        num_heads=2,
-        num_kv_heads=1,
-        head_dim=16,
-        vocab_size=512,  # the offline byte-level BPE of common.tokenizer (512 incl. specials)
-        expert_width=32,
-        expert_mlp_dim=64,
-        tokenizer_max_length=128,
-        tokenizer_path="builtin:tiny",
-    ),
+        "tokenizer_max_length": 256,
+        "tokenizer_path": None,  # a local PaliGemma tokenizer directory must be given
+    },
+    "tiny": {
+        "image_size": 32,
+        "vision_patch_size": 8,
+        "vision_width": 32,
+        "vision_depth": 2,
+        "vision_mlp_dim": 64,
+        "vision_num_heads": 2,
+        "vlm_width": 64,
+        "vlm_depth": 2,
+        "vlm_mlp_dim": 128,
+        "num_heads": 2,
+        "num_kv_heads": 1,
+        "head_dim": 16,
+        "vocab_size": 512,  # the offline byte-level BPE of common.tokenizer (512 incl. specials)
+        "expert_width": 32,
+        "expert_mlp_dim": 64,
+        "tokenizer_max_length": 128,
+        "tokenizer_path": "builtin:tiny",
+    },
 }
 
 
@@ -99,6 +98,9 @@ class DexroamPi05Config(ChunkPolicyConfigMixin, PreTrainedConfig):
     compile_sampling: bool = False
     compile_mode: str | None = "reduce-overhead"
     compile_backend: str = "inductor"  # "aot_eager" checks the compiled path on CPU in seconds
+    # Masked black image slots after the camera views (LeRobot pi05's `empty_cameras`): pi0.5 was
+    # pretrained with three slots, so DexRoam's two views + 1 empty slot fill them as it did.
+    empty_cameras: int = 0
 
     # ---- horizon / flow matching (openpi `PI0Pytorch`) ----
     n_obs_steps: int = 1
@@ -140,11 +142,15 @@ class DexroamPi05Config(ChunkPolicyConfigMixin, PreTrainedConfig):
     def __post_init__(self) -> None:
         if isinstance(self.dtype, str):
             if self.dtype not in ("float32", "bfloat16"):
-                raise ValueError(f"DexroamPi05Config.dtype: {self.dtype!r} is not 'float32' or 'bfloat16'")
+                raise ValueError(
+                    f"DexroamPi05Config.dtype: {self.dtype!r} is not 'float32' or 'bfloat16'"
+                )
             self.dtype = getattr(torch, self.dtype)
         super().__post_init__()
         if self.variant not in PRESETS:
-            raise ValueError(f"DexroamPi05Config.variant: unknown {self.variant!r}; expected {sorted(PRESETS)}")
+            raise ValueError(
+                f"DexroamPi05Config.variant: unknown {self.variant!r}; expected {sorted(PRESETS)}"
+            )
         for name, value in PRESETS[self.variant].items():
             if getattr(self, name) is None and value is not None:
                 setattr(self, name, value)
@@ -154,9 +160,15 @@ class DexroamPi05Config(ChunkPolicyConfigMixin, PreTrainedConfig):
             )
         if self.dtype not in (None, torch.float32, torch.bfloat16):
             raise ValueError(f"DexroamPi05Config.dtype: {self.dtype!r} is not float32 or bfloat16")
+        if self.empty_cameras < 0:
+            raise ValueError(
+                f"DexroamPi05Config.empty_cameras must be >= 0, got {self.empty_cameras}"
+            )
         for width_field in ("vlm_width", "expert_width"):
             if getattr(self, width_field) % 2:
-                raise ValueError(f"DexroamPi05Config.{width_field} must be even (sinusoidal time embedding)")
+                raise ValueError(
+                    f"DexroamPi05Config.{width_field} must be even (sinusoidal time embedding)"
+                )
 
     @classmethod
     def tiny(cls, **overrides) -> DexroamPi05Config:

@@ -31,15 +31,17 @@ from transformers.models.gemma.modeling_gemma import GemmaRMSNorm
 from dexroam_train import layout
 from dexroam_train.policies.common import flow_matching as fm
 from dexroam_train.policies.common.compile import SamplingStep
-from dexroam_train.policies.common.vision import prepare_views
 from dexroam_train.policies.pi05.backbone import AdaRMSNorm, PaliGemmaWithExpert, make_att_2d_masks
 from dexroam_train.policies.pi05.configuration_pi05 import DexroamPi05Config
+from dexroam_train.policies.pi05.images import prepare_images
 
 logger = logging.getLogger(__name__)
 
 # Set while PreTrainedPolicy.from_pretrained rebuilds a saved policy: its own weights follow, so
 # the (possibly large) lerobot pi05 init named in the config must not be read again.
-_SKIP_PRETRAINED_INIT: contextvars.ContextVar[bool] = contextvars.ContextVar("skip_pi05_init", default=False)
+_SKIP_PRETRAINED_INIT: contextvars.ContextVar[bool] = contextvars.ContextVar(
+    "skip_pi05_init", default=False
+)
 
 
 def sinusoidal_time_embedding(t: Tensor, dim: int, min_period: float, max_period: float) -> Tensor:
@@ -114,7 +116,11 @@ class Pi05FlowModel(nn.Module):
         mask = make_att_2d_masks(pad, ar)
         positions = torch.cumsum(pad.long(), dim=1) - 1
         _, suffix_out, _ = self.paligemma_with_expert(
-            prefix_embs, suffix_embs.to(prefix_embs.dtype), mask, positions, adarms_cond=cond,
+            prefix_embs,
+            suffix_embs.to(prefix_embs.dtype),
+            mask,
+            positions,
+            adarms_cond=cond,
             prefix_output=False,
         )
         return self.action_out_proj(suffix_out[:, -x_t.shape[1] :]).float()
@@ -147,7 +153,9 @@ class Pi05FlowModel(nn.Module):
         embs, pad, ar = prefix
         mask = make_att_2d_masks(pad, ar)
         positions = torch.cumsum(pad.long(), dim=1) - 1
-        _, _, kv = self.paligemma_with_expert(embs, None, mask, positions, return_kv=True, prefix_output=False)
+        _, _, kv = self.paligemma_with_expert(
+            embs, None, mask, positions, return_kv=True, prefix_output=False
+        )
         return kv
 
     def suffix_mask_and_positions(self, prefix_pad: Tensor, horizon: int) -> tuple[Tensor, Tensor]:
@@ -160,16 +168,28 @@ class Pi05FlowModel(nn.Module):
         suffix_ar[:, 0] = True
         to_prefix = prefix_pad[:, None, :].expand(b, horizon, prefix_pad.shape[1])
         mask = torch.cat([to_prefix, make_att_2d_masks(suffix_pad, suffix_ar)], dim=2)
-        positions = prefix_pad.long().sum(dim=1, keepdim=True) + torch.cumsum(suffix_pad.long(), dim=1) - 1
+        positions = (
+            prefix_pad.long().sum(dim=1, keepdim=True) + torch.cumsum(suffix_pad.long(), dim=1) - 1
+        )
         return mask, positions
 
     def velocity_cached(
-        self, kv: list[tuple[Tensor, Tensor]], mask: Tensor, positions: Tensor, x_t: Tensor, t: Tensor
+        self,
+        kv: list[tuple[Tensor, Tensor]],
+        mask: Tensor,
+        positions: Tensor,
+        x_t: Tensor,
+        t: Tensor,
     ) -> Tensor:
         """One denoising step of the action expert against the cached prefix keys/values."""
         suffix_embs, _, _, cond = self.embed_suffix(x_t, t)
         _, suffix_out, _ = self.paligemma_with_expert(
-            None, suffix_embs.to(kv[0][0].dtype), mask, positions, adarms_cond=cond, past_key_values=kv
+            None,
+            suffix_embs.to(kv[0][0].dtype),
+            mask,
+            positions,
+            adarms_cond=cond,
+            past_key_values=kv,
         )
         return self.action_out_proj(suffix_out).float()
 
@@ -195,8 +215,12 @@ class Pi05FlowModel(nn.Module):
             kv = self.prefix_kv_cache(prefix)
             mask, positions = self.suffix_mask_and_positions(prefix[1], noise.shape[1])
             step = self.denoise_step
-            return fm.euler_integrate(lambda x, t: step(kv, mask, positions, x, t), noise.float(), steps)
-        return fm.euler_integrate(lambda x, t: self.velocity_joint(prefix, x, t), noise.float(), steps)
+            return fm.euler_integrate(
+                lambda x, t: step(kv, mask, positions, x, t), noise.float(), steps
+            )
+        return fm.euler_integrate(
+            lambda x, t: self.velocity_joint(prefix, x, t), noise.float(), steps
+        )
 
 
 class DexroamPi05Policy(PreTrainedPolicy):
@@ -263,9 +287,10 @@ class DexroamPi05Policy(PreTrainedPolicy):
 
     def _inputs(self, batch: dict) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         device = next(self.parameters()).device
-        size = (self.config.image_size, self.config.image_size)
-        images = prepare_views(batch, size, "minus_one_one", self.config.image_keys).to(device)
-        image_masks = torch.ones(images.shape[:2], dtype=torch.bool, device=device)
+        cfg = self.config
+        images, image_masks = prepare_images(
+            batch, cfg.image_keys, cfg.image_size, cfg.empty_cameras, device
+        )
         for key in (OBS_LANGUAGE_TOKENS, OBS_LANGUAGE_ATTENTION_MASK):
             if key not in batch:
                 raise KeyError(
@@ -280,7 +305,14 @@ class DexroamPi05Policy(PreTrainedPolicy):
             )
         return images, image_masks, tokens, batch[OBS_LANGUAGE_ATTENTION_MASK].to(device).bool()
 
-    def forward(self, batch: dict, reduction: str = "mean") -> tuple[Tensor, dict]:
+    def forward(
+        self,
+        batch: dict,
+        reduction: str = "mean",
+        noise: Tensor | None = None,
+        time: Tensor | None = None,
+    ) -> tuple[Tensor, dict]:
+        """Flow-matching loss; `noise` (B, H, A) and `time` (B,) are drawn when not given."""
         actions = batch[layout.ACTION_KEY]
         if actions.ndim != 3 or actions.shape[1] != self.config.chunk_size:
             raise ValueError(
@@ -288,15 +320,21 @@ class DexroamPi05Policy(PreTrainedPolicy):
                 f"{self.config.action_dim}), got {tuple(actions.shape)}"
             )
         images, image_masks, tokens, token_masks = self._inputs(batch)
-        v_t, u_t = self.model(images, image_masks, tokens, token_masks, actions.to(images.device))
+        v_t, u_t = self.model(
+            images, image_masks, tokens, token_masks, actions.to(images.device), noise, time
+        )
         is_pad = batch.get("action_is_pad")
-        loss, per_elem = fm.masked_mse(v_t, u_t, is_pad.to(v_t.device) if is_pad is not None else None)
+        loss, per_elem = fm.masked_mse(
+            v_t, u_t, is_pad.to(v_t.device) if is_pad is not None else None
+        )
         info = {"loss": float(loss.detach())}
         if reduction == "none":
             valid = torch.ones(v_t.shape[:2], device=v_t.device)
             if is_pad is not None:
                 valid = (~is_pad.to(v_t.device).bool()).float()
-            per_sample = per_elem.sum(dim=(1, 2)) / (valid.sum(dim=1) * v_t.shape[-1]).clamp_min(1.0)
+            per_sample = per_elem.sum(dim=(1, 2)) / (valid.sum(dim=1) * v_t.shape[-1]).clamp_min(
+                1.0
+            )
             return per_sample, info
         return loss, info
 

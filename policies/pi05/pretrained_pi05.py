@@ -42,12 +42,19 @@ _DST = "model.paligemma_with_expert."
 
 LEROBOT_PI05_KEY_MAP: list[KeyRule] = [
     # VLM, transformers >= 4.52 layout
-    (_SRC + r"paligemma\.model\.vision_tower\.(.+)", _DST + r"vision_tower.\1"),
-    (_SRC + r"paligemma\.model\.multi_modal_projector\.linear\.(weight|bias)", _DST + r"multi_modal_projector.\1"),
+    # (transformers 4 wrapped SigLIP in `vision_model.`; transformers 5, as this model, does not)
+    (_SRC + r"paligemma\.model\.vision_tower\.(?:vision_model\.)?(.+)", _DST + r"vision_tower.\1"),
+    (
+        _SRC + r"paligemma\.model\.multi_modal_projector\.linear\.(weight|bias)",
+        _DST + r"multi_modal_projector.\1",
+    ),
     (_SRC + r"paligemma\.model\.language_model\.(.+)", _DST + r"language_model.\1"),
     # VLM, older transformers layout
-    (_SRC + r"paligemma\.vision_tower\.(.+)", _DST + r"vision_tower.\1"),
-    (_SRC + r"paligemma\.multi_modal_projector\.linear\.(weight|bias)", _DST + r"multi_modal_projector.\1"),
+    (_SRC + r"paligemma\.vision_tower\.(?:vision_model\.)?(.+)", _DST + r"vision_tower.\1"),
+    (
+        _SRC + r"paligemma\.multi_modal_projector\.linear\.(weight|bias)",
+        _DST + r"multi_modal_projector.\1",
+    ),
     (_SRC + r"paligemma\.language_model\.model\.(.+)", _DST + r"language_model.\1"),
     # text heads: unused on purpose
     (_SRC + r"paligemma\.(?:language_model\.)?lm_head\.weight", None),
@@ -55,13 +62,20 @@ LEROBOT_PI05_KEY_MAP: list[KeyRule] = [
     (_SRC + r"gemma_expert\.model\.embed_tokens\.weight", None),
     # action expert (adaRMS norms are `dense` layers; attention and MLP as stock Gemma)
     (
-        _SRC + r"gemma_expert\.model\.layers\.(\d+)\.(input_layernorm|post_attention_layernorm)\.dense\.(weight|bias)",
+        _SRC
+        + r"gemma_expert\.model\.layers\.(\d+)\.(input_layernorm|post_attention_layernorm)\.dense\.(weight|bias)",
         _DST + r"expert.layers.\1.\2.dense.\3",
     ),
-    (_SRC + r"gemma_expert\.model\.layers\.(\d+)\.(self_attn|mlp)\.(.+)", _DST + r"expert.layers.\1.\2.\3"),
+    (
+        _SRC + r"gemma_expert\.model\.layers\.(\d+)\.(self_attn|mlp)\.(.+)",
+        _DST + r"expert.layers.\1.\2.\3",
+    ),
     (_SRC + r"gemma_expert\.model\.norm\.dense\.(weight|bias)", _DST + r"expert.norm.dense.\1"),
     # flow-matching heads (pi0-era name `action_time_mlp_*` maps to pi0.5's `time_mlp_*`)
-    (r"(?:model\.)?(action_in_proj|action_out_proj|time_mlp_in|time_mlp_out)\.(weight|bias)", r"model.\1.\2"),
+    (
+        r"(?:model\.)?(action_in_proj|action_out_proj|time_mlp_in|time_mlp_out)\.(weight|bias)",
+        r"model.\1.\2",
+    ),
     (r"(?:model\.)?action_time_mlp_(in|out)\.(weight|bias)", r"model.time_mlp_\1.\2"),
 ]
 
@@ -78,7 +92,7 @@ def _untie_embedding(state: dict[str, Tensor]) -> dict[str, Tensor]:
     if has_embed:
         return state
     for k in keys:
-        if k.endswith("paligemma.lm_head.weight") or k.endswith("paligemma.language_model.lm_head.weight"):
+        if k.endswith(("paligemma.lm_head.weight", "paligemma.language_model.lm_head.weight")):
             prefix = "model." if k.startswith("model.") else ""
             state = dict(state)
             state[prefix + "paligemma_with_expert." + _EMBED] = state[k]
@@ -99,7 +113,9 @@ def load_lerobot_pi05(policy: nn.Module, path: str | Path) -> LoadReport:
     """Read a local checkpoint (directory with model.safetensors, or the file) and load it."""
     path = Path(path)
     if not path.exists():
-        raise FileNotFoundError(f"pi05 pretrained weights: {path} does not exist (local paths only)")
+        raise FileNotFoundError(
+            f"pi05 pretrained weights: {path} does not exist (local paths only)"
+        )
     with torch.no_grad():
         report = load_lerobot_pi05_state(policy, read_state_dict(path))
     print(report.summary())

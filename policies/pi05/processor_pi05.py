@@ -17,11 +17,12 @@ import torch
 from lerobot.processor import (
     AddBatchDimensionProcessorStep,
     DeviceProcessorStep,
+    EnvTransition,
     PolicyProcessorPipeline,
     ProcessorStep,
     ProcessorStepRegistry,
+    TransitionKey,
 )
-from lerobot.processor import EnvTransition, TransitionKey
 from torch import Tensor
 
 from dexroam_train import layout
@@ -37,11 +38,10 @@ logger = logging.getLogger(__name__)
 
 
 def discretize_state(state: Tensor, bins: int = 256) -> Tensor:
-    """Normalized state in [-1, 1] -> bin index 0..bins-1 (np.digitize on linspace(-1, 1,
-    bins + 1)[:-1], minus one, as openpi; values outside [-1, 1] go to the end bins)."""
+    """Normalized state in [-1, 1] -> bin index (np.digitize on linspace(-1, 1, bins + 1)[:-1],
+    minus one, exactly as openpi and LeRobot's pi05: above 1 is the last bin, below -1 is -1)."""
     edges = torch.linspace(-1.0, 1.0, bins + 1, dtype=torch.float64)[:-1]
-    idx = torch.bucketize(state.detach().double().cpu(), edges, right=True) - 1
-    return idx.clamp(0, bins - 1)
+    return torch.bucketize(state.detach().double().cpu(), edges, right=True) - 1
 
 
 def make_prompt(task: str, state_bins: Tensor) -> str:
@@ -79,7 +79,9 @@ class Pi05StatePromptTokenizerStep(PromptTokensStep):
                 row = [bos, *row]
             if len(row) > self.max_length:
                 logger.warning(
-                    "pi05 prompt of %d tokens truncated to tokenizer_max_length=%d", len(row), self.max_length
+                    "pi05 prompt of %d tokens truncated to tokenizer_max_length=%d",
+                    len(row),
+                    self.max_length,
                 )
                 row = row[: self.max_length]
             ids[i, : len(row)] = torch.tensor(row, dtype=torch.long)
@@ -90,11 +92,15 @@ class Pi05StatePromptTokenizerStep(PromptTokensStep):
         obs = transition.get(TransitionKey.OBSERVATION) or {}
         state = obs.get(layout.STATE_KEY)
         if state is None:
-            raise KeyError(f"pi05 preprocessor: observation lacks {layout.STATE_KEY!r} (have {sorted(obs)})")
+            raise KeyError(
+                f"pi05 preprocessor: observation lacks {layout.STATE_KEY!r} (have {sorted(obs)})"
+            )
         tasks = self.task_texts(transition, self.task_key, "pi05")
         state2d = state.reshape(state.shape[0], -1) if state.ndim > 1 else state[None]
         if len(tasks) != state2d.shape[0]:
-            raise ValueError(f"pi05 preprocessor: {len(tasks)} tasks for a batch of {state2d.shape[0]} states")
+            raise ValueError(
+                f"pi05 preprocessor: {len(tasks)} tasks for a batch of {state2d.shape[0]} states"
+            )
         bins = discretize_state(state2d, self.state_bins)
         ids, mask = self.tokenize([make_prompt(task, bins[i]) for i, task in enumerate(tasks)])
         return self.with_tokens(transition, ids.to(state.device), mask.to(state.device))
