@@ -60,10 +60,19 @@ def test_forward_backward_and_frozen_parts_get_no_grad() -> None:
     named = dict(policy.model.named_parameters())
     vlm = [p for n, p in named.items() if n.startswith("vlm.")]
     assert vlm and all(not p.requires_grad and p.grad is None for p in vlm)
-    for prefix in ("dit.", "state_encoder.", "action_encoder.", "action_decoder.", "vl_adapter.", "vl_norm."):
+    for prefix in (
+        "dit.",
+        "state_encoder.",
+        "action_encoder.",
+        "action_decoder.",
+        "vl_adapter.",
+        "vl_norm.",
+    ):
         params = [p for n, p in named.items() if n.startswith(prefix)]
         assert params and all(p.grad is not None for p in params), prefix
-    assert set(map(id, policy.get_optim_params())) == {id(p) for p in named.values() if p.requires_grad}
+    assert set(map(id, policy.get_optim_params())) == {
+        id(p) for p in named.values() if p.requires_grad
+    }
 
 
 def test_fresh_vl_adapter_is_the_identity_and_still_learns() -> None:
@@ -99,7 +108,13 @@ def test_tune_flags_freeze_what_they_name() -> None:
     loss, _ = policy.forward(pre(raw_batch()))
     loss.backward()
     m = policy.model
-    assert all(p.grad is not None for p in m.vlm.language_model.parameters()) and m.vlm.language_model.training
+    # every LLM tensor but the final norm (kept for the release's layout; features are pre-norm)
+    llm = [(n, p) for n, p in m.vlm.language_model.named_parameters()]
+    assert (
+        all(p.grad is not None for n, p in llm if n != "norm.weight")
+        and m.vlm.language_model.training
+    )
+    assert dict(llm)["norm.weight"].grad is None
     assert all(p.grad is None for p in m.vlm.visual.parameters()) and not m.vlm.visual.training
 
 
@@ -138,8 +153,12 @@ def test_sampling_shape_determinism_and_select_action_queue() -> None:
     torch.testing.assert_close(other.predict_action_chunk(batch), a1)
     # the VLM runs once per chunk; the DiT once per Euler step (4)
     calls = {"vlm": 0, "dit": 0}
-    hooks = [getattr(policy.model, name).register_forward_pre_hook(
-        lambda *_a, name=name: calls.__setitem__(name, calls[name] + 1)) for name in calls]
+    hooks = [
+        getattr(policy.model, name).register_forward_pre_hook(
+            lambda *_a, name=name: calls.__setitem__(name, calls[name] + 1)
+        )
+        for name in calls
+    ]
     policy.predict_action_chunk(batch)
     assert policy.config.num_inference_steps == 4 and calls == {"vlm": 1, "dit": 4}
     for h in hooks:
@@ -181,7 +200,9 @@ def test_padded_steps_do_not_change_the_loss() -> None:
 
 def test_any_camera_size_is_letterboxed() -> None:
     policy, pre, _ = make()
-    a = policy.predict_action_chunk(pre(raw_batch(hw=(30, 90))), noise=torch.zeros(2, H, layout.ACTION_DIM))
+    a = policy.predict_action_chunk(
+        pre(raw_batch(hw=(30, 90))), noise=torch.zeros(2, H, layout.ACTION_DIM)
+    )
     assert a.shape == (2, H, layout.ACTION_DIM) and torch.isfinite(a).all()
 
 
@@ -212,18 +233,49 @@ def test_hydra_policy_configs_instantiate() -> None:
     conf = files("dexroam_train.conf") / "policy"
     real = instantiate(OmegaConf.load(str(conf / "groot.yaml")), _convert_="all")
     tiny = instantiate(OmegaConf.load(str(conf / "groot_tiny.yaml")), _convert_="all")
-    assert isinstance(real, DexroamGrootConfig) and real.dit_layers == 16 and real.select_layer == 12
-    assert tiny.preset == "tiny" and tiny.chunk_size == 32 and tiny.tokenizer_name == "builtin:tiny"
+    # the N1.7-3B release's architecture with DexRoam's finetune settings
+    assert (
+        isinstance(real, DexroamGrootConfig) and real.dit_layers == 32 and real.select_layer == 16
+    )
+    assert real.vl_self_attention_layers == 4 and real.num_embodiments == 32
+    assert (real.max_state_dim, real.max_action_dim, real.model_action_horizon) == (132, 132, 40)
+    assert real.embodiment_of_source == [10, 10] and real.state_dropout_prob == 0.2
+    assert not real.tune_llm and not real.tune_visual and real.tune_vlln and real.tune_projector
+    assert (
+        real.normalization_mapping["STATE"] == real.normalization_mapping["ACTION"] == "QUANTILES"
+    )
+    assert (
+        tiny.preset == "tiny"
+        and tiny.chunk_size == 32
+        and tiny.tokenizer_name == "builtin:tiny-chat"
+    )
 
 
-def test_tokenizer_must_match_vlm_token_ids(tmp_path) -> None:
+def test_prompt_is_n1d7_chat_turn_and_tokenizer_must_match_vlm_token_ids(tmp_path) -> None:
     from dexroam_train.policies.common.tokenizer import build_tiny_tokenizer
-    from dexroam_train.policies.groot.processor_groot import GrootPromptTokenizerStep
+    from dexroam_train.policies.groot.processor_groot import (
+        GrootPromptTokenizerStep,
+        formalize_language,
+    )
 
-    build_tiny_tokenizer().save_pretrained(tmp_path / "tok")
-    step = GrootPromptTokenizerStep(tokenizer_name=str(tmp_path / "tok"), tokens_per_image=3, max_text_length=6)
-    ids, mask = step.encode(["Pick up the CUP!"])
-    assert ids.shape == (1, 2 * (3 + 2) + 6) and (ids[0, :5] == torch.tensor([4, 5, 5, 5, 6])).all()
-    assert mask[0].sum() > 10 and mask[0, -1] == 0  # text shorter than max: right padding
+    assert formalize_language("Pick up the CUP, then: place_it!") == "pick up the cup then place_it"
+    build_tiny_tokenizer(chat=True).save_pretrained(tmp_path / "tok")
+    step = GrootPromptTokenizerStep(tokenizer_name=str(tmp_path / "tok"), tokens_per_image=3)
+    assert step.prompt("Pick up the CUP!") == (
+        "<|im_start|>user\n"
+        + "<|vision_start|>"
+        + "<|image_pad|>" * 3
+        + "<|vision_end|>"
+        + "<|vision_start|>"
+        + "<|image_pad|>" * 3
+        + "<|vision_end|>"
+        + "pick up the cup<|im_end|>\n"
+    )
+    ids, mask = step.encode(["Pick up the CUP!", "open the drawer and put the bottle inside"])
+    # left padding to the longest prompt of the batch; both views' 3 image tokens in each row
+    assert ids.shape[1] == int(mask[1].sum()) and mask[0, 0] == 0 and mask[0, -1] == 1
+    assert ((ids == 5).sum(dim=1) == 6).all()
+    row = ids[0, mask[0].bool()]
+    assert row[0] == 7 and (row[row.tolist().index(4) :][:5] == torch.tensor([4, 5, 5, 5, 6])).all()
     with pytest.raises(ValueError, match="do not match"):
         GrootPromptTokenizerStep(tokenizer_name=str(tmp_path / "tok"), image_token_id=151655)

@@ -8,7 +8,7 @@ num_inference_steps: 4
 embodiment_of_source: [0, 1]
 per_source_stats: false
 normalization_mapping: {VISUAL: IDENTITY, STATE: MIN_MAX, ACTION: MIN_MAX}
-tokenizer_name: builtin:tiny
+tokenizer_name: builtin:tiny-chat
 vlm_dtype: float32
 tune_llm: false
 tune_visual: false

@@ -42,10 +42,14 @@ class CategorySpecificMLP(nn.Module):
 
 
 def sinusoid(values: Tensor, dim: int) -> Tensor:
-    """(...,) -> (..., dim): [sin, cos] of values * 10000^(-k/half) (GR00T's action-encoder code)."""
+    """(...,) -> (..., dim): [sin, cos] of values * 10000^(-k/half) (GR00T's action-encoder
+    encoding; the float32 operation order of Isaac-GR00T N1.7, so buckets embed bit-identically)."""
     half = dim // 2
-    freqs = torch.exp(-math.log(10000.0) * torch.arange(half, device=values.device, dtype=torch.float32) / half)
-    arg = values.float().unsqueeze(-1) * freqs
+    step = torch.log(torch.tensor(10000.0)) / half
+    exponent = -torch.arange(half, dtype=torch.float32, device=values.device) * step.to(
+        values.device
+    )
+    arg = values.float().unsqueeze(-1) * exponent.exp()
     return torch.cat([torch.sin(arg), torch.cos(arg)], dim=-1)
 
 
@@ -77,7 +81,11 @@ class TimestepEmbedding(nn.Module):
 
     def forward(self, timestep: Tensor) -> Tensor:
         half = self.channels // 2
-        exponent = -math.log(10000.0) * torch.arange(half, device=timestep.device, dtype=torch.float32) / (half - 1)
+        exponent = (
+            -math.log(10000.0)
+            * torch.arange(half, device=timestep.device, dtype=torch.float32)
+            / (half - 1)
+        )
         arg = timestep.float()[:, None] * torch.exp(exponent)[None]
         emb = torch.cat([torch.cos(arg), torch.sin(arg)], dim=-1).to(self.fc1.weight.dtype)
         return self.fc2(F.silu(self.fc1(emb)))
@@ -97,7 +105,9 @@ class AdaLayerNorm(nn.Module):
 
 
 class Attention(nn.Module):
-    def __init__(self, dim: int, heads: int, head_dim: int, kv_dim: int | None = None, dropout: float = 0.0) -> None:
+    def __init__(
+        self, dim: int, heads: int, head_dim: int, kv_dim: int | None = None, dropout: float = 0.0
+    ) -> None:
         super().__init__()
         inner = heads * head_dim
         self.heads, self.head_dim, self.dropout = heads, head_dim, dropout
@@ -106,7 +116,9 @@ class Attention(nn.Module):
         self.v = nn.Linear(kv_dim or dim, inner)
         self.o = nn.Linear(inner, dim)
 
-    def forward(self, x: Tensor, context: Tensor | None = None, key_mask: Tensor | None = None) -> Tensor:
+    def forward(
+        self, x: Tensor, context: Tensor | None = None, key_mask: Tensor | None = None
+    ) -> Tensor:
         """key_mask (B, S) bool, True = attend. Rows with no valid key attend to all (no NaN)."""
         ctx = x if context is None else context
         b, n, _ = x.shape
@@ -117,8 +129,9 @@ class Attention(nn.Module):
         if key_mask is not None:
             key_mask = key_mask.bool() | ~key_mask.bool().any(dim=1, keepdim=True)
             mask = key_mask[:, None, None, :]
-        out = F.scaled_dot_product_attention(q, k, v, attn_mask=mask,
-                                             dropout_p=self.dropout if self.training else 0.0)
+        out = F.scaled_dot_product_attention(
+            q, k, v, attn_mask=mask, dropout_p=self.dropout if self.training else 0.0
+        )
         return self.o(out.transpose(1, 2).reshape(b, n, -1))
 
 
@@ -138,8 +151,16 @@ class TransformerBlock(nn.Module):
     `ada=True`: norm1 is AdaLayerNorm(temb), norm2 has no affine (GR00T DiT);
     `ada=False`: both LayerNorms affine (GR00T's vl_self_attention)."""
 
-    def __init__(self, dim: int, heads: int, head_dim: int, *, kv_dim: int | None = None,
-                 ada: bool = True, dropout: float = 0.0) -> None:
+    def __init__(
+        self,
+        dim: int,
+        heads: int,
+        head_dim: int,
+        *,
+        kv_dim: int | None = None,
+        ada: bool = True,
+        dropout: float = 0.0,
+    ) -> None:
         super().__init__()
         self.ada = ada
         self.norm1 = AdaLayerNorm(dim) if ada else nn.LayerNorm(dim)
@@ -148,23 +169,31 @@ class TransformerBlock(nn.Module):
         self.ff = FeedForward(dim, dropout=dropout)
         self.drop = nn.Dropout(dropout)
 
-    def forward(self, x: Tensor, temb: Tensor | None = None, context: Tensor | None = None,
-                key_mask: Tensor | None = None) -> Tensor:
+    def forward(
+        self,
+        x: Tensor,
+        temb: Tensor | None = None,
+        context: Tensor | None = None,
+        key_mask: Tensor | None = None,
+    ) -> Tensor:
         h = self.norm1(x, temb) if self.ada else self.norm1(x)
         x = x + self.drop(self.attn(h, context, key_mask))
         return x + self.drop(self.ff(self.norm2(x)))
 
 
 class SelfAttentionAdapter(nn.Module):
-    """GR00T's vl_self_attention (N1.5 sizes). Its residual branches start closed (attention
-    output and MLP output projections zero-initialized), so a fresh adapter is the identity: an
-    N1.7 checkpoint (which has no adapter) then feeds its pretrained DiT exactly the LayerNorm'd
-    VL features it was trained on; an N1.5 checkpoint overwrites the adapter with its weights."""
+    """GR00T's vl_self_attention (N1.7: 4 layers x 32 heads x 64). As in the release it attends
+    over every VL token, padding included (no mask). Its residual branches start closed
+    (attention-output and MLP-output projections zero-initialized), so a fresh adapter is the
+    identity until trained; a pretrained checkpoint overwrites it with its weights."""
 
-    def __init__(self, dim: int, layers: int, heads: int, head_dim: int, dropout: float = 0.0) -> None:
+    def __init__(
+        self, dim: int, layers: int, heads: int, head_dim: int, dropout: float = 0.0
+    ) -> None:
         super().__init__()
         self.blocks = nn.ModuleList(
-            TransformerBlock(dim, heads, head_dim, ada=False, dropout=dropout) for _ in range(layers)
+            TransformerBlock(dim, heads, head_dim, ada=False, dropout=dropout)
+            for _ in range(layers)
         )
         for block in self.blocks:
             for out in (block.attn.o, block.ff.fc2):
@@ -172,36 +201,58 @@ class SelfAttentionAdapter(nn.Module):
                 nn.init.zeros_(out.bias)
 
     def forward(self, x: Tensor, key_mask: Tensor | None = None) -> Tensor:
+        """key_mask None (the release's behaviour) attends to all tokens."""
         for block in self.blocks:
             x = block(x, key_mask=key_mask)
         return x
 
 
 class AlternatingDiT(nn.Module):
-    def __init__(self, *, layers: int, heads: int, head_dim: int, context_dim: int, output_dim: int,
-                 dropout: float = 0.0, alternate_vl: bool = True, attend_text_every_n_blocks: int = 2) -> None:
+    def __init__(
+        self,
+        *,
+        layers: int,
+        heads: int,
+        head_dim: int,
+        context_dim: int,
+        output_dim: int,
+        dropout: float = 0.0,
+        alternate_vl: bool = True,
+        attend_text_every_n_blocks: int = 2,
+    ) -> None:
         super().__init__()
         dim = heads * head_dim
         self.alternate_vl = alternate_vl
         self.attend_text_every_n_blocks = attend_text_every_n_blocks
         self.time_embed = TimestepEmbedding(dim)
         self.blocks = nn.ModuleList(
-            TransformerBlock(dim, heads, head_dim, kv_dim=context_dim if i % 2 == 0 else None, dropout=dropout)
+            TransformerBlock(
+                dim, heads, head_dim, kv_dim=context_dim if i % 2 == 0 else None, dropout=dropout
+            )
             for i in range(layers)
         )
         self.norm_out = nn.LayerNorm(dim, eps=1e-6, elementwise_affine=False)
         self.out_modulation = nn.Linear(dim, 2 * dim)
         self.out_proj = nn.Linear(dim, output_dim)
 
-    def forward(self, x: Tensor, context: Tensor, timestep: Tensor, context_mask: Tensor,
-                image_mask: Tensor, token_mask: Tensor | None = None) -> Tensor:
+    def forward(
+        self,
+        x: Tensor,
+        context: Tensor,
+        timestep: Tensor,
+        context_mask: Tensor,
+        image_mask: Tensor,
+        token_mask: Tensor | None = None,
+    ) -> Tensor:
         """token_mask (B, T) bool: which of x's tokens self-attention may attend to (padded
         action steps excluded), None = all."""
         temb = self.time_embed(timestep)
         text_keys, image_keys = context_mask & ~image_mask, context_mask & image_mask
         for i, block in enumerate(self.blocks):
             if i % 2 == 1:
-                x = block(x, temb, key_mask=token_mask)  # self-attention over [state, (future), action]
+                x = block(
+                    x, temb, key_mask=token_mask
+                )  # self-attention over [state, (future), action]
                 continue
             if not self.alternate_vl:
                 keys = context_mask

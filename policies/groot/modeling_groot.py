@@ -1,12 +1,15 @@
 """GR00T-style VLA policy: frozen Qwen3-VL features from LLM layer k -> LayerNorm -> self-attention
 adapter -> DiT (cross-attention to VL tokens alternating with self-attention, AdaLayerNorm on the
 timestep) over [state token, (future tokens), action tokens], embodiment-specific encoders and
-decoder, flow matching with 4 Euler steps (Isaac-GR00T N1.5-N1.7 design, our implementation).
+decoder, flow matching with 4 Euler steps (Isaac-GR00T N1.7 design, our implementation; numerically
+the network LeRobot 0.7's `groot` builds, tests/test_groot_lerobot_parity.py).
 
 Batch contract (after the preprocessor): both stereo views (B, 3, H, W) in [0, 1], normalized
 `observation.state` (B, 53), the prompt tokens `observation.language.tokens` / `.attention_mask`
-(built by processor_groot), normalized `action` (B, H, 56) + `action_is_pad` (B, H) for training,
-optional `source_id` (B,) -> embodiment id via `config.embodiment_of_source`.
+(built by processor_groot: N1.7's chat-formatted prompt), normalized `action` (B, H, 56) +
+`action_is_pad` (B, H) for training, optional `source_id` (B,) -> embodiment id via
+`config.embodiment_of_source`. State and action are zero-padded to the slot widths
+`max_state_dim` / `max_action_dim` (132 for the N1.7 release) inside the model; outputs are 56-D.
 """
 
 from __future__ import annotations
@@ -59,30 +62,44 @@ class DexroamGrootModel(nn.Module):
         self.config = config
         c = config
         self.vlm = Qwen3VLModel(build_vlm_config(c))
-        # GR00T reads the *pre*-final-norm output of layer k; the final norm is unused.
-        self.vlm.language_model.norm = nn.Identity()
+        # GR00T reads the *pre*-final-norm output of layer k (captured from the last kept layer);
+        # the final norm stays as a module so that the release's tensors map one to one.
         d_vl = c.backbone_embedding_dim
         self.vl_norm = nn.LayerNorm(d_vl) if c.use_vlln else nn.Identity()
         self.vl_adapter = SelfAttentionAdapter(
-            d_vl, c.vl_self_attention_layers, c.vl_self_attention_heads, c.vl_self_attention_head_dim, c.dropout
+            d_vl,
+            c.vl_self_attention_layers,
+            c.vl_self_attention_heads,
+            c.vl_self_attention_head_dim,
+            c.dropout,
         )
         e, width = c.num_embodiments, c.input_embedding_dim
-        self.state_encoder = CategorySpecificMLP(e, layout.STATE_DIM, c.hidden_size, width)
-        self.action_encoder = MultiEmbodimentActionEncoder(layout.ACTION_DIM, width, e)
-        self.action_decoder = CategorySpecificMLP(e, c.hidden_size, c.hidden_size, layout.ACTION_DIM)
+        self.state_encoder = CategorySpecificMLP(e, c.max_state_dim, c.hidden_size, width)
+        self.action_encoder = MultiEmbodimentActionEncoder(c.max_action_dim, width, e)
+        self.action_decoder = CategorySpecificMLP(e, c.hidden_size, c.hidden_size, c.max_action_dim)
         self.position_embedding = nn.Embedding(c.max_seq_len, width) if c.add_pos_embed else None
-        self.future_tokens = nn.Embedding(c.num_future_tokens, width) if c.num_future_tokens else None
+        self.future_tokens = (
+            nn.Embedding(c.num_future_tokens, width) if c.num_future_tokens else None
+        )
         for emb in (self.position_embedding, self.future_tokens):
             if emb is not None:
                 nn.init.normal_(emb.weight, std=0.02)
         self.dit = AlternatingDiT(
-            layers=c.dit_layers, heads=c.dit_heads, head_dim=c.dit_head_dim, context_dim=d_vl,
-            output_dim=c.hidden_size, dropout=c.dropout, alternate_vl=c.use_alternate_vl_dit,
+            layers=c.dit_layers,
+            heads=c.dit_heads,
+            head_dim=c.dit_head_dim,
+            context_dim=d_vl,
+            output_dim=c.hidden_size,
+            dropout=c.dropout,
+            alternate_vl=c.use_alternate_vl_dit,
             attend_text_every_n_blocks=c.attend_text_every_n_blocks,
         )
         self.sampling_velocity = SamplingStep(self.velocity, config)  # eager or compiled
-        self.register_buffer("embodiment_of_source", torch.tensor(c.embodiment_of_source, dtype=torch.long),
-                             persistent=False)
+        self.register_buffer(
+            "embodiment_of_source",
+            torch.tensor(c.embodiment_of_source, dtype=torch.long),
+            persistent=False,
+        )
         self.set_trainable_parameters()
 
     # ----- trainability ---------------------------------------------------------------
@@ -100,8 +117,11 @@ class DexroamGrootModel(nn.Module):
 
     def set_trainable_parameters(self) -> None:
         flags = {
-            "llm": self.config.tune_llm, "visual": self.config.tune_visual, "vlln": self.config.tune_vlln,
-            "projector": self.config.tune_projector, "diffusion_model": self.config.tune_diffusion_model,
+            "llm": self.config.tune_llm,
+            "visual": self.config.tune_visual,
+            "vlln": self.config.tune_vlln,
+            "projector": self.config.tune_projector,
+            "diffusion_model": self.config.tune_diffusion_model,
         }
         for name, modules in self.blocks().items():
             for m in modules:
@@ -121,7 +141,9 @@ class DexroamGrootModel(nn.Module):
         return not (self.config.tune_llm or self.config.tune_visual)
 
     # ----- features -------------------------------------------------------------------
-    def embodiment_ids(self, batch: dict[str, Any], batch_size: int, device: torch.device) -> Tensor:
+    def embodiment_ids(
+        self, batch: dict[str, Any], batch_size: int, device: torch.device
+    ) -> Tensor:
         sid = batch.get(layout.SOURCE_ID_KEY)
         if sid is None:
             sid = torch.full((batch_size,), layout.source_id("robot"), dtype=torch.long)
@@ -131,34 +153,100 @@ class DexroamGrootModel(nn.Module):
     def encode_vl(self, batch: dict[str, Any]) -> tuple[Tensor, Tensor, Tensor]:
         """-> (VL tokens (B, L, D) after LayerNorm + adapter, attention mask (B, L), image mask (B, L))."""
         c = self.config
-        vcfg = c.vlm_vision_config
-        views = vision.prepare_views(batch, tuple(c.image_size), c.image_norm, c.image_keys)  # (B, V, 3, H, W)
-        pixel_values, grid = vision.patchify_qwen_vl(
-            views.flatten(0, 1), vcfg["patch_size"], vcfg["temporal_patch_size"], vcfg["spatial_merge_size"]
-        )
+        pixel_values, grid = self.pixel_inputs(batch)
         if OBS_LANGUAGE_TOKENS not in batch:
-            raise KeyError(f"batch lacks {OBS_LANGUAGE_TOKENS!r}: run it through make_dexroam_groot_pre_post_processors' "
-                           "preprocessor (prompt tokens with the image placeholders)")
+            raise KeyError(
+                f"batch lacks {OBS_LANGUAGE_TOKENS!r}: run it through make_dexroam_groot_pre_post_processors' "
+                "preprocessor (prompt tokens with the image placeholders)"
+            )
         input_ids = batch[OBS_LANGUAGE_TOKENS].long()
         attn = batch[OBS_LANGUAGE_ATTENTION_MASK].bool()
         vlm_dtype = next(self.vlm.parameters()).dtype
         ctx = torch.no_grad() if self.vlm_frozen else nullcontext()
         with ctx:
-            out = self.vlm(
-                input_ids=input_ids, attention_mask=attn.long(),
-                pixel_values=pixel_values.to(vlm_dtype), image_grid_thw=grid, use_cache=False,
-            )
-        feats = out.last_hidden_state
+            feats = self.backbone_features(input_ids, attn, pixel_values.to(vlm_dtype), grid)
         dtype = self.vl_norm.weight.dtype if isinstance(self.vl_norm, nn.LayerNorm) else feats.dtype
-        feats = self.vl_adapter(self.vl_norm(feats.to(dtype)), key_mask=attn)
+        # the release's VL self-attention attends over all tokens (no padding mask)
+        feats = self.vl_adapter(self.vl_norm(feats.to(dtype)))
         image_mask = input_ids == c.image_token_id
         return feats, attn, image_mask
 
-    def velocity(self, x_t: Tensor, t: Tensor, state_tokens: Tensor, vl: Tensor, vl_mask: Tensor,
-                 image_mask: Tensor, emb: Tensor, action_is_pad: Tensor | None = None) -> Tensor:
-        """Network output in GR00T's convention: d x / d tau = action - noise, tau = 1 - t."""
+    def pixel_inputs(self, batch: dict[str, Any]) -> tuple[Tensor, Tensor]:
+        """Both views -> Qwen3-VL's (patches, image_grid_thw), per sample view after view."""
         c = self.config
-        tau_bucket = ((1.0 - t) * c.num_timestep_buckets).long().clamp(0, c.num_timestep_buckets - 1)
+        vcfg = c.vlm_vision_config
+        views = vision.prepare_views(
+            batch,
+            tuple(c.image_size),
+            c.image_norm,
+            c.image_keys,
+            transform=c.image_transform,
+            crop=c.image_crop_size,
+        )  # (B, V, 3, H, W)
+        return vision.patchify_qwen_vl(
+            views.flatten(0, 1),
+            vcfg["patch_size"],
+            vcfg["temporal_patch_size"],
+            vcfg["spatial_merge_size"],
+        )
+
+    def backbone_features(
+        self, input_ids: Tensor, attn: Tensor, pixel_values: Tensor, grid: Tensor
+    ) -> Tensor:
+        """Output of the last kept LLM layer, before the final norm (GR00T's select_layer
+        features), with N1.7's position ids: Qwen3-VL's multimodal RoPE rows plus the text row
+        that transformers 4 forwarded (so features equal the release's on transformers 5)."""
+        mm_token_type_ids = (input_ids == self.config.image_token_id).to(torch.int32)
+        position_ids = self.vlm.compute_3d_position_ids(
+            input_ids=input_ids,
+            inputs_embeds=None,
+            image_grid_thw=grid,
+            video_grid_thw=None,
+            attention_mask=attn.long(),
+            past_key_values=None,
+            mm_token_type_ids=mm_token_type_ids,
+        )
+        if position_ids.ndim == 3 and position_ids.shape[0] == 3:
+            position_ids = torch.cat([position_ids[:1], position_ids], dim=0)
+        captured: list[Tensor] = []
+
+        def keep(_module: nn.Module, _inputs: Any, output: Any) -> None:
+            captured.append(output[0] if isinstance(output, (tuple, list)) else output)
+
+        hook = self.vlm.language_model.layers[-1].register_forward_hook(keep)
+        try:
+            self.vlm(
+                input_ids=input_ids,
+                attention_mask=attn.long(),
+                position_ids=position_ids,
+                pixel_values=pixel_values,
+                image_grid_thw=grid,
+                mm_token_type_ids=mm_token_type_ids,
+                use_cache=False,
+            )
+        finally:
+            hook.remove()
+        return captured[-1]
+
+    def velocity(
+        self,
+        x_t: Tensor,
+        t: Tensor,
+        state_tokens: Tensor,
+        vl: Tensor,
+        vl_mask: Tensor,
+        image_mask: Tensor,
+        emb: Tensor,
+        action_is_pad: Tensor | None = None,
+        tau_bucket: Tensor | None = None,
+    ) -> Tensor:
+        """Network output in GR00T's convention: d x / d tau = action - noise, tau = 1 - t.
+        x_t (B, S, max_action_dim) -> (B, S, max_action_dim). `tau_bucket` (B,) overrides the
+        discretized time computed from t (sampling passes N1.7's exact step buckets)."""
+        c = self.config
+        if tau_bucket is None:
+            tau_bucket = ((1.0 - t) * c.num_timestep_buckets).long()
+        tau_bucket = tau_bucket.clamp(0, c.num_timestep_buckets - 1)
         act = self.action_encoder(x_t.to(self.action_encoder.w1.weight.dtype), tau_bucket, emb)
         if self.position_embedding is not None:
             act = act + self.position_embedding.weight[: act.shape[1]].unsqueeze(0)
@@ -170,44 +258,97 @@ class DexroamGrootModel(nn.Module):
         token_mask = None
         if action_is_pad is not None and c.strict_action_padding_mask:
             keep = torch.ones(seq.shape[:2], dtype=torch.bool, device=seq.device)
-            keep[:, -x_t.shape[1]:] = ~action_is_pad.bool()
+            keep[:, -x_t.shape[1] :] = ~action_is_pad.bool()
             token_mask = keep
         h = self.dit(seq, vl, tau_bucket, vl_mask, image_mask, token_mask)
-        return self.action_decoder(h, emb)[:, -x_t.shape[1]:]
+        return self.action_decoder(h, emb)[:, -x_t.shape[1] :]
 
     def encode_state(self, batch: dict[str, Any], emb: Tensor) -> Tensor:
         state = batch[layout.STATE_KEY]
         if state.ndim == 3:  # (B, n_obs_steps, D)
             state = state[:, -1]
-        tokens = self.state_encoder(state.unsqueeze(1).to(self.state_encoder.layer1.weight.dtype), emb)
+        state = pad_last(state.float(), self.config.max_state_dim, "observation.state")
+        tokens = self.state_encoder(
+            state.unsqueeze(1).to(self.state_encoder.layer1.weight.dtype), emb
+        )
         p = self.config.state_dropout_prob
         if self.training and p > 0:
-            keep = (torch.rand(tokens.shape[0], device=tokens.device) >= p).to(tokens.dtype)
-            tokens = tokens * keep[:, None, None]
+            drop = (torch.rand(tokens.shape[0], device=tokens.device) < p).to(tokens.dtype)
+            tokens = tokens * (1 - drop[:, None, None])
         return tokens
 
     # ----- training / sampling ----------------------------------------------------------
-    def loss(self, batch: dict[str, Any], noise: Tensor | None = None, t: Tensor | None = None
-             ) -> tuple[Tensor, dict[str, float]]:
+    def padded_chunk(self, actions: Tensor, pad: Tensor | None) -> tuple[Tensor, Tensor]:
+        """(B, H, 56) actions -> (B, S, max_action_dim) zero-padded to the model's slots and
+        steps, with the padded steps marked in the (B, S) pad mask."""
+        b, h = actions.shape[:2]
+        steps = self.config.action_steps
+        if h > steps:
+            raise ValueError(f"action chunk of {h} steps exceeds the model's {steps} action steps")
+        pad = (
+            torch.zeros(b, h, dtype=torch.bool, device=actions.device)
+            if pad is None
+            else pad.bool()
+        )
+        actions = pad_last(actions, self.config.max_action_dim, layout.ACTION_KEY)
+        if h < steps:
+            actions = torch.cat(
+                [actions, actions.new_zeros(b, steps - h, actions.shape[-1])], dim=1
+            )
+            pad = torch.cat([pad, pad.new_ones(b, steps - h)], dim=1)
+        # padded steps carry zeros, as the release's data pipeline writes them
+        return actions * (~pad).unsqueeze(-1).to(actions.dtype), pad
+
+    def loss(
+        self, batch: dict[str, Any], noise: Tensor | None = None, t: Tensor | None = None
+    ) -> tuple[Tensor, dict[str, float]]:
+        """Flow-matching loss over the valid steps and the 56 real action dims. `noise` is
+        (B, H or S, 56 or max_action_dim) (narrower ones are zero-padded); `t` in our convention."""
         c = self.config
-        actions = batch[layout.ACTION_KEY].float()
+        pad = batch.get("action_is_pad")
+        actions, pad = self.padded_chunk(batch[layout.ACTION_KEY].float(), pad)
         b = actions.shape[0]
         emb = self.embodiment_ids(batch, b, actions.device)
         vl, vl_mask, image_mask = self.encode_vl(batch)
         state_tokens = self.encode_state(batch, emb)
-        noise = torch.randn_like(actions) if noise is None else noise
+        if noise is None:
+            noise = torch.randn_like(actions)
+        else:
+            noise = self.padded_noise(noise.float())
         if t is None:
-            t = fm.sample_time_groot(b, actions.device, alpha=c.noise_beta_alpha, beta=c.noise_beta_beta, s=c.noise_s,
-                                     formula=c.time_formula)
+            t = fm.sample_time_groot(
+                b,
+                actions.device,
+                alpha=c.noise_beta_alpha,
+                beta=c.noise_beta_beta,
+                s=c.noise_s,
+                formula=c.time_formula,
+            )
         x_t = fm.make_noisy_actions(actions, noise, t)
-        pad = batch.get("action_is_pad")
         pred = self.velocity(x_t, t, state_tokens, vl, vl_mask, image_mask, emb, pad)
         target = actions - noise  # GR00T's velocity target (= -velocity_target in our t)
-        loss, _ = fm.masked_mse(pred, target, pad)
+        dims = torch.zeros(actions.shape[-1], dtype=torch.bool, device=actions.device)
+        dims[: layout.ACTION_DIM] = True
+        loss, _ = fm.masked_mse(pred, target, pad, dims)
         return loss, {"loss": loss.item()}
 
+    def padded_noise(self, noise: Tensor) -> Tensor:
+        """Noise for the model's (S, max_action_dim) chunk: wider/longer noise is used as is,
+        56-D noise is zero-padded in the extra dims, shorter noise in the extra steps."""
+        noise = pad_last(noise, self.config.max_action_dim, "noise")
+        steps = self.config.action_steps
+        if noise.shape[1] < steps:
+            noise = torch.cat(
+                [noise, noise.new_zeros(noise.shape[0], steps - noise.shape[1], noise.shape[2])], 1
+            )
+        return noise
+
     @torch.no_grad()
-    def sample(self, batch: dict[str, Any], noise: Tensor | None = None) -> Tensor:
+    def sample(
+        self, batch: dict[str, Any], noise: Tensor | None = None, *, full: bool = False
+    ) -> Tensor:
+        """(B, chunk_size, 56) normalized actions; `full=True`: the model's whole
+        (B, action_steps, max_action_dim) output (what LeRobot's `groot` returns)."""
         c = self.config
         state = batch[layout.STATE_KEY]
         b = state.shape[0]
@@ -215,17 +356,40 @@ class DexroamGrootModel(nn.Module):
         vl, vl_mask, image_mask = self.encode_vl(batch)
         state_tokens = self.encode_state(batch, emb)
         if noise is None:  # drawn and integrated in float32: one seed gives one chunk in any dtype
-            noise = torch.randn(b, c.chunk_size, layout.ACTION_DIM, device=state.device)
+            noise = torch.randn(b, c.action_steps, c.max_action_dim, device=state.device)
+        x = self.padded_noise(noise.float())
+        n = c.num_inference_steps
+        for step in range(n):
+            # N1.7: the bucket comes from the step counter, tau = step / n (x integrates tau 0 -> 1)
+            bucket = torch.full(
+                (b,),
+                int(step / float(n) * c.num_timestep_buckets),
+                dtype=torch.long,
+                device=x.device,
+            )
+            t = torch.full((b,), 1.0 - step / n, dtype=torch.float32, device=x.device)
+            v = self.sampling_velocity(
+                x, t, state_tokens, vl, vl_mask, image_mask, emb, None, bucket
+            )
+            x = x + (1.0 / n) * v.to(x.dtype)
+        return x if full else x[:, : c.chunk_size, : layout.ACTION_DIM]
 
-        def velocity_fn(x: Tensor, t: Tensor) -> Tensor:
-            return -self.sampling_velocity(x, t, state_tokens, vl, vl_mask, image_mask, emb)
 
-        return fm.euler_integrate(velocity_fn, noise.float(), c.num_inference_steps)
+def pad_last(x: Tensor, width: int, name: str) -> Tensor:
+    """Zero-pad the last dim of `x` to `width` (the release's slot padding)."""
+    d = x.shape[-1]
+    if d > width:
+        raise ValueError(f"{name} has {d} dims, more than the model's slot width {width}")
+    if d == width:
+        return x
+    return torch.cat([x, x.new_zeros(*x.shape[:-1], width - d)], dim=-1)
 
 
 # Set while from_pretrained builds the policy: its own checkpoint replaces every weight, so the
 # GR00T/VLM init (whose local paths the saved config still names) is skipped.
-_LOADING_CHECKPOINT: ContextVar[bool] = ContextVar("dexroam_groot_loading_checkpoint", default=False)
+_LOADING_CHECKPOINT: ContextVar[bool] = ContextVar(
+    "dexroam_groot_loading_checkpoint", default=False
+)
 
 
 class DexroamGrootPolicy(PreTrainedPolicy):
@@ -233,7 +397,9 @@ class DexroamGrootPolicy(PreTrainedPolicy):
     name = "dexroam_groot"
 
     @classmethod
-    def from_pretrained(cls, pretrained_name_or_path, *args: Any, **kwargs: Any) -> DexroamGrootPolicy:
+    def from_pretrained(
+        cls, pretrained_name_or_path, *args: Any, **kwargs: Any
+    ) -> DexroamGrootPolicy:
         token = _LOADING_CHECKPOINT.set(True)
         try:
             return super().from_pretrained(pretrained_name_or_path, *args, **kwargs)
@@ -248,7 +414,9 @@ class DexroamGrootPolicy(PreTrainedPolicy):
         if config.vlm_dtype != "float32":
             self.model.vlm.to(getattr(torch, config.vlm_dtype))
         self.load_report = None
-        if (config.pretrained_vlm_path or config.pretrained_groot_path) and not _LOADING_CHECKPOINT.get():
+        if (
+            config.pretrained_vlm_path or config.pretrained_groot_path
+        ) and not _LOADING_CHECKPOINT.get():
             from dexroam_train.policies.groot.pretrained_groot import load_pretrained
 
             self.load_report = load_pretrained(self.model, config)
@@ -266,18 +434,23 @@ class DexroamGrootPolicy(PreTrainedPolicy):
     def get_optim_params(self) -> list[nn.Parameter]:
         return [p for p in self.parameters() if p.requires_grad]
 
-    def forward(self, batch: dict[str, Any], noise: Tensor | None = None, t: Tensor | None = None
-                ) -> tuple[Tensor, dict[str, float]]:
+    def forward(
+        self, batch: dict[str, Any], noise: Tensor | None = None, t: Tensor | None = None
+    ) -> tuple[Tensor, dict[str, float]]:
         return self.model.loss(batch, noise=noise, t=t)
 
     @torch.no_grad()
-    def predict_action_chunk(self, batch: dict[str, Any], noise: Tensor | None = None, **kwargs: Any) -> Tensor:
+    def predict_action_chunk(
+        self, batch: dict[str, Any], noise: Tensor | None = None, **kwargs: Any
+    ) -> Tensor:
         """(B, chunk_size, 56) normalized actions (the postprocessor unnormalizes)."""
         self.eval()
         return self.model.sample(batch, noise=noise)
 
     @torch.no_grad()
-    def select_action(self, batch: dict[str, Any], noise: Tensor | None = None, **kwargs: Any) -> Tensor:
+    def select_action(
+        self, batch: dict[str, Any], noise: Tensor | None = None, **kwargs: Any
+    ) -> Tensor:
         """One action per call from a queue refilled with n_action_steps of a new chunk."""
         self.eval()
         if not self._action_queue:

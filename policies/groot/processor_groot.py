@@ -1,16 +1,20 @@
 """Pre/post-processors of the GR00T-style policy (LeRobot PolicyProcessorPipeline objects).
 
 Preprocessor: rename (identity, for pretrained compatibility) -> add batch dim -> normalize state
-and action (the project's one Normalizer; min-max or mean-std, pooled or per-source) -> build
-the VLM prompt tokens ([vision_start, image_pad x n, vision_end] per stereo view, then the task
-text) -> device. Postprocessor: unnormalize the action chunk (robot stats) -> cpu.
-Images are letterboxed and normalized inside the model (policies/common/vision.py), so the same
-checkpoint serves any camera resolution.
+and action (the project's one Normalizer; min-max, quantile or mean-std, pooled or per-source) ->
+build the VLM prompt tokens -> device. Postprocessor: unnormalize the action chunk (robot stats)
+-> cpu.
+
+The prompt is GR00T N1.7's: the task text formalized (lower case, only letters, digits, spaces
+and underscores kept), one chat-formatted user turn holding both views then the text, rendered
+by the tokenizer's own chat template (Qwen3-VL's for a real tokenizer), each image placeholder
+expanded to the view's token count as Qwen3-VL's processor does, left-padded to the longest
+prompt of the batch. Images are resized and normalized inside the model
+(policies/common/vision.py: N1.7's square resize + centre crop), so any camera size is served.
 """
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 from typing import Any
 
@@ -18,10 +22,10 @@ import torch
 from lerobot.processor import (
     AddBatchDimensionProcessorStep,
     DeviceProcessorStep,
+    EnvTransition,
     ProcessorStepRegistry,
     RenameObservationsProcessorStep,
 )
-from lerobot.processor import EnvTransition
 
 from dexroam_train.policies.common.processing import (
     PromptTokensStep,
@@ -29,64 +33,106 @@ from dexroam_train.policies.common.processing import (
     normalizer_steps_for,
 )
 from dexroam_train.policies.common.tokenizer import (
+    BUILTIN_CHAT,
     IMAGE_PAD,
+    QWEN_VL_CHAT_TEMPLATE,
     VISION_END,
     VISION_START,
     load_tokenizer,
 )
+
+DEFAULT_TASK = "Perform the task."  # N1.7's prompt for an empty task
 from dexroam_train.policies.groot.configuration_groot import DexroamGrootConfig
 
 
 def formalize_language(text: str) -> str:
-    """Lower-case, no punctuation, single spaces (GR00T's `formalize_language`)."""
-    text = re.sub(r"[^\w\s]", " ", text.lower())
-    return " ".join(text.split())
+    """GR00T N1.7's `formalize_language`: lower case, every character other than letters,
+    digits, whitespace and '_' dropped (not replaced; spaces are kept as they are)."""
+    return "".join(ch for ch in text.lower() if ch.isalnum() or ch.isspace() or ch == "_")
 
 
 @ProcessorStepRegistry.register(name="dexroam_groot_prompt")
 @dataclass
 class GrootPromptTokenizerStep(PromptTokensStep):
-    """Task text + image placeholders -> `observation.language.tokens` / `.attention_mask`."""
+    """Task text + image placeholders -> `observation.language.tokens` / `.attention_mask`
+    (N1.7's chat-formatted prompt, left-padded to the batch's longest)."""
 
-    tokenizer_name: str = "builtin:tiny"
+    tokenizer_name: str = BUILTIN_CHAT
     num_views: int = 2
     tokens_per_image: int = 4
     image_token_id: int = 5
     vision_start_token_id: int = 4
     vision_end_token_id: int = 6
-    max_text_length: int = 24
+    max_text_length: int | None = None  # unused (N1.7 does not truncate); older pipelines name it
     task_key: str = "task"
+    formalize: bool = True
 
     def __post_init__(self) -> None:
         if not self.tokenizer_name:
-            raise ValueError("dexroam_groot: set policy.tokenizer_name to a local tokenizer directory")
+            raise ValueError(
+                "dexroam_groot: set policy.tokenizer_name to a local tokenizer directory"
+            )
         self.tokenizer = load_tokenizer(self.tokenizer_name)
-        for token, expected in ((IMAGE_PAD, self.image_token_id), (VISION_START, self.vision_start_token_id),
-                                (VISION_END, self.vision_end_token_id)):
+        for token, expected in (
+            (IMAGE_PAD, self.image_token_id),
+            (VISION_START, self.vision_start_token_id),
+            (VISION_END, self.vision_end_token_id),
+        ):
             found = self.tokenizer.convert_tokens_to_ids(token)
             if found is not None and found != self.tokenizer.unk_token_id and found != expected:
-                raise ValueError(f"tokenizer {self.tokenizer_name!r} has {token} = {found}, but the policy "
-                                 f"config says {expected}: tokenizer and VLM config do not match")
-        pad = self.tokenizer.pad_token_id
-        self.pad_id = pad if pad is not None else (self.tokenizer.eos_token_id or 0)
+                raise ValueError(
+                    f"tokenizer {self.tokenizer_name!r} has {token} = {found}, but the policy "
+                    f"config says {expected}: tokenizer and VLM config do not match"
+                )
+        if self.tokenizer.pad_token_id is None:
+            self.tokenizer.pad_token = self.tokenizer.eos_token
+        self.tokenizer.padding_side = "left"  # as LeRobot's N1.7 processor
+        self.chat_template = self.tokenizer.chat_template or QWEN_VL_CHAT_TEMPLATE
 
     def get_config(self) -> dict[str, Any]:
-        return {k: getattr(self, k) for k in (
-            "tokenizer_name", "num_views", "tokens_per_image", "image_token_id", "vision_start_token_id",
-            "vision_end_token_id", "max_text_length", "task_key")}
+        return {
+            k: getattr(self, k)
+            for k in (
+                "tokenizer_name",
+                "num_views",
+                "tokens_per_image",
+                "image_token_id",
+                "vision_start_token_id",
+                "vision_end_token_id",
+                "max_text_length",
+                "task_key",
+                "formalize",
+            )
+        }
+
+    def prompt(self, task: str) -> str:
+        """The chat-formatted prompt of one sample, image placeholders expanded."""
+        text = (formalize_language(task) if self.formalize else task) if task else ""
+        conversation = [
+            {
+                "role": "user",
+                "content": [
+                    *[{"type": "image"} for _ in range(self.num_views)],
+                    {"type": "text", "text": text or DEFAULT_TASK},
+                ],
+            }
+        ]
+        rendered = self.tokenizer.apply_chat_template(
+            conversation,
+            chat_template=self.chat_template,
+            tokenize=False,
+            add_generation_prompt=False,
+        )
+        if rendered.count(IMAGE_PAD) != self.num_views:
+            raise ValueError(
+                f"tokenizer {self.tokenizer_name!r}: its chat template rendered "
+                f"{rendered.count(IMAGE_PAD)} image placeholders for {self.num_views} views"
+            )
+        return rendered.replace(IMAGE_PAD, IMAGE_PAD * self.tokens_per_image)
 
     def encode(self, tasks: list[str]) -> tuple[torch.Tensor, torch.Tensor]:
-        image_part = ([self.vision_start_token_id] + [self.image_token_id] * self.tokens_per_image
-                      + [self.vision_end_token_id]) * self.num_views
-        total = len(image_part) + self.max_text_length
-        ids = torch.full((len(tasks), total), self.pad_id, dtype=torch.long)
-        mask = torch.zeros((len(tasks), total), dtype=torch.long)
-        for i, task in enumerate(tasks):
-            text = self.tokenizer(formalize_language(task), add_special_tokens=False)["input_ids"]
-            seq = image_part + text[: self.max_text_length]
-            ids[i, : len(seq)] = torch.tensor(seq)
-            mask[i, : len(seq)] = 1
-        return ids, mask
+        out = self.tokenizer([self.prompt(t) for t in tasks], padding=True, return_tensors="pt")
+        return out["input_ids"].long(), out["attention_mask"].long()
 
     def __call__(self, transition: EnvTransition) -> EnvTransition:
         ids, mask = self.encode(self.task_texts(transition, self.task_key, "dexroam_groot"))
@@ -104,7 +150,6 @@ def make_dexroam_groot_pre_post_processors(
         image_token_id=config.image_token_id,
         vision_start_token_id=config.vision_start_token_id,
         vision_end_token_id=config.vision_end_token_id,
-        max_text_length=config.tokenizer_max_length,
     )
     input_steps = [
         RenameObservationsProcessorStep(rename_map={}),
