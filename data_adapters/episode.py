@@ -30,6 +30,16 @@ class JointUnitError(ValueError):
 LEFT_VIEW, RIGHT_VIEW = IMAGE_KEYS
 
 
+def looks_like_degrees(value: np.ndarray, limits: np.ndarray, margin: float) -> bool:
+    """True when (T, J) joint values fit the limits read in degrees but not in radians: some value
+    is beyond the radian range and every value is within the degree range (plus the margin)."""
+    deg_lo = np.rad2deg(limits[:, 0] - margin)
+    deg_hi = np.rad2deg(limits[:, 1] + margin)
+    within_deg = bool(((value >= deg_lo) & (value <= deg_hi)).all())
+    beyond_rad = bool((np.abs(value) > np.abs(limits).max() + margin).any())
+    return within_deg and beyond_rad
+
+
 @runtime_checkable
 class FrameSource(Protocol):
     """Anything indexable giving (H, W, 3) uint8 RGB frames: an ndarray, a lazy video reader."""
@@ -92,22 +102,27 @@ class Episode:
             return 30.0
         return float((len(self) - 1) / (self.timestamps[-1] - self.timestamps[0]))
 
-    def check_joint_units(self, where: str | None = None) -> None:
-        """Joint values far outside the XHand / head range are a unit mistake (degrees logged as
-        radians, the public release's XHand unit), not motion: refuse them, naming the frame.
-        Readers of recorded joint streams call it (retargeted human hands are clipped anyway)."""
+    def check_joint_units(self, where: str | None = None,
+                          margin: float = JOINT_UNIT_MARGIN) -> None:
+        """Recorded joint values beyond the XHand / head range by more than `margin` (rad) are
+        not motion (often degrees logged as radians, the public release's XHand unit): refuse
+        them, naming the field, joint and frame. Readers of recorded joint streams call it
+        (switchable there); retargeted human hands come out of an optimizer within the limits."""
         where = where or self.name or "<episode>"
         ranges = {"hand_left": XHAND_LIMITS, "hand_right": XHAND_LIMITS, "head": HEAD_LIMITS}
         for key, limits in ranges.items():
             value = np.asarray(getattr(self, key), dtype=np.float64)
-            lo, hi = limits[:, 0] - JOINT_UNIT_MARGIN, limits[:, 1] + JOINT_UNIT_MARGIN
+            lo, hi = limits[:, 0] - margin, limits[:, 1] + margin
             bad = (value < lo) | (value > hi)
             if bad.any():
-                frame, joint = (int(i) for i in np.argwhere(bad)[0])
+                frame, joint = np.argwhere(bad)[0].tolist()
+                hint = ""
+                if looks_like_degrees(value, limits, margin):
+                    hint = " (the values look like degrees where radians are expected)"
                 raise JointUnitError(key, frame,
-                    f"{where}: field {key!r} joint {joint} is {value[frame, joint]:.3f} rad at frame {frame}, "
-                    f"outside its range [{limits[joint, 0]:.3f}, {limits[joint, 1]:.3f}] rad by more than "
-                    f"{JOINT_UNIT_MARGIN} rad: degrees where radians are expected?"
+                    f"{where}: field {key!r} joint {joint} is {value[frame, joint]:.3f} rad at "
+                    f"frame {frame}, outside the range [{limits[joint, 0]:.3f}, "
+                    f"{limits[joint, 1]:.3f}] rad by more than the margin {margin} rad{hint}"
                 )
 
     def validate(self) -> None:

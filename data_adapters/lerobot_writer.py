@@ -35,17 +35,16 @@ import time
 from collections.abc import Iterable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
-from fractions import Fraction
 from pathlib import Path
 from typing import Any, Literal
 
 import av
-import cv2
 import numpy as np
 
 from dexroam_train import __version__, layout
 from dexroam_train.data_adapters.alignment.action_semantic import episode_to_arrays
-from dexroam_train.data_adapters.episode import Episode, FrameSource
+from dexroam_train.data_adapters.episode import Episode
+from dexroam_train.data_adapters.frames import EncodedView, encode_view, quiet_ffmpeg
 from dexroam_train.data_adapters.reader import EpisodeReader, EpisodeReadError
 from dexroam_train.jsonable import to_jsonable
 from dexroam_train.stats import dataset_frame_stats, write_dataset_stats
@@ -189,95 +188,9 @@ def modality_json(action_mode: str = "relative") -> dict:
 
 
 # ---------------------------------------------------------------------------------- video
-def _check_frame(frame: np.ndarray, where: tuple[str, str, int]) -> None:
-    if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
-        raise EpisodeReadError(where[0], f"frame {tuple(frame.shape)} {frame.dtype} is not "
-                               "(H, W, 3) uint8", where[1], where[2])
-
-
-def _fit(frame: np.ndarray, hw: tuple[int, int], resize: bool, where: tuple[str, str, int]):
-    """Return the frame at the dataset size (resizing if allowed), contiguous."""
-    _check_frame(frame, where)
-    if frame.shape[:2] != tuple(hw):
-        if not resize:
-            raise EpisodeReadError(
-                where[0], f"frame size {frame.shape[:2]} differs from the dataset's {tuple(hw)} "
-                "(set resize=[H,W] to convert mixed sizes)", where[1], where[2])
-        interp = cv2.INTER_AREA if frame.shape[0] > hw[0] else cv2.INTER_LINEAR
-        frame = cv2.resize(frame, (hw[1], hw[0]), interpolation=interp)
-    return np.ascontiguousarray(frame)
-
-
-def _quiet_ffmpeg() -> None:
-    # x264 and the mp4 muxer log every file at INFO; LeRobot's helpers restore FFmpeg's default
-    # callback, so set the level again before each encode/concatenation.
-    av.logging.set_level(av.logging.ERROR)
-
-
-def encode_view(frames: FrameSource, path: Path, fps: int, hw: tuple[int, int],
-                settings: VideoSettings, resize: bool = False, episode_name: str = "",
-                view: str = "", progress: Any = None) -> dict[str, np.ndarray]:
-    """Stream all frames of one view into an mp4 at `path` (pts = k, time base 1/fps) and return
-    LeRobot-style image stats (per channel in [0, 1], shape (3, 1, 1), quantiles included) over
-    the frames LeRobot would sample."""
-    from lerobot.datasets.compute_stats import (
-        auto_downsample_height_width,
-        get_feature_stats,
-        sample_indices,
-    )
-
-    n = len(frames)
-    sampled = set(sample_indices(n))
-    samples: list[np.ndarray] = []
-    _quiet_ffmpeg()
-    with av.open(str(path), "w") as container:
-        stream = container.add_stream(settings.vcodec, rate=fps, options=settings.codec_options())
-        stream.pix_fmt = settings.pix_fmt
-        stream.width, stream.height = int(hw[1]), int(hw[0])
-        stream.time_base = Fraction(1, fps)
-        # Frame sources that can hand over frames as stored (BGR for DexRoam HDF5) skip the
-        # RGB conversion: the encoder's own rgb/bgr -> yuv420p conversion swaps the channels.
-        read_raw = getattr(frames, "read_raw", None)
-        raw_format = getattr(frames, "raw_format", "rgb24")
-        native_hw = tuple(getattr(frames, "shape", (0, 0, 0))[1:3])
-        # Same size as stored: read each frame straight into the encoder frame's buffer (saves
-        # an allocation and a copy per frame); otherwise read, fit/resize, then copy in.
-        direct = read_raw is not None and native_hw == tuple(hw)
-        buf = np.empty((hw[0], hw[1], 3), np.uint8) if read_raw is not None else None
-        for i in range(n):
-            where = (episode_name, view, i)
-            vf = None
-            if direct:
-                vf = av.VideoFrame(int(hw[1]), int(hw[0]), raw_format)
-                plane = vf.planes[0]
-                if plane.line_size == hw[1] * 3:
-                    img = np.frombuffer(plane, np.uint8).reshape(hw[0], hw[1], 3)
-                    if read_raw(i, out=img) is not img:
-                        vf = None  # the source could not fill the buffer: take the slow path
-                else:
-                    vf = None  # padded rows: take the slow path
-            if vf is not None:
-                fmt = raw_format
-            elif read_raw is not None:
-                img, fmt = _fit(read_raw(i, out=buf), hw, resize, where), raw_format
-            else:
-                img, fmt = _fit(np.asarray(frames[i]), hw, resize, where), "rgb24"
-            if i in sampled:  # stats over RGB, as LeRobot computes them from its RGB PNGs
-                chw = auto_downsample_height_width(img.transpose(2, 0, 1))
-                samples.append((chw[::-1] if fmt == "bgr24" else chw).copy())
-            if vf is None:
-                vf = av.VideoFrame.from_ndarray(img, format=fmt)
-            vf.pts = i
-            vf.time_base = Fraction(1, fps)
-            for packet in stream.encode(vf):
-                container.mux(packet)
-            if progress is not None:
-                progress.update(1)
-        for packet in stream.encode():
-            container.mux(packet)
-    stats = get_feature_stats(np.stack(samples), axis=(0, 2, 3), keepdims=True)
-    # exactly what compute_episode_stats does for image/video features
-    return {k: v if k == "count" else np.squeeze(v / 255.0, axis=0) for k, v in stats.items()}
+# Frame fitting and the per-view encoder live in data_adapters.frames (the one owner of frame
+# handling and video I/O); the builder below calls them.
+_quiet_ffmpeg = quiet_ffmpeg
 
 
 # ---------------------------------------------------------------------------------- metadata
@@ -391,7 +304,18 @@ class _DatasetBuilder:
         self.pool.shutdown(wait=True)
 
     def encode(self, episode: Episode, resize: bool, progress: Any) -> dict[str, tuple[Path, dict]]:
-        """Encode both views into temporary mp4s in parallel; nothing is committed yet."""
+        """Encode both views into temporary mp4s in parallel; nothing is committed yet. Views a
+        reader already encoded (`frames.EncodedView`, e.g. in a worker process) are taken as
+        they are."""
+        views = [episode.images[k] for k in layout.IMAGE_KEYS]
+        if all(isinstance(v, EncodedView) for v in views):
+            for key, v in zip(layout.IMAGE_KEYS, views):
+                if tuple(v.hw) != self.image_hw:
+                    raise EpisodeReadError(episode.name, f"encoded view is {tuple(v.hw)}, the "
+                                           f"dataset's frames are {self.image_hw}", key)
+            if progress is not None:
+                progress.update(len(episode))
+            return {k: (v.path, v.stats) for k, v in zip(layout.IMAGE_KEYS, views)}
         tmp_dirs = {k: Path(tempfile.mkdtemp(dir=self.root, prefix="encode-")) for k in layout.IMAGE_KEYS}
         futures = {}
         try:

@@ -10,8 +10,6 @@ shared action-semantic stage turns into 53-D states and 56-D actions.
 from __future__ import annotations
 
 import json
-import threading
-from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,7 +18,14 @@ import numpy as np
 
 from dexroam_train import geometry as geo
 from dexroam_train import layout
-from dexroam_train.data_adapters.episode import LEFT_VIEW, RIGHT_VIEW, Episode
+from dexroam_train.data_adapters.episode import JOINT_UNIT_MARGIN, Episode
+from dexroam_train.data_adapters.frames import (
+    SideBySideSource,
+    ViewGeometry,
+    decode_jpeg,
+    jpeg_size,
+    stereo_views,
+)
 from dexroam_train.data_adapters.reader import EpisodeReadError, discover_dirs
 
 FORMAT_NAME = "dexroam_robot_teleop"
@@ -192,114 +197,19 @@ def sync_poses(table: Table, name: str, t_ref: np.ndarray) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- JPEG frames
-def jpeg_size(path: Path) -> tuple[int, int]:
-    """(width, height) from a JPEG's SOF header without decoding; raises ValueError if the file
-    is not a JPEG."""
-    with open(path, "rb") as f:
-        data = f.read(65536)
-        if data[:2] != b"\xff\xd8":
-            raise ValueError("not a JPEG (no SOI marker)")
-        i = 2
-        while True:
-            while i + 4 > len(data):
-                more = f.read(65536)
-                if not more:
-                    raise ValueError("no SOF marker found")
-                data += more
-            if data[i] != 0xFF:
-                raise ValueError(f"corrupt marker at byte {i}")
-            marker = data[i + 1]
-            if marker == 0xFF:
-                i += 1
-                continue
-            length = int.from_bytes(data[i + 2:i + 4], "big")
-            if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):
-                while i + 9 > len(data):
-                    more = f.read(65536)
-                    if not more:
-                        raise ValueError("truncated SOF segment")
-                    data += more
-                h = int.from_bytes(data[i + 5:i + 7], "big")
-                w = int.from_bytes(data[i + 7:i + 9], "big")
-                return w, h
-            i += 2 + length
+def jpeg_decoder(files: list[Path]):
+    """decode(index) -> (H, W, 3) RGB of the side-by-side JPEG `files[index]` (standard JPEGs),
+    errors naming the image file and frame."""
 
-
-class SideBySideJpegs:
-    """Lazy decoder of side-by-side stereo JPEGs shared by the two views: decodes each frame once
-    (a small thread-safe cache, since the writer encodes both views in parallel), splits it at the
-    horizontal midpoint, converts to RGB and resizes each half to (view_w, view_h) if needed."""
-
-    def __init__(self, files: list[Path], index_file: Path, view_size: tuple[int, int] | None,
-                 cache: int = 16):
-        self.files = files
-        self.index_file = index_file
-        self.view_size = None if view_size is None else (int(view_size[0]), int(view_size[1]))
-        self._cache: OrderedDict[int, tuple[np.ndarray, np.ndarray]] = OrderedDict()
-        self._capacity = cache
-        self._lock = threading.Lock()
-
-    def __len__(self) -> int:
-        return len(self.files)
-
-    def _decode(self, index: int) -> tuple[np.ndarray, np.ndarray]:
-        import cv2
-
-        path = self.files[index]
+    def decode(index: int) -> np.ndarray:
+        path = files[index]
         try:
             buf = np.fromfile(path, dtype=np.uint8)
         except OSError as exc:
             raise EpisodeReadError(path, f"cannot read image ({exc})", key="file", frame=index) from exc
-        bgr = cv2.imdecode(buf, cv2.IMREAD_COLOR)
-        if bgr is None:
-            raise EpisodeReadError(path, "cannot decode JPEG", key="file", frame=index)
-        mid = bgr.shape[1] // 2
-        views = []
-        for half in (bgr[:, :mid], bgr[:, mid:2 * mid]):
-            rgb = cv2.cvtColor(half, cv2.COLOR_BGR2RGB)
-            if self.view_size is not None and (rgb.shape[1], rgb.shape[0]) != self.view_size:
-                interp = cv2.INTER_AREA if rgb.shape[1] > self.view_size[0] else cv2.INTER_LINEAR
-                rgb = cv2.resize(rgb, self.view_size, interpolation=interp)
-            views.append(np.ascontiguousarray(rgb))
-        return views[0], views[1]
+        return decode_jpeg(buf, swapped_channels=False, where=(str(path), "file", index))
 
-    def view(self, index: int, which: int) -> np.ndarray:
-        index = int(index)
-        if not -len(self) <= index < len(self):
-            raise IndexError(f"frame {index} out of range for {len(self)} frames")
-        index %= len(self)
-        with self._lock:
-            hit = self._cache.get(index)
-            if hit is not None:
-                self._cache.move_to_end(index)
-                return hit[which]
-        pair = self._decode(index)
-        with self._lock:
-            self._cache[index] = pair
-            while len(self._cache) > self._capacity:
-                self._cache.popitem(last=False)
-        return pair[which]
-
-    def close(self) -> None:
-        with self._lock:
-            self._cache.clear()
-
-
-class StereoView:
-    """One view (0 = left half, 1 = right half) of a `SideBySideJpegs` as a FrameSource."""
-
-    def __init__(self, frames: SideBySideJpegs, which: int):
-        self.frames = frames
-        self.which = which
-
-    def __len__(self) -> int:
-        return len(self.frames)
-
-    def __getitem__(self, index: int) -> np.ndarray:
-        return self.frames.view(index, self.which)
-
-    def close(self) -> None:
-        self.frames.close()
+    return decode
 
 
 # --------------------------------------------------------------------------- the reader
@@ -328,7 +238,8 @@ class RobotTeleopReader:
     size of each written view (640x480; null keeps the half frame). max_extrapolation_s: how far
     a camera frame may lie outside a stream's samples (values held). max_gap_s: the longest stream
     gap tolerated inside the camera interval. trim_to_coverage: drop uncovered camera frames at
-    the ends instead of raising. task/demonstrator_id override meta.json.
+    the ends instead of raising. task/demonstrator_id override meta.json. joint_range_check:
+    refuse XHand/head values beyond the joint limits by more than joint_range_margin (rad).
     """
 
     def __init__(
@@ -343,7 +254,11 @@ class RobotTeleopReader:
         check_image_sizes: bool = True,
         task: str | None = None,
         demonstrator_id: str | None = None,
+        joint_range_check: bool = True,
+        joint_range_margin: float = JOINT_UNIT_MARGIN,
     ):
+        self.joint_range_check = bool(joint_range_check)
+        self.joint_range_margin = float(joint_range_margin)
         self.sbs_size = (int(sbs_width), int(sbs_height))
         if self.sbs_size[0] % 2:
             raise ValueError(f"sbs_width must be even (two views), got {sbs_width}")
@@ -491,7 +406,9 @@ class RobotTeleopReader:
 
     def _episode(self, path: Path, s: SyncedStreams) -> Episode:
         name = str(path)
-        frames = SideBySideJpegs(s.frames, path / CAMERA_INDEX, self.view_size)
+        # no crop: each half is resized to the view size when it differs
+        frames = SideBySideSource(jpeg_decoder(s.frames), len(s.frames),
+                                  ViewGeometry(crop=None, size=self.view_size), cache=16)
         task = self.task if self.task is not None else str(s.meta.get("task", "") or "")
         operator = (self.demonstrator_id if self.demonstrator_id is not None
                     else str(s.meta.get("operator", s.meta.get("demonstrator_id", "")) or ""))
@@ -526,7 +443,7 @@ class RobotTeleopReader:
             hand_left=s.hand_left,
             hand_right=s.hand_right,
             head=s.head,
-            images={LEFT_VIEW: StereoView(frames, 0), RIGHT_VIEW: StereoView(frames, 1)},
+            images=stereo_views(frames),
             task=task,
             source="robot",
             base_pose=s.base_pose,
@@ -535,7 +452,8 @@ class RobotTeleopReader:
         )
         try:
             episode.validate()
-            episode.check_joint_units()  # xhand.csv / head columns logged in degrees
+            if self.joint_range_check:  # xhand.csv / head columns logged in degrees
+                episode.check_joint_units(margin=self.joint_range_margin)
         except ValueError as exc:
             raise EpisodeReadError(name, str(exc)) from exc
         return episode

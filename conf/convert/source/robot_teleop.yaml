@@ -14,3 +14,5 @@ reader:
   check_image_sizes: true    # check every JPEG header at read time
   task: null                 # override meta.json's task
   demonstrator_id: null      # override meta.json's operator
+  joint_range_check: true    # refuse XHand/head values outside the range (limits + margin)
+  joint_range_margin: 0.35   # rad beyond the joint limits that recorded values may reach
