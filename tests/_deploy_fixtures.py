@@ -63,14 +63,14 @@ def tiny_config(policy_type: str) -> Any:
     }
     feats[layout.STATE_KEY] = PolicyFeature(type=FeatureType.STATE, shape=(layout.STATE_DIM,))
     out = {layout.ACTION_KEY: PolicyFeature(type=FeatureType.ACTION, shape=(layout.ACTION_DIM,))}
-    common = dict(
-        chunk_size=HORIZON,
-        n_action_steps=HORIZON,
-        input_features=feats,
-        output_features=out,
-        device="cpu",
-        per_source_stats=True,
-    )
+    common = {
+        "chunk_size": HORIZON,
+        "n_action_steps": HORIZON,
+        "input_features": feats,
+        "output_features": out,
+        "device": "cpu",
+        "per_source_stats": True,
+    }
     if policy_type == "dexroam_pi05":
         from dexroam_train.policies.pi05.configuration_pi05 import DexroamPi05Config
 
@@ -194,3 +194,62 @@ def _bundle(policy_type: str, action_mode: str) -> Path:
     out = _ROOT / f"bundle_{policy_type}_{action_mode}"
     export_bundle(ck["run_dir"], out)
     return out
+
+
+# ---------------------------------------------------------------------------- client layouts
+# What clients send, written from the published DexRoam wire layouts (independently of the
+# servers' own mapping code): openpi's flat keys and Isaac-GR00T's modality config.
+OPENPI_KEYS = {
+    layout.IMAGE_KEYS[0]: "observation/images/head_stereo_left",
+    layout.IMAGE_KEYS[1]: "observation/images/head_stereo_right",
+    layout.STATE_KEY: "observation/state",
+    "task": "prompt",
+}
+GR00T_VIDEO = {"head_stereo_left": layout.IMAGE_KEYS[0], "head_stereo_right": layout.IMAGE_KEYS[1]}
+GR00T_STATE = [
+    ("left_arm", 9),
+    ("right_arm", 9),
+    ("torso", 9),
+    ("left_dex_hand", 12),
+    ("right_dex_hand", 12),
+    ("head_joint", 2),
+]
+GR00T_ACTION = [
+    ("left_dex_hand", 12),
+    ("right_dex_hand", 12),
+    ("left_arm", 9),
+    ("right_arm", 9),
+    ("torso", 9),
+    ("head_joint", 2),
+    ("mobile_relative", 3),
+]
+GR00T_LANGUAGE = "annotation.human.task_description"
+
+
+def openpi_observation(obs: dict) -> dict:
+    """A DexRoam robot's openpi client observation for the canonical `obs`."""
+    return {OPENPI_KEYS[k]: v for k, v in obs.items()}
+
+
+def gr00t_observation(observations: list[dict], flat: bool = False) -> dict:
+    """Isaac-GR00T's batched layout (B, T=1, ...) for a list of canonical observations."""
+    video = {g: np.stack([o[k] for o in observations])[:, None] for g, k in GR00T_VIDEO.items()}
+    states = np.stack([o[layout.STATE_KEY] for o in observations]).astype(np.float32)
+    state, start = {}, 0
+    for name, dim in GR00T_STATE:
+        state[name] = states[:, None, start : start + dim]
+        start += dim
+    assert start == layout.STATE_DIM
+    tasks = [o["task"] for o in observations]
+    if flat:
+        return {
+            **{f"video.{k}": v for k, v in video.items()},
+            **{f"state.{k}": v for k, v in state.items()},
+            GR00T_LANGUAGE: tasks,
+        }
+    return {"video": video, "state": state, "language": {GR00T_LANGUAGE: [[t] for t in tasks]}}
+
+
+def gr00t_action_to_chunks(action: dict, flat: bool = False) -> np.ndarray:
+    """(B, H, 56) from a GR00T action map, concatenated in the modality config's key order."""
+    return np.concatenate([action[f"action.{k}" if flat else k] for k, _ in GR00T_ACTION], axis=-1)

@@ -233,7 +233,7 @@ def _count_parameters(weights: Path) -> int:
 
     n = 0
     with safe_open(str(weights), framework="np") as f:
-        for k in f:
+        for k in f.keys():  # noqa: SIM118  (safe_open is not iterable)
             n += int(np.prod(f.get_slice(k).get_shape()))
     return n
 
