@@ -11,6 +11,7 @@ from _lerobot_train_util import REPO_ID, converted_dataset, run_lerobot_train
 from _pi05_util import raw_batch, single_thread, stats, tiny_config  # noqa: F401  (fixture)
 
 from dexroam_train import layout
+from dexroam_train.policies.pi05.backbone import make_att_2d_masks
 from dexroam_train.policies.pi05.configuration_pi05 import DexroamPi05Config
 from dexroam_train.policies.pi05.processor_pi05 import (
     discretize_state,
@@ -152,3 +153,47 @@ def test_per_source_stats_select_the_state_tokens_by_source_id() -> None:
     raw[layout.SOURCE_ID_KEY] = torch.tensor([layout.source_id("robot")] * 2)
     out = pre(raw)
     assert torch.equal(out["observation.language.tokens"][0], out["observation.language.tokens"][1])
+
+
+def test_paper_config_fills_pi05s_three_image_slots_with_a_masked_third() -> None:
+    from hydra.utils import instantiate
+    from test_train_recipes import compose_train
+
+    from dexroam_train.policies.pi05.modeling_pi05 import DexroamPi05Policy
+
+    cfg = compose_train(["+experiment=paper_pi05", "data.robot.roots=[/d/robot]"])
+    assert instantiate(cfg.policy, _convert_="all", device="cpu").empty_cameras == 1
+    torch.manual_seed(0)
+    policy = DexroamPi05Policy(tiny_config(empty_cameras=1)).eval()
+    raw = raw_batch(horizon=8)
+    images, masks, tokens, token_masks = policy._inputs({**raw, **_tokens(policy)})
+    # left view -> base_0_rgb, right view -> left_wrist_0_rgb, black right_wrist_0_rgb masked off
+    assert images.shape[1] == 3 and masks.tolist() == [[True, True, False]] * 2
+    assert torch.equal(images[:, 2], torch.full_like(images[:, 2], -1.0))
+    left = policy._inputs(
+        {**raw, **_tokens(policy), layout.IMAGE_KEYS[1]: raw[layout.IMAGE_KEYS[0]]}
+    )[0]
+    assert torch.equal(images[:, 0], left[:, 1])  # slot 0 is the left view, slot 1 the right
+    # the masked slot is invisible: other pixels there change no valid prefix feature
+    pwe = policy.model.paligemma_with_expert
+    outs = []
+    for third in (images[:, 2], torch.rand_like(images[:, 2]) * 2 - 1):
+        embs, pad, ar = policy.model.embed_prefix(
+            torch.stack([images[:, 0], images[:, 1], third], 1), masks, tokens, token_masks
+        )
+        with torch.no_grad():
+            out, _, _ = pwe(embs, None, make_att_2d_masks(pad, ar), torch.cumsum(pad.long(), 1) - 1)
+        outs.append(out[pad])
+    patches = (policy.config.image_size // policy.config.vision_patch_size) ** 2
+    assert int((~pad[0]).sum()) >= patches  # the third slot's tokens are padding
+    torch.testing.assert_close(outs[0], outs[1], atol=1e-6, rtol=0)
+
+
+def _tokens(policy) -> dict:
+    ids = torch.randint(
+        0, policy.config.vocab_size, (2, 12), generator=torch.Generator().manual_seed(0)
+    )
+    return {
+        "observation.language.tokens": ids,
+        "observation.language.attention_mask": torch.ones(2, 12, dtype=torch.bool),
+    }

@@ -9,6 +9,10 @@
 # Launch: accelerate launch --num_processes 2 -m dexroam_train +experiment=paper_pi05 recipe=... data...
 defaults:
   - override /policy: pi05
+policy:
+  # DexRoam's three pi0.5 image slots (its openpi DexRoamInputs): left view -> base_0_rgb, right
+  # view -> left_wrist_0_rgb, a black image in right_wrist_0_rgb with its mask False
+  empty_cameras: 1
 train:
   steps: 30000
   batch_size: 2               # per GPU

@@ -10,6 +10,8 @@ gradient_checkpointing: false
 chunk_size: 32
 n_action_steps: 32
 num_inference_steps: 10
+# masked black image slots after the two views (+experiment=paper_pi05 sets 1: pi0.5's three slots)
+empty_cameras: 0
 tokenizer_path: null
 tokenizer_max_length: 256
 state_bins: 256

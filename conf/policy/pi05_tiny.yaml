@@ -6,6 +6,8 @@ dtype: float32
 chunk_size: 32
 n_action_steps: 32
 num_inference_steps: 10
+# masked black image slots after the two views (+experiment=paper_pi05 sets 1: pi0.5's three slots)
+empty_cameras: 0
 tokenizer_path: builtin:tiny
 tokenizer_max_length: 128
 state_bins: 256
