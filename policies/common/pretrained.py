@@ -11,6 +11,15 @@ indices). A rule with target `None` drops the key on purpose (listed as unused).
   re-initialized weight) is re-initialized with it, never half pretrained;
 - unused: source keys with no rule, a `None` rule, or a target the model does not have;
 - missing: model keys nothing was loaded into (other than the re-initialized ones).
+Of the unused ones, `dropped` lists those a `None` rule dropped on purpose; `tied` lists source
+keys that are a tied copy (`tied=` patterns, e.g. an LM head tied to the embeddings) of a tensor
+already loaded (when the checkpoint saved the tie once, under either name, that one loads).
+
+Strict loading (`strict=True`, or `check_report` on a report): the load FAILS, listing the
+offending groups, when a source tensor is unused (other than dropped on purpose, or matching
+`allow_unused`), a model tensor keeps its fresh init (missing, not matching `allow_missing`), or
+a tensor is re-initialized that `expected_reinit` does not declare. Patterns are regexes matched
+in full against source keys (unused) or model keys (missing, re-initialized).
 """
 
 from __future__ import annotations
@@ -37,22 +46,84 @@ class LoadReport:
     unused: list[str] = field(default_factory=list)  # source keys
     missing: list[str] = field(default_factory=list)  # target keys nothing was loaded into
     renamed: dict[str, str] = field(default_factory=dict)  # source -> target for loaded ones
+    dropped: list[str] = field(default_factory=list)  # unused on purpose (a `None` rule)
+    tied: list[tuple[str, str]] = field(default_factory=list)  # (source key, target) tied copies
 
     def summary(self) -> str:
         lines = [
-            (f"pretrained load: {len(self.loaded)} loaded, {len(self.reinitialized)} re-initialized "
-             f"(shape differs), {len(self.unused)} unused, {len(self.missing)} missing")
+            (
+                f"pretrained load: {len(self.loaded)} loaded, {len(self.reinitialized)} re-initialized "
+                f"(shape differs), {len(self.unused)} unused ({len(self.dropped)} dropped on purpose), "
+                f"{len(self.tied)} tied copies, {len(self.missing)} missing"
+            )
         ]
         for key, src, dst in self.reinitialized:
             lines.append(f"  re-initialized {key}: checkpoint {list(src)} vs model {list(dst)}")
         for title, keys in (("unused", self.unused), ("missing", self.missing)):
             if keys:
-                shown = ", ".join(keys[:20]) + (f", ... (+{len(keys) - 20})" if len(keys) > 20 else "")
+                shown = ", ".join(keys[:20]) + (
+                    f", ... (+{len(keys) - 20})" if len(keys) > 20 else ""
+                )
                 lines.append(f"  {title}: {shown}")
         return "\n".join(lines)
 
     def to_json(self, path: str | Path) -> None:
         Path(path).write_text(json.dumps(asdict(self), indent=2))
+
+
+class PretrainedLoadError(RuntimeError):
+    """A strict pretrained load found tensors outside what the config declares."""
+
+
+def key_groups(keys: Sequence[str]) -> list[str]:
+    """Compact listing: keys with their layer indices replaced by N, with counts
+    (`dit.blocks.N.attn.q.weight (x16)`), in first-seen order."""
+    counts: dict[str, int] = {}
+    for key in keys:
+        group = re.sub(r"\.\d+(?=\.|$)", ".N", key)
+        counts[group] = counts.get(group, 0) + 1
+    return [f"{g} (x{n})" if n > 1 else g for g, n in counts.items()]
+
+
+def _matches(key: str, patterns: Sequence[str]) -> bool:
+    return any(re.fullmatch(p, key) for p in patterns)
+
+
+def check_report(
+    report: LoadReport,
+    *,
+    expected_reinit: Sequence[str] = (),
+    allow_unused: Sequence[str] = (),
+    allow_missing: Sequence[str] = (),
+    source: str = "checkpoint",
+) -> None:
+    """Raise `PretrainedLoadError` listing the groups of tensors outside the declared sets."""
+    unused = [
+        k for k in report.unused if k not in set(report.dropped) and not _matches(k, allow_unused)
+    ]
+    missing = [k for k in report.missing if not _matches(k, allow_missing)]
+    reinit = [k for k, _, _ in report.reinitialized if not _matches(k, expected_reinit)]
+    if not (unused or missing or reinit):
+        return
+    lines = [f"strict pretrained load from {source} failed:"]
+    for title, keys in (
+        ("checkpoint tensors left unused", unused),
+        ("model tensors left at their fresh init (missing from the checkpoint)", missing),
+        ("model tensors re-initialized (shape differs) that the config does not declare", reinit),
+    ):
+        if keys:
+            lines.append(f"  {len(keys)} {title}:")
+            lines += [f"    {g}" for g in key_groups(keys)]
+    shapes = {k: (src, dst) for k, src, dst in report.reinitialized}
+    for key in reinit[:8]:
+        lines.append(
+            f"    {key}: checkpoint {list(shapes[key][0])} vs model {list(shapes[key][1])}"
+        )
+    lines.append(
+        "  (declare them in the config: pretrained_reinit / pretrained_allow_unused / "
+        "pretrained_allow_missing regexes, or set pretrained_strict: false)"
+    )
+    raise PretrainedLoadError("\n".join(lines))
 
 
 def map_key(key: str, rules: Sequence[KeyRule]) -> tuple[bool, str | None]:
@@ -71,21 +142,38 @@ def load_with_key_map(
     *,
     strict_unmapped: bool = False,
     whole_modules: bool = True,
+    tied: Sequence[str] = (),
+    strict: bool = False,
+    expected_reinit: Sequence[str] = (),
+    allow_unused: Sequence[str] = (),
+    allow_missing: Sequence[str] = (),
+    source_name: str = "checkpoint",
 ) -> LoadReport:
-    """Copy `source_state` into `model` through `rules`, returning the report (also logged)."""
+    """Copy `source_state` into `model` through `rules`, returning the report (also logged).
+    `strict=True` checks it with `check_report` (before anything is copied)."""
     target_state = model.state_dict()
     report = LoadReport()
     to_load: dict[str, Tensor] = {}
-    for src_key, tensor in source_state.items():
+    # tied copies last, so that the primary name loads when both were saved
+    ordered = sorted(source_state.items(), key=lambda kv: _matches(kv[0], tied))
+    for src_key, tensor in ordered:
         matched, dst_key = map_key(src_key, rules)
+        if matched and dst_key is None:
+            report.dropped.append(src_key)
         if not matched or dst_key is None:
             report.unused.append(src_key)
             continue
         if dst_key not in target_state:
             report.unused.append(src_key)
             continue
+        if dst_key in to_load and _matches(src_key, tied):
+            _check_tie(src_key, tensor, dst_key, to_load[dst_key])
+            report.tied.append((src_key, dst_key))
+            continue
         if dst_key in to_load:
-            raise ValueError(f"key map sends two checkpoint tensors to {dst_key!r} (second: {src_key!r})")
+            raise ValueError(
+                f"key map sends two checkpoint tensors to {dst_key!r} (second: {src_key!r})"
+            )
         dst = target_state[dst_key]
         if tuple(tensor.shape) != tuple(dst.shape):
             report.reinitialized.append((dst_key, tuple(tensor.shape), tuple(dst.shape)))
@@ -99,17 +187,42 @@ def load_with_key_map(
     report.missing = sorted(k for k in target_state if k not in to_load and k not in reinit)
     if strict_unmapped and report.unused:
         raise KeyError(f"checkpoint keys without a rule: {report.unused[:10]}")
+    if strict:
+        check_report(
+            report,
+            expected_reinit=expected_reinit,
+            allow_unused=allow_unused,
+            allow_missing=allow_missing,
+            source=source_name,
+        )
     with torch.no_grad():
         model.load_state_dict(to_load, strict=False)
     logger.info(report.summary())
     return report
 
 
+def _check_tie(src_key: str, tensor: Tensor, dst_key: str, loaded: Tensor) -> None:
+    """A tied copy must equal what was loaded (not checkable for meta tensors)."""
+    if tuple(tensor.shape) != tuple(loaded.shape):
+        raise ValueError(
+            f"tied {src_key!r} has shape {list(tensor.shape)}, {dst_key!r} {list(loaded.shape)}"
+        )
+    if tensor.is_meta or loaded.is_meta:
+        return
+    if not torch.equal(tensor.to(loaded.dtype), loaded):
+        raise ValueError(
+            f"{src_key!r} is declared tied to {dst_key!r} but holds other values "
+            "(an untied checkpoint): map it explicitly"
+        )
+
+
 def _module_of(key: str) -> str:
     return key.rsplit(".", 1)[0] if "." in key else ""
 
 
-def _reinit_siblings(report: LoadReport, to_load: dict[str, Tensor], target_state: Mapping[str, Tensor]) -> None:
+def _reinit_siblings(
+    report: LoadReport, to_load: dict[str, Tensor], target_state: Mapping[str, Tensor]
+) -> None:
     """Keep the fresh init for every tensor of a module one of whose tensors was re-initialized."""
     modules = {_module_of(k) for k, _, _ in report.reinitialized}
     for key in [k for k in to_load if _module_of(k) in modules]:
