@@ -1,0 +1,304 @@
+"""The ZMQ server against a client of Isaac-GR00T's inference-service protocol, written here from
+GR00T's published format (not with this repository's codec or client): a REQ socket, requests
+``{"endpoint", "data", "api_token"?}`` packed by msgpack with msgpack-numpy's encoder, replies
+decoded with msgpack-numpy plus GR00T's ``__ModalityConfig__`` hook, errors as ``{"error": ...}``.
+
+Also: nested and flat observations, batches, ``kill``, the API token, several clients at once, a
+client leaving mid-request, a stalled TCP peer, oversize and malformed messages."""
+
+from __future__ import annotations
+
+import socket
+import threading
+from dataclasses import dataclass
+from enum import Enum
+
+import _deploy_fixtures as fx
+import msgpack
+import msgpack_numpy
+import numpy as np
+import pytest
+import zmq
+
+from dexroam_train.deploy import load_policy
+from dexroam_train.deploy.zmq_server import ZmqPolicyServer
+
+
+# ---------------------------------------------------------------------------- GR00T's wire format
+class ActionRepresentation(Enum):
+    RELATIVE = "relative"
+    DELTA = "delta"
+    ABSOLUTE = "absolute"
+
+
+@dataclass
+class ModalityConfig:  # the fields of GR00T's gr00t.data.types.ModalityConfig
+    delta_indices: list[int]
+    modality_keys: list[str]
+    sin_cos_embedding_keys: list[str] | None = None
+    mean_std_embedding_keys: list[str] | None = None
+    action_configs: list | None = None
+
+
+def _decode_custom(obj):
+    if "__ModalityConfig__" in obj:
+        return ModalityConfig(**obj["as_json"])
+    return msgpack_numpy.decode(obj)
+
+
+class Gr00tWireClient:
+    """What Isaac-GR00T's `PolicyClient` does on the wire."""
+
+    def __init__(self, port: int, timeout_ms: int = 120_000, api_token: str | None = None):
+        self.ctx = zmq.Context()
+        self.sock = self.ctx.socket(zmq.REQ)
+        self.sock.setsockopt(zmq.RCVTIMEO, timeout_ms)
+        self.sock.setsockopt(zmq.SNDTIMEO, timeout_ms)
+        self.sock.setsockopt(zmq.LINGER, 0)
+        self.sock.connect(f"tcp://127.0.0.1:{port}")
+        self.api_token = api_token
+
+    def raw(self, payload: bytes):
+        self.sock.send(payload)
+        return msgpack.unpackb(self.sock.recv(), object_hook=_decode_custom, raw=False)
+
+    def call(self, endpoint: str, data: dict | None = None, requires_input: bool = True):
+        request: dict = {"endpoint": endpoint}
+        if requires_input:
+            request["data"] = data
+        if self.api_token:
+            request["api_token"] = self.api_token
+        response = self.raw(msgpack.packb(request, default=msgpack_numpy.encode))
+        if isinstance(response, dict) and "error" in response:
+            raise RuntimeError(f"Server error: {response['error']}")
+        return response
+
+    def get_action(self, observation: dict, options: dict | None = None):
+        return tuple(self.call("get_action", {"observation": observation, "options": options}))
+
+    def close(self) -> None:
+        self.sock.close(0)
+        self.ctx.term()
+
+
+# ---------------------------------------------------------------------------- fixtures
+@pytest.fixture(scope="module")
+def policy():
+    return load_policy(fx.bundle("dexroam_pi05"), device="cpu")
+
+
+@pytest.fixture(scope="module")
+def server(policy):
+    with ZmqPolicyServer(policy, "127.0.0.1", 0, max_message_bytes=4 * 2**20) as srv:
+        yield srv
+
+
+# ---------------------------------------------------------------------------- tests
+def test_gr00t_protocol_endpoints_and_actions_equal_direct_inference(policy, server):
+    obs_a, obs_b = fx.observation(31), fx.observation(32)
+    direct_a, direct_b = policy.infer(obs_a, seed=5), policy.infer(obs_b, seed=6)
+    client = Gr00tWireClient(server.port)
+    assert client.call("ping", requires_input=False) == {
+        "status": "ok",
+        "message": "Server is running",
+    }
+    config = client.call("get_modality_config", requires_input=False)
+    assert set(config) == {"video", "state", "action", "language"}
+    assert all(isinstance(c, ModalityConfig) for c in config.values())
+    assert config["video"].modality_keys == list(fx.GR00T_VIDEO)
+    assert config["state"].modality_keys == [k for k, _ in fx.GR00T_STATE]
+    assert config["action"].modality_keys == [k for k, _ in fx.GR00T_ACTION]
+    assert config["action"].delta_indices == list(range(fx.HORIZON))
+    assert config["language"].modality_keys == [fx.GR00T_LANGUAGE]
+    reps = [ActionRepresentation[c["rep"]] for c in config["action"].action_configs]
+    # the bundle trained absolute arm/torso actions: only the base stays a delta
+    assert reps == [ActionRepresentation.ABSOLUTE] * 6 + [ActionRepresentation.DELTA]
+
+    action, info = client.get_action(fx.gr00t_observation([obs_a]), {"seed": 5})
+    for key, dim in fx.GR00T_ACTION:
+        assert action[key].shape == (1, fx.HORIZON, dim) and action[key].dtype == np.float32
+    np.testing.assert_array_equal(fx.gr00t_action_to_chunks(action)[0], direct_a["actions"])
+    np.testing.assert_array_equal(info["actions"][0], direct_a["actions"])
+    np.testing.assert_array_equal(info["commands"][0]["arm_left"], direct_a["commands"]["arm_left"])
+    assert info["action_mode"] == "absolute"
+    # flat keys ("video.<key>", "state.<key>", [str] per item) get "action.<key>" back; a batch
+    # of two is two chunks (seed, seed + 1)
+    action, info = client.get_action(fx.gr00t_observation([obs_a, obs_b], flat=True), {"seed": 5})
+    assert set(action) == {f"action.{k}" for k, _ in fx.GR00T_ACTION}
+    chunks = fx.gr00t_action_to_chunks(action, flat=True)
+    np.testing.assert_array_equal(chunks[0], direct_a["actions"])
+    np.testing.assert_array_equal(chunks[1], direct_b["actions"])
+    assert client.call("reset", {"options": None}) == {}
+    # no endpoint means get_action (GR00T's default)
+    default = client.raw(
+        msgpack.packb(
+            {"data": {"observation": fx.gr00t_observation([obs_b]), "options": {"seed": 6}}},
+            default=msgpack_numpy.encode,
+        )
+    )
+    np.testing.assert_array_equal(fx.gr00t_action_to_chunks(default[0])[0], direct_b["actions"])
+    client.close()
+
+
+def _bad(obs: dict) -> dict[str, tuple[bytes, str]]:
+    good = fx.gr00t_observation([obs])
+    pack = lambda o: msgpack.packb(o, default=msgpack_numpy.encode)
+    no_state = {**good, "state": {k: v for k, v in good["state"].items() if k != "torso"}}
+    short = {**good, "state": {**good["state"], "head_joint": np.zeros((1, 1, 3), np.float32)}}
+    no_lang = {k: v for k, v in good.items() if k != "language"}
+    two_tasks = {**good, "language": {fx.GR00T_LANGUAGE: [["a"], ["b"]]}}
+    video_4d = {
+        **good,
+        "video": {**good["video"], "head_stereo_left": good["video"]["head_stereo_left"][0]},
+    }
+    return {
+        "not msgpack": (b"\xc1\xc1", "not a valid msgpack message"),
+        "not a map": (pack([1, 2]), "a request must be a map"),
+        "unknown endpoint": (pack({"endpoint": "teleport"}), "Unknown endpoint: 'teleport'"),
+        "missing state": (
+            pack({"endpoint": "get_action", "data": {"observation": no_state}}),
+            "'state/torso'",
+        ),
+        "wrong dim": (
+            pack({"endpoint": "get_action", "data": {"observation": short}}),
+            "expected 2 values per step",
+        ),
+        "no language": (
+            pack({"endpoint": "get_action", "data": {"observation": no_lang}}),
+            "['language'] must hold",
+        ),
+        "batch mismatch": (
+            pack({"endpoint": "get_action", "data": {"observation": two_tasks}}),
+            "expected 1 instruction",
+        ),
+        "4-D video": (
+            pack({"endpoint": "get_action", "data": {"observation": video_4d}}),
+            "expected (B, T, H, W, 3)",
+        ),
+        "bad seed": (
+            pack(
+                {"endpoint": "get_action", "data": {"observation": good, "options": {"seed": "x"}}}
+            ),
+            "'options.seed' must be an integer",
+        ),
+        "extra argument": (
+            pack({"endpoint": "get_action", "data": {"observation": good, "frame": 1}}),
+            "unexpected argument(s) ['frame']",
+        ),
+        "pickled": (
+            pack(
+                {
+                    "endpoint": "get_action",
+                    "data": {"observation": np.array([object()], dtype=object)},
+                }
+            ),
+            "refusing numpy payload",
+        ),
+    }
+
+
+def test_malformed_requests_get_gr00t_error_replies_and_serving_continues(policy, server):
+    obs = fx.observation(33)
+    client = Gr00tWireClient(server.port)
+    errors_before = server.errors
+    cases = _bad(obs)
+    for name, (payload, fragment) in cases.items():
+        reply = client.raw(payload)
+        assert isinstance(reply, dict) and fragment in reply["error"], (name, reply)
+        action, _ = client.get_action(fx.gr00t_observation([obs]))  # the next one is served
+        assert action["torso"].shape == (1, fx.HORIZON, 9)
+    assert server.errors - errors_before == len(cases)
+    client.close()
+
+
+def test_api_token_and_kill(policy):
+    with ZmqPolicyServer(policy, "127.0.0.1", 0, api_token="s3cret") as srv:
+        wrong = Gr00tWireClient(srv.port, api_token="guess")
+        with pytest.raises(RuntimeError, match="Unauthorized: Invalid API token"):
+            wrong.call("ping", requires_input=False)
+        wrong.close()
+        right = Gr00tWireClient(srv.port, api_token="s3cret")
+        assert right.call("ping", requires_input=False)["status"] == "ok"
+        assert right.call("kill", requires_input=False) is None  # GR00T: reply, then stop
+        right.close()
+        assert srv.stopped.wait(30)
+    with ZmqPolicyServer(policy, "127.0.0.1", 0, allow_kill=False) as srv:
+        client = Gr00tWireClient(srv.port)
+        with pytest.raises(RuntimeError, match="refuses 'kill'"):
+            client.call("kill", requires_input=False)
+        assert client.call("ping", requires_input=False)["status"] == "ok"
+        client.close()
+
+
+def test_concurrent_leaving_stalled_and_oversize_clients(policy, server):
+    obs_a, obs_b = fx.observation(41), fx.observation(42)
+    direct_a, direct_b = policy.infer(obs_a, seed=1), policy.infer(obs_b, seed=2)
+    # a TCP peer that sends half a ZMTP greeting and stalls
+    stalled = socket.create_connection(("127.0.0.1", server.port))
+    stalled.sendall(b"\xff\x00\x00\x00")
+    # a client that sends a request and leaves before the reply
+    leaver = Gr00tWireClient(server.port)
+    leaver.sock.send(
+        msgpack.packb(
+            {
+                "endpoint": "get_action",
+                "data": {"observation": fx.gr00t_observation([obs_a]), "options": {"seed": 1}},
+            },
+            default=msgpack_numpy.encode,
+        )
+    )
+    leaver.close()
+    # an oversized message (cap 4 MiB): ZMQ drops that peer, its REQ socket gets no reply
+    big = Gr00tWireClient(server.port, timeout_ms=3000)
+    with pytest.raises(zmq.error.Again):
+        big.raw(
+            msgpack.packb(
+                {"endpoint": "ping", "data": np.zeros(8 * 2**20, np.uint8)},
+                default=msgpack_numpy.encode,
+            )
+        )
+    big.close()
+    got: dict[str, list] = {"a": [], "b": [], "ping": []}
+
+    def hammer(obs, seed, name):
+        client = Gr00tWireClient(server.port)
+        for _ in range(3):
+            action, _ = client.get_action(fx.gr00t_observation([obs]), {"seed": seed})
+            got[name].append(fx.gr00t_action_to_chunks(action)[0])
+        client.close()
+
+    def pinger():
+        client = Gr00tWireClient(server.port)
+        for _ in range(5):
+            got["ping"].append(client.call("ping", requires_input=False)["status"])
+        client.close()
+
+    threads = [
+        threading.Thread(target=hammer, args=(obs_a, 1, "a")),
+        threading.Thread(target=hammer, args=(obs_b, 2, "b")),
+        threading.Thread(target=pinger),
+    ]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=300)
+    assert len(got["a"]) == len(got["b"]) == 3 and got["ping"] == ["ok"] * 5
+    for x in got["a"]:
+        np.testing.assert_array_equal(x, direct_a["actions"])
+    for x in got["b"]:
+        np.testing.assert_array_equal(x, direct_b["actions"])
+    stalled.close()
+    after = Gr00tWireClient(server.port)
+    assert after.call("ping", requires_input=False)["status"] == "ok"
+    after.close()
+
+
+def test_stop_ends_the_server(policy):
+    srv = ZmqPolicyServer(policy, "127.0.0.1", 0).start()
+    client = Gr00tWireClient(srv.port, timeout_ms=2000)
+    assert client.call("ping", requires_input=False)["status"] == "ok"
+    srv.stop()
+    assert not srv._thread.is_alive() and srv.stopped.is_set()
+    with pytest.raises(zmq.error.Again):
+        client.call("ping", requires_input=False)
+    client.close()
