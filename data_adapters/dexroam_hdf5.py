@@ -10,6 +10,13 @@ Schema (T frames):
   /mobile_dict/relative_position                     (T, 3)    base dx, dy, dtheta
   /images_dict/{stereo_left,stereo_right}/rgb        (T, H, W, 3) uint8, stored BGR
 
+The public DexRoam alignment's OUTPUT (`*_astribot_retargeted.hdf5`, "aligned" schema) is read
+too: absolute poses only (no /fk_poses_relative_action), /mobile_dict/absolute_position (T, 3)
+chassis x, y, accumulated yaw instead of /mobile_dict/relative_position, head (T, 2), hands in
+degrees, BGR images. Its relative arm/torso actions and planar base deltas are derived from the
+absolute trajectories by the shared action-semantic stage (on the sequence as stored, i.e. after
+any resampling), and its episodes are human demonstrations (`source_tag: auto` detects the schema).
+
 Conversions: zero-norm quaternions mean identity (geometry.quat_xyzw_to_matrix), degrees ->
 radians, BGR -> RGB (lazily, per frame), head = last two command columns. The recorded relative
 poses become `Episode.recorded_relative` and the base motion `Episode.base_delta`, so the
@@ -21,13 +28,19 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import cv2
 import h5py
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from dexroam_train import geometry as geo
-from dexroam_train.data_adapters.episode import LEFT_VIEW, RIGHT_VIEW, Episode, JointUnitError
+from dexroam_train.data_adapters.episode import (
+    JOINT_UNIT_MARGIN,
+    LEFT_VIEW,
+    RIGHT_VIEW,
+    Episode,
+    JointUnitError,
+)
+from dexroam_train.data_adapters.frames import StoredFrames
 from dexroam_train.data_adapters.reader import EpisodeReadError, discover_files
 from dexroam_train.layout import ACTION, SOURCES, STATE, XHAND_LIMITS
 
@@ -46,6 +59,10 @@ POSE_NAMES = {  # Episode field -> HDF5 dataset name inside the two pose groups
 HAND_KEYS = {"hand_left": "/dex_hand_dict/left/state", "hand_right": "/dex_hand_dict/right/state"}
 JOINT_COMMAND_KEY = "/joints_dict/joints_position_command"
 BASE_KEY = "/mobile_dict/relative_position"
+ABSOLUTE_BASE_KEY = "/mobile_dict/absolute_position"
+ALIGNED_IMAGE_KEY = "/images_dict/head_stereo/rgb"
+RESAMPLE_ATTRS = ("resample_source_episode_length", "resample_target_episode_length",
+                  "resample_speed_factor", "resampled_to_robot_avg_episode_length")
 IMAGE_KEYS = {
     LEFT_VIEW: "/images_dict/stereo_left/rgb",
     RIGHT_VIEW: "/images_dict/stereo_right/rgb",
@@ -57,52 +74,21 @@ TASK_ATTRS = ("task", "language_instruction", "instruction")
 DEMONSTRATOR_ATTRS = ("demonstrator_id", "operator", "demonstrator")
 
 
-class HDF5Frames:
-    """Lazy (H, W, 3) RGB frames from an HDF5 image dataset stored BGR: one frame read and
-    converted per `__getitem__`, so converting an episode never holds the whole video.
+HDF5Frames = StoredFrames  # frames stored in an HDF5 dataset (data_adapters.frames)
 
-    `read_raw` gives the frame as stored (`raw_format`: "bgr24" or "rgb24"): the writer hands it
-    to the video encoder as is, so the channel swap happens inside the encoder's colour
-    conversion instead of as an extra pass over every pixel."""
 
-    def __init__(self, dataset: h5py.Dataset, file: str, key: str, bgr: bool = True):
-        self.dataset = dataset
-        self.file = file
-        self.key = key
-        self.bgr = bgr
-        self.raw_format = "bgr24" if bgr else "rgb24"
+def detect_schema(f: h5py.File) -> str:
+    """"release" (robot release: recorded relative poses and base deltas) or "aligned" (the public
+    alignment's output: absolute poses and chassis only)."""
+    if RELATIVE_GROUP.lstrip("/") in f or BASE_KEY.lstrip("/") in f:
+        return "release"
+    if ABSOLUTE_BASE_KEY.lstrip("/") in f:
+        return "aligned"
+    return "release"  # neither: report the release schema's missing keys
 
-    def __len__(self) -> int:
-        return int(self.dataset.shape[0])
 
-    @property
-    def shape(self) -> tuple[int, ...]:
-        return tuple(self.dataset.shape)
-
-    def read_raw(self, index: int, out: np.ndarray | None = None) -> np.ndarray:
-        """Frame `index` as stored (channel order `raw_format`), optionally into `out`."""
-        index = int(index)
-        if not 0 <= index < len(self):
-            raise IndexError(f"{self.file}: {self.key}: frame {index} out of range ({len(self)})")
-        try:
-            if out is not None and out.shape == self.dataset.shape[1:] and out.dtype == np.uint8:
-                self.dataset.read_direct(out, np.s_[index])
-                return out
-            return self.dataset[index]
-        except Exception as exc:  # h5py raises OSError/KeyError/... for corrupt chunks
-            raise EpisodeReadError(self.file, f"cannot read image: {exc}", self.key, index) from exc
-
-    def __getitem__(self, index: int) -> np.ndarray:
-        frame = self.read_raw(index)
-        if self.bgr:
-            return cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)  # ~5x faster than frame[..., ::-1]
-        return np.ascontiguousarray(frame)
-
-    def close(self) -> None:
-        try:
-            self.dataset.file.close()
-        except Exception:  # already closed
-            pass
+def _scalar(value: Any) -> Any:
+    return value.item() if isinstance(value, np.generic) else value
 
 
 def _attr(f: h5py.File, names: tuple[str, ...]) -> str | None:
@@ -118,17 +104,22 @@ def _attr(f: h5py.File, names: tuple[str, ...]) -> str | None:
 class DexRoamHDF5Reader:
     """`EpisodeReader` for DexRoam HDF5 files.
 
-    source_tag: "robot" for teleoperated robot episodes (the public release), "human" for human
-        episodes already aligned into the same schema.
+    source_tag: "auto" (default) tags files of the robot release schema `robot` and the public
+        alignment's output schema `human`; "robot" or "human" sets it for every file.
     task: task text for these files (else the file attribute `task`, else the converter's task).
     demonstrator_id: recorded in the per-episode metadata (else the file attribute, else "").
+    joint_range_check: refuse recorded hand/head values beyond the joint limits by more than
+        joint_range_margin (rad).
     """
 
-    def __init__(self, source_tag: str = "robot", task: str | None = None,
-                 demonstrator_id: str | None = None, bgr: bool = True):
-        if source_tag not in SOURCES:
-            raise ValueError(f"source_tag must be one of {SOURCES}, got {source_tag!r}")
+    def __init__(self, source_tag: str = "auto", task: str | None = None,
+                 demonstrator_id: str | None = None, bgr: bool = True,
+                 joint_range_check: bool = True, joint_range_margin: float = JOINT_UNIT_MARGIN):
+        if source_tag not in (*SOURCES, "auto"):
+            raise ValueError(f"source_tag must be one of {(*SOURCES, 'auto')}, got {source_tag!r}")
         self.source_tag = source_tag
+        self.joint_range_check = bool(joint_range_check)
+        self.joint_range_margin = float(joint_range_margin)
         self.task = task
         self.demonstrator_id = demonstrator_id
         self.bgr = bgr
@@ -166,20 +157,28 @@ class DexRoamHDF5Reader:
                 TIME_KEY, i,
             )
 
+        schema = detect_schema(f)
+        source = self.source_tag if self.source_tag != "auto" else (
+            "human" if schema == "aligned" else "robot")
         poses, relative = {}, {}
         for field_name, ds_name in POSE_NAMES.items():
             poses[field_name] = geo.pose7_to_matrix(
                 self._numeric(f, name, f"{POSE_GROUP}/{ds_name}", width=7, length=T)
             )
-            relative[field_name] = geo.pose7_to_matrix(
-                self._numeric(f, name, f"{RELATIVE_GROUP}/{ds_name}", width=7, length=T)
-            )
+            if schema == "release":
+                relative[field_name] = geo.pose7_to_matrix(
+                    self._numeric(f, name, f"{RELATIVE_GROUP}/{ds_name}", width=7, length=T)
+                )
         hands = {  # XHand joints are recorded in degrees; only they are converted
             field_name: np.deg2rad(self._numeric(f, name, key, width=HAND_DIM, length=T))
             for field_name, key in HAND_KEYS.items()
         }
         commands = self._numeric(f, name, JOINT_COMMAND_KEY, min_width=HEAD_DIM, length=T)
-        base_delta = self._numeric(f, name, BASE_KEY, width=BASE_DIM, length=T)
+        base_delta = base_pose = None
+        if schema == "release":
+            base_delta = self._numeric(f, name, BASE_KEY, width=BASE_DIM, length=T)
+        else:
+            base_pose = self._numeric(f, name, ABSOLUTE_BASE_KEY, width=BASE_DIM, length=T)
         images = self._images(f, name, T)
 
         task = self.task if self.task is not None else (_attr(f, TASK_ATTRS) or "")
@@ -187,23 +186,32 @@ class DexRoamHDF5Reader:
             self.demonstrator_id if self.demonstrator_id is not None
             else (_attr(f, DEMONSTRATOR_ATTRS) or "")
         )
+        resample = {k: _scalar(f.attrs[k]) for k in RESAMPLE_ATTRS if k in f.attrs}
+        original = int(resample.get("resample_source_episode_length", T))
+        alignment: dict[str, Any] = {
+            "input_format": "dexroam_hdf5",
+            "schema": schema,
+            "source_tag": "detected from the schema" if self.source_tag == "auto" else "config",
+            # The files are already in robot space (human ones aligned upstream); nothing is
+            # resampled here.
+            "embodiment": "none" if source == "robot" else "pre-aligned",
+            "temporal_resampling": bool(resample),
+        }
+        if schema == "release":
+            alignment.update(relative_actions="recorded", base_actions="recorded",
+                             recorded_relative_vs_state=relative_consistency(poses, relative))
+        else:
+            alignment.update(relative_actions="derived from the absolute poses",
+                             base_actions="derived from mobile_dict/absolute_position",
+                             upstream_resampling=resample)
         metadata: dict[str, Any] = {
-            "source": self.source_tag,
+            "source": source,
             "task": task,
             "source_file": name,
             "demonstrator_id": demonstrator,
-            "original_length": T,
-            "resample_factor": 1.0,
-            "alignment": {
-                "input_format": "dexroam_hdf5",
-                # The public files are already in robot space; human episodes in this schema
-                # were aligned upstream. Nothing is resampled here.
-                "embodiment": "none" if self.source_tag == "robot" else "pre-aligned",
-                "temporal_resampling": False,
-                "relative_actions": "recorded",
-                "base_actions": "recorded",
-                "recorded_relative_vs_state": relative_consistency(poses, relative),
-            },
+            "original_length": original,
+            "resample_factor": T / original if original else 1.0,
+            "alignment": alignment,
             "time_start": float(time[0]),
             "time_end": float(time[-1]),
         }
@@ -217,14 +225,16 @@ class DexRoamHDF5Reader:
             head=commands[:, -HEAD_DIM:].copy(),  # already rad
             images=images,
             task=task,
-            source=self.source_tag,
+            source=source,
             base_delta=base_delta,
-            recorded_relative=relative,
+            base_pose=base_pose,
+            recorded_relative=relative or None,
             metadata=metadata,
             name=name,
         )
         try:
-            episode.check_joint_units()  # e.g. head commands logged in degrees
+            if self.joint_range_check:  # e.g. head commands logged in degrees
+                episode.check_joint_units(margin=self.joint_range_margin)
         except JointUnitError as exc:
             key = JOINT_COMMAND_KEY if exc.field == "head" else HAND_KEYS[exc.field]
             raise EpisodeReadError(name, str(exc), key, exc.frame) from exc
@@ -269,7 +279,7 @@ class DexRoamHDF5Reader:
             raise EpisodeReadError(name, "NaN or inf value", key, i)
         return values
 
-    def _images(self, f: h5py.File, name: str, T: int) -> dict[str, HDF5Frames]:
+    def _images(self, f: h5py.File, name: str, T: int) -> dict[str, StoredFrames]:
         images, hw = {}, None
         for view, key in IMAGE_KEYS.items():
             ds = self._dataset(f, name, key)
@@ -287,7 +297,7 @@ class DexRoamHDF5Reader:
                     name, f"wrong shape {shape}: the two stereo views differ in size ({hw})", key
                 )
             hw = shape[1:3]
-            images[view] = HDF5Frames(ds, name, key, bgr=self.bgr)
+            images[view] = StoredFrames(ds, name, key, bgr=self.bgr)
         return images
 
 
@@ -364,4 +374,23 @@ def synthetic_dexroam_arrays(T: int = 40, height: int = 48, width: int = 64,
             frames[k, ..., 1] = (yy * 4 + 2 * k) % 256  # G
             frames[k, ..., 2] = (((xx // 16 + yy // 16 + k // 8) % 2) * 200).astype(np.uint8)  # R
         out[key] = frames
+    return out
+
+
+def aligned_arrays(episode: Episode, time_start: float = 0.0) -> dict[str, np.ndarray]:
+    """An aligned human `Episode` in the public alignment's output schema (no images): pose7
+    with sign-continuous quaternions, hands in degrees, head (T, 2), chassis
+    /mobile_dict/absolute_position, /time = time_start + timestamps. For exporting human
+    episodes the way the public alignment writes them, and for tests."""
+    if episode.base_pose is None:
+        raise ValueError(f"{episode.name or '<episode>'}: no base pose (x, y, yaw) to write")
+    out: dict[str, np.ndarray] = {TIME_KEY: float(time_start) + np.asarray(episode.timestamps)}
+    for field_name, ds_name in POSE_NAMES.items():
+        pose7 = geo.matrix_to_pose7(getattr(episode, field_name))
+        pose7[:, 3:] = geo.continuous_quaternions(pose7[:, 3:])
+        out[f"{POSE_GROUP}/{ds_name}"] = pose7
+    for field_name, key in HAND_KEYS.items():
+        out[key] = np.rad2deg(np.asarray(getattr(episode, field_name), dtype=np.float64))
+    out[JOINT_COMMAND_KEY] = np.asarray(episode.head, dtype=np.float64)
+    out[ABSOLUTE_BASE_KEY] = np.asarray(episode.base_pose, dtype=np.float64)
     return out

@@ -8,8 +8,11 @@ Conventions of the ground truth (`TaskMotion`): a z-up world, metres, radians. E
 a world 4x4 in the *robot link convention*: x forward, y left, z up (for a wrist: x along the
 fingers, z out of the back of a palm-down hand). The root frame is the ground-projected pelvis
 frame of the paper, so `in_root(name)` gives exactly what embodiment alignment must recover with
-identity root offsets. The human generator converts these poses to WebXR joint conventions
-(y-up world, -Z forward / along the bone) with the inverse of the default calibration.
+identity root offsets. The human generator (`write_recorder_capture`) writes what the DexRoam
+recorder stores (z-up world, each joint in its stored axes, side-by-side JPEGs with the
+recorder's colour quirk), inverting the default embodiment constants, so that alignment recovers
+`in_root(...)` for torso and arms, the head yaw/pitch, and the base pose relative to the first
+frame (the chassis).
 """
 
 from __future__ import annotations
@@ -551,7 +554,34 @@ def webxr_hand_joints(closure: np.ndarray, side: str, scale: float = 1.0) -> np.
     return np.stack(joints, axis=1)
 
 
-# --------------------------------------------------------------------------- human captures
+_LEG_NAMES = ("upper-leg", "lower-leg", "foot-ankle-twist", "foot-ankle", "foot-subtalar",
+              "foot-transverse", "foot-ball")
+
+
+# --------------------------------------------------------------------------- recorder captures
+# Ground truth -> what the DexRoam recorder stores (z-up world, x forward, y left; see
+# alignment.embodiment for the inverse): the root frame R_H = R_gt A, so a body joint whose robot
+# link has world rotation R_link is stored as R_link (C K)^T, the hips so that their local z is
+# the forward axis, the headset in the link convention (x view, y left, z up).
+_HIPS_FROM_LINK = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # A: local z = x_link
+# hand link (x palmar, y pinky-left/thumb-right, z along the fingers) in the EE link's axes
+_HAND_LINK_IN_EE = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
+# native WebXR wrist axes (X thumb-left/away-right, Y back of the hand, -Z along the fingers)
+# -> hand link axes: x = -Y, y = -X, z = -Z
+_HAND_LINK_FROM_WEBXR = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+BODY_JOINT_NAMES = (
+    "hips", "spine-lower", "spine-middle", "spine-upper", "chest", "neck", "head",
+    "left-shoulder", "left-scapula", "left-arm-upper", "left-arm-lower", "left-hand-wrist-twist",
+    "right-shoulder", "right-scapula", "right-arm-upper", "right-arm-lower",
+    "right-hand-wrist-twist", "left-hand-palm", "right-hand-palm",
+    "left-upper-leg", "left-lower-leg", "left-foot-ankle-twist", "left-foot-ankle",
+    "left-foot-subtalar", "left-foot-transverse", "left-foot-ball",
+    "right-upper-leg", "right-lower-leg", "right-foot-ankle-twist", "right-foot-ankle",
+    "right-foot-subtalar", "right-foot-transverse", "right-foot-ball",
+)
+"""The recorder's body joint order (`body/joint_names`)."""
+
+
 def _noisy(T: np.ndarray, rng: np.random.Generator, pos: float, rot: float) -> np.ndarray:
     if pos <= 0 and rot <= 0:
         return T
@@ -563,40 +593,6 @@ def _noisy(T: np.ndarray, rng: np.random.Generator, pos: float, rot: float) -> n
     return out
 
 
-def _body_joints(motion: TaskMotion, joint_from_link: np.ndarray) -> np.ndarray:
-    """(T, 33, 4, 4) z-up world poses of the 33 WebXR body joints in joint convention. hips and
-    chest are exact; the others are plausible placements (unused by alignment)."""
-    from dexroam_train.data_adapters.human_capture import BODY_JOINTS
-
-    pelvis, chest = motion.pelvis @ joint_from_link, motion.chest @ joint_from_link
-    head = motion.head @ joint_from_link
-    out = np.repeat(pelvis[:, None], len(BODY_JOINTS), axis=1)
-    lerp = {"spine-lower": 0.25, "spine-middle": 0.5, "spine-upper": 0.75}
-    for name, w in lerp.items():
-        out[:, BODY_JOINTS.index(name), :3, 3] = (1 - w) * pelvis[:, :3, 3] + w * chest[:, :3, 3]
-    out[:, BODY_JOINTS.index("chest")] = chest
-    out[:, BODY_JOINTS.index("neck")] = chest
-    out[:, BODY_JOINTS.index("neck"), :3, 3] = 0.5 * (chest[:, :3, 3] + head[:, :3, 3])
-    out[:, BODY_JOINTS.index("head")] = head
-    for side in SIDES:
-        wrist = getattr(motion, f"wrist_{side}") @ joint_from_link
-        shoulder = chest[:, :3, 3] + motion.root[:, :3, 1] * _SIDE_SIGN[side] * 0.18
-        for name, w in (("shoulder", 0.0), ("scapula", 0.0), ("arm-upper", 0.1),
-                        ("arm-lower", 0.5), ("hand-wrist-twist", 0.95), ("hand-palm", 1.0)):
-            j = BODY_JOINTS.index(f"{side}-{name}")
-            out[:, j] = wrist if w >= 0.95 else chest
-            out[:, j, :3, 3] = (1 - w) * shoulder + w * wrist[:, :3, 3]
-        for k, name in enumerate(_LEG_NAMES):
-            j = BODY_JOINTS.index(f"{side}-{name}")
-            foot = pelvis[:, :3, 3] + motion.root[:, :3, 1] * _SIDE_SIGN[side] * 0.1
-            out[:, j, :3, 3] = foot * np.array([1.0, 1.0, 1.0 - (k + 1) / len(_LEG_NAMES)])
-    return out
-
-
-_LEG_NAMES = ("upper-leg", "lower-leg", "foot-ankle-twist", "foot-ankle", "foot-subtalar",
-              "foot-transverse", "foot-ball")
-
-
 def _dropouts(T: int, fps: float, params: DemonstratorParams, rng: np.random.Generator) -> np.ndarray:
     """(T,) validity with random short tracking-loss gaps (never the first or last frame)."""
     valid = np.ones(T, bool)
@@ -604,163 +600,187 @@ def _dropouts(T: int, fps: float, params: DemonstratorParams, rng: np.random.Gen
     for _ in range(n):
         length = int(rng.integers(1, params.dropout_max_frames + 1))
         start = int(rng.integers(1, max(2, T - length - 1)))
-        # gaps never touch, so none grows beyond dropout_max_frames
-        if valid[max(0, start - 1):start + length + 1].all():
+        if valid[max(0, start - 1):start + length + 1].all():  # gaps never touch
             valid[start:start + length] = False
     return valid
 
 
-def _stereo_image(i: int, n: int, w: int, h: int, head_yaw: float) -> np.ndarray:
-    """A cheap, deterministic side-by-side frame: per-view gradient plus a bar that moves with the
-    head yaw (right view shifted by a disparity) and a brightness code of the frame index."""
-    half = w // 2
-    x = np.arange(half)
-    img = np.empty((h, w, 3), np.uint8)
-    for v in range(2):
-        view = np.empty((h, half, 3), np.uint8)
-        view[..., 0] = (x * 255 // max(half - 1, 1))[None, :]
-        view[..., 1] = (np.arange(h) * 255 // max(h - 1, 1))[:, None]
-        view[..., 2] = int(255 * i / max(n - 1, 1))
-        bar = int((0.5 - head_yaw / 3.0) * half) - v * max(2, half // 40)
-        view[:, max(0, bar - half // 30):max(0, bar + half // 30)] = 255
-        img[:, v * half:(v + 1) * half] = view
-    return img
+def _with_rotation(T: np.ndarray, R: np.ndarray) -> np.ndarray:
+    out = np.array(T, dtype=np.float64, copy=True)
+    out[..., :3, :3] = out[..., :3, :3] @ R
+    return out
 
 
-def write_stereo(path: Path, frames, fps: float, video: str = "mp4") -> None:
-    """Write side-by-side frames (iterable of (H, W, 3) RGB) as an mp4 (PyAV, H.264) or a JPEG
-    folder."""
-    import cv2
-
-    if video == "jpeg":
-        path.mkdir(parents=True, exist_ok=True)
-        for i, img in enumerate(frames):
-            cv2.imwrite(str(path / f"{i:06d}.jpg"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR),
-                        [cv2.IMWRITE_JPEG_QUALITY, 90])
-        return
-    from fractions import Fraction
-
-    import av
-
-    with av.open(str(path), "w") as container:
-        stream = None
-        for img in frames:
-            if stream is None:
-                stream = container.add_stream("libx264", rate=Fraction(fps).limit_denominator(1000))
-                stream.width, stream.height = img.shape[1], img.shape[0]
-                stream.pix_fmt = "yuv420p"
-                stream.options = {"crf": "23", "preset": "ultrafast"}
-            for packet in stream.encode(av.VideoFrame.from_ndarray(img, format="rgb24")):
-                container.mux(packet)
-        if stream is not None:
-            for packet in stream.encode():
-                container.mux(packet)
-
-
-def human_capture_arrays(
-    motion: TaskMotion,
-    params: DemonstratorParams | None = None,
-    rng: np.random.Generator | int | None = None,
-    embodiment: Any = None,
-) -> dict[str, np.ndarray]:
-    """The `capture.npz` arrays of a task motion (no files): WebXR y-up, column-major float32
-    matrices, tracking noise and dropouts per `params` (lost frames flagged or NaN)."""
-    from dexroam_train.data_adapters.alignment.embodiment import (
-        EmbodimentConfig,
-        to_webxr_flat,
-    )
-    from dexroam_train.data_adapters.human_capture import BODY_JOINTS
+def recorder_poses(motion: TaskMotion, params: DemonstratorParams | None = None,
+                   rng: np.random.Generator | int | None = None, embodiment: Any = None
+                   ) -> dict[str, np.ndarray]:
+    """The recorder's pose datasets for a task motion: head (T, 4, 4), body (T, 33, 4, 4) in
+    `BODY_JOINT_NAMES` order, left/right hand (T, 25, 4, 4), world frame, float64; tracking
+    noise per `params`, lost frames (dropouts) as NaN matrices."""
+    from dexroam_train.data_adapters.alignment.embodiment import EmbodimentConfig
+    from dexroam_train.data_adapters.alignment.hands import hand_matrices_from_keypoints
 
     params = params or DemonstratorParams()
     rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
-    cfg = embodiment or EmbodimentConfig.load("s1")
+    cfg = EmbodimentConfig.resolve(embodiment)
+    comps = cfg.components
     T = len(motion)
-    xr_from_world = geo.make_pose(cfg.world_from_webxr.T, np.zeros(3))
-
-    def to_xr(T_world_link: np.ndarray, component: str) -> np.ndarray:
-        """robot-convention world pose (T, 4, 4) -> WebXR joint pose in the WebXR world."""
-        cal = cfg.components[component]
-        joint_world = motion.root @ cal.invert(geo.relative(motion.root, T_world_link))
-        return xr_from_world @ joint_world
-
-    body = xr_from_world @ _body_joints(motion, geo.inverse(cfg.components["torso"].joint_to_link))
-    body[:, BODY_JOINTS.index("chest")] = to_xr(motion.chest, "torso")
-    head = to_xr(motion.head, "head")
+    idx = {n: i for i, n in enumerate(BODY_JOINT_NAMES)}
+    pelvis = _with_rotation(motion.pelvis, _HIPS_FROM_LINK)
+    chest = _with_rotation(motion.chest, comps["torso"].link_rotation.T)
+    body = np.repeat(pelvis[:, None], len(BODY_JOINT_NAMES), axis=1)
+    for name, w in {"spine-lower": 0.25, "spine-middle": 0.5, "spine-upper": 0.75}.items():
+        body[:, idx[name], :3, 3] = (1 - w) * pelvis[:, :3, 3] + w * chest[:, :3, 3]
+    body[:, idx["chest"]] = chest
+    body[:, idx["neck"]] = chest
+    body[:, idx["neck"], :3, 3] = 0.5 * (chest[:, :3, 3] + motion.head[:, :3, 3])
+    body[:, idx["head"]] = motion.head
     hands = {}
     for side in SIDES:
-        wrist = to_xr(getattr(motion, f"wrist_{side}"), f"arm_{side}")
+        ee = getattr(motion, f"wrist_{side}")
+        twist = _with_rotation(ee, comps[f"arm_{side}"].link_rotation.T)
+        shoulder = chest[:, :3, 3] + motion.root[:, :3, 1] * _SIDE_SIGN[side] * 0.18
+        for name, w in (("shoulder", 0.0), ("scapula", 0.0), ("arm-upper", 0.1),
+                        ("arm-lower", 0.5), ("hand-wrist-twist", 1.0), ("hand-palm", 1.0)):
+            j = idx[f"{side}-{name}"]
+            body[:, j] = twist if w >= 1.0 else chest
+            body[:, j, :3, 3] = (1 - w) * shoulder + w * ee[:, :3, 3]
+        for k, name in enumerate(_LEG_NAMES):
+            j = idx[f"{side}-{name}"]
+            foot = pelvis[:, :3, 3] + motion.root[:, :3, 1] * _SIDE_SIGN[side] * 0.1
+            body[:, j, :3, 3] = foot * np.array([1.0, 1.0, 1.0 - (k + 1) / len(_LEG_NAMES)])
         local = webxr_hand_joints(getattr(motion, f"grasp_{side}"), side, params.hand_scale)
-        hands[side] = wrist[:, None] @ local
-
-    arrays: dict[str, np.ndarray] = {"timestamps": motion.timestamps.astype(np.float64)}
-    streams = {"head": head, "body": body, "left_hand": hands["left"], "right_hand": hands["right"]}
-    for name in list(streams):
-        mats = _noisy(streams.pop(name), rng, params.position_noise, params.rotation_noise)
-        valid = _dropouts(T, motion.fps, params, rng)
-        flat = to_webxr_flat(mats).astype(np.float32)
-        del mats
-        # half of the lost frames are flagged, the other half arrive as NaN (both happen)
-        lost = np.flatnonzero(~valid)
-        nan_frames = lost[rng.random(len(lost)) < 0.5]
-        flat[nan_frames] = np.nan
-        valid_flag = valid.copy()
-        valid_flag[nan_frames] = True
-        arrays[name] = flat
-        arrays[f"{name}_valid"] = valid_flag
-    return arrays
+        keypoints = local[:, :, :3, 3] @ _HAND_LINK_FROM_WEBXR.T
+        hand_link = _with_rotation(ee, _HAND_LINK_IN_EE)
+        hands[side] = hand_matrices_from_keypoints(keypoints, side, hand_link)
+    streams = {"head": np.array(motion.head, dtype=np.float64), "body": body,
+               "left_hand": hands["left"], "right_hand": hands["right"]}
+    for name, clean in list(streams.items()):
+        m = _noisy(clean, rng, params.position_noise, params.rotation_noise)
+        m[~_dropouts(T, motion.fps, params, rng)] = np.nan
+        streams[name] = m
+    return streams
 
 
-def write_human_capture(
-    out_dir: str | Path,
+def _stereo_image(i: int, n: int, w: int, h: int, head_yaw: float) -> np.ndarray:
+    """A cheap, deterministic side-by-side RGB frame: per-view gradient (red across, green down,
+    blue with time) plus a bar that moves with the head yaw (right view shifted by a disparity)."""
+    half = w // 2
+    x = np.arange(half)
+    view = np.empty((h, half, 3), np.uint8)
+    view[..., 0] = (x * 255 // max(half - 1, 1))[None, :]
+    view[..., 1] = (np.arange(h) * 255 // max(h - 1, 1))[:, None]
+    view[..., 2] = int(255 * i / max(n - 1, 1))
+    img = np.concatenate([view, view], axis=1)
+    for v in range(2):
+        bar = int((0.5 - head_yaw / 3.0) * half) - v * max(2, half // 40)
+        img[:, v * half + max(0, bar - half // 30):v * half + max(0, bar + half // 30)] = 255
+    return img
+
+
+ZED_RESOLUTIONS = {"VGA": (672, 376), "HD720": (1280, 720), "HD1080": (1920, 1080),
+                   "HD2K": (2208, 1242)}
+"""Per-eye (W, H) of the ZED Mini modes (`meta/zed_res`)."""
+
+
+def write_recorder_capture(
+    path: str | Path,
     motion: TaskMotion,
     params: DemonstratorParams | None = None,
     rng: np.random.Generator | int | None = None,
     image_size: tuple[int, int] = (3840, 1080),
-    video: str = "mp4",
-    demonstrator_id: str = "demo_00",
-    task_text: str | None = None,
+    mode: str = "jpeg",
+    distinct_frames: int | None = None,
+    missing_frames: int = 0,
+    capture_status: str = "stopped",
+    start_ns: int = 1_760_000_000_000_000_000,
     embodiment: Any = None,
-    write_images: bool = True,
 ) -> Path:
-    """Write one raw capture episode in docs/human_capture_format.md from a task motion.
+    """Write one capture in the recorder's HDF5 schema (docs/human_capture_format.md) from a task
+    motion, and its ground truth beside it (`<stem>.gt.npz`, `TaskMotion.save`).
 
-    Poses go through the inverse of the embodiment calibration (default conf/embodiment/s1.yaml),
-    so that the reader with that calibration recovers `motion.in_root(...)`. Returns the episode
-    directory; the ground truth is written beside the capture as gt.npz.
-    """
-    from dexroam_train.data_adapters.human_capture import BODY_JOINTS, FORMAT_NAME, HAND_JOINTS
+    image_size: side-by-side (W, H) (3840x1080 = HD1080). mode: "jpeg" (SBS JPEGs with the
+    recorder's colour quirk) or "raw" (frame_rgb_u8). distinct_frames: render and encode only that
+    many different frames and cycle them (fast long captures for the benchmark). missing_frames:
+    drop that many stereo frames (failed grabs) from the middle."""
+    import h5py
 
+    from dexroam_train.data_adapters.frames import encode_jpeg
+
+    if mode not in ("jpeg", "raw"):
+        raise ValueError(f"mode must be 'jpeg' or 'raw', got {mode!r}")
     params = params or DemonstratorParams()
     rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     T = len(motion)
-    arrays = human_capture_arrays(motion, params, rng, embodiment)
-    np.savez_compressed(out / "capture.npz", **arrays)
-
+    poses = recorder_poses(motion, params, rng, embodiment)
+    step = np.diff(np.round(motion.timestamps * 1e9).astype(np.int64), prepend=0)
+    jitter = rng.integers(-300_000, 300_000, size=T) * (np.arange(T) > 0)
+    wall = start_ns + np.cumsum(step) + jitter
+    mono = wall - start_ns + 5_000_000_000
     w, h = image_size
-    stereo_file = "stereo.mp4" if video == "mp4" else "frames"
-    if write_images:
-        yaw = motion.head_yaw_pitch[:, 0]
-        write_stereo(out / stereo_file, (_stereo_image(i, T, w, h, yaw[i]) for i in range(T)),
-                     motion.fps, video)
-    meta = {
-        "format": FORMAT_NAME,
-        "version": 1,
-        "task": task_text or TASK_TEXT.get(motion.task, motion.task),
-        "task_id": motion.task,
-        "demonstrator_id": demonstrator_id,
-        "fps": motion.fps,
-        "body_joint_names": list(BODY_JOINTS),
-        "hand_joint_names": list(HAND_JOINTS),
-        "stereo": {"file": stereo_file, "size": [w, h], "layout": "side_by_side",
-                   "camera": "ZED Mini HD1080 (synthetic)"},
-        "world": "webxr local-floor, y up, -z forward, metres",
-        "synthetic": {"params": dataclasses.asdict(params)},
-    }
-    (out / "meta.json").write_text(json.dumps(meta, indent=1))
-    motion.save(out / "gt.npz")
-    return out
+    zed_res = next((k for k, (vw, vh) in ZED_RESOLUTIONS.items() if (2 * vw, vh) == (w, h)),
+                   "HD1080")
+    keep = np.ones(T, bool)
+    if missing_frames:
+        keep[np.linspace(T // 4, 3 * T // 4, missing_frames).astype(int)] = False
+    zed_frames = np.flatnonzero(keep)
+    yaw = motion.head_yaw_pitch[:, 0]
+    n_distinct = min(distinct_frames or len(zed_frames), len(zed_frames))
+    with h5py.File(path, "w") as f:
+        meta = f.create_group("meta")
+        for k, v in {"schema": f"wholebody-async-{mode}-v1", "created_at": "2026-01-01T12:00:00",
+                     "zed_res": zed_res, "fps": int(round(motion.fps)), "stream_mode": "left",
+                     "frame_height": h, "frame_width": w,
+                     "zed_encoding": "jpeg" if mode == "jpeg" else "raw_uint8",
+                     "capture_status": capture_status}.items():
+            meta.attrs[k] = v
+        if mode == "jpeg":
+            meta.attrs["jpeg_quality"] = 85
+        for group, stream in (("head", "head"), ("body", "body")):
+            g = f.create_group(group)
+            g.create_dataset("sample_monotonic_ns", data=mono)
+            g.create_dataset("sample_wall_ns", data=wall)
+            g.create_dataset("event_monotonic_ns", data=mono - 2_000_000)
+            g.create_dataset("event_wall_ns", data=wall - 2_000_000)
+            key, chunk = ("matrix_f32", (1, 4, 4)) if group == "head" else ("matrices_f32", (1, 33, 4, 4))
+            g.create_dataset(key, data=poses[stream].astype(np.float32), chunks=chunk)
+        body = f["body"]
+        body.create_dataset("joint_names", data=list(BODY_JOINT_NAMES),
+                            dtype=h5py.string_dtype("utf-8"))
+        for side in SIDES:
+            m = poses[f"{side}_hand"].astype(np.float32)
+            body.create_dataset(f"{side}_hand_matrices_f32", data=m, chunks=(1, 25, 4, 4))
+            body.create_dataset(f"{side}_hand_key_points_world_f32", data=m[:, :, :3, 3])
+        zed = f.create_group("zed")
+        zed.create_dataset("capture_monotonic_ns", data=mono[zed_frames] + 1_000_000)
+        zed.create_dataset("capture_wall_ns", data=wall[zed_frames] + 1_000_000)
+        zed.create_dataset("image_ts_ns", data=wall[zed_frames] + 500_000)
+        Z = len(zed_frames)
+        if mode == "jpeg":
+            ds = zed.create_dataset("frame_jpeg_bytes", (Z,), dtype=h5py.vlen_dtype(np.uint8))
+        else:
+            ds = zed.create_dataset("frame_rgb_u8", (Z, h, w, 3), dtype=np.uint8, chunks=(1, h, w, 3))
+        cache: dict[int, Any] = {}
+        for k, i in enumerate(zed_frames):
+            slot = k % n_distinct
+            if slot not in cache:
+                img = _stereo_image(int(i), T, w, h, float(yaw[i]))
+                # the recorder hands RGB data to a BGR JPEG encoder: reproduce that
+                cache[slot] = (np.frombuffer(encode_jpeg(img, 85, swapped_channels=True), np.uint8)
+                               if mode == "jpeg" else img)
+                if n_distinct == Z:  # nothing to reuse: keep memory flat
+                    ds[k] = cache.pop(slot)
+                    continue
+            ds[k] = cache[slot]
+        stats = f.create_group("stats")
+        for k, v in {"head_count": T, "body_count": T, "zed_count": Z, "backlog_peak_bytes": 0}.items():
+            stats.create_dataset(k, data=np.int64(v))
+        stats.create_dataset("overflow_reason", data="" if capture_status != "overflow_error"
+                             else "backlog_budget_exceeded", dtype=h5py.string_dtype("utf-8"))
+    motion.save(path.with_name(path.name.split(".")[0] + ".gt.npz"))
+    return path
 
 
 def generate_human_captures(
@@ -772,24 +792,35 @@ def generate_human_captures(
     fps: float = 30.0,
     params: DemonstratorParams | None = None,
     duration_s: float | None = None,
-    video: str = "mp4",
+    mode: str = "jpeg",
     num_demonstrators: int = 2,
+    distinct_frames: int | None = None,
+    task_map: bool = True,
 ) -> list[Path]:
-    """Generate `num_episodes` raw human captures of `task` under out_dir/episode_XXXXXX.
-
-    Each episode varies the demonstrator (height, arm length, speeds within +-10%) and the task
-    script's jitter; `image_size` (e.g. (384, 108) in tests) sets the side-by-side frame size.
-    """
+    """Generate `num_episodes` recorder captures of `task` as out_dir/episode0001.h5, ... (and
+    each one's ground truth `episodeNNNN.gt.npz`). Each episode varies the demonstrator (height,
+    arm length, speeds within +-10%) and the task script's jitter. The recorder stores no task or
+    demonstrator; with `task_map` a mapping file out_dir/tasks.yaml names both per file
+    (data_adapters.task_map)."""
     rng = np.random.default_rng(seed)
     base = params or DemonstratorParams()
-    paths = []
+    out = Path(out_dir)
+    paths, mapping = [], {}
     for i in range(num_episodes):
         who = i % max(num_demonstrators, 1)
         f = np.random.default_rng([seed, who]).uniform(0.9, 1.1, size=4)
         p = dataclasses.replace(base, height=base.height * f[0], arm_length=base.arm_length * f[1],
                                 walk_speed=base.walk_speed * f[2], reach_speed=base.reach_speed * f[3])
         motion = simulate_task_motion(task, duration_s, fps, p, rng)
-        paths.append(write_human_capture(Path(out_dir) / f"episode_{i:06d}", motion, p, rng,
-                                         image_size=image_size, video=video,
-                                         demonstrator_id=f"demo_{who:02d}"))
+        path = write_recorder_capture(out / f"episode{i + 1:04d}.h5", motion, p, rng,
+                                      image_size=image_size, mode=mode,
+                                      distinct_frames=distinct_frames)
+        paths.append(path)
+        mapping[path.name] = {"task": TASK_TEXT.get(task, task), "demonstrator": f"demo_{who:02d}"}
+    if task_map:
+        import yaml
+
+        (out / "tasks.yaml").write_text(
+            "# capture file -> task and demonstrator (the recorder stores neither)\n"
+            + yaml.safe_dump(mapping, sort_keys=True))
     return paths

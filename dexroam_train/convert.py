@@ -53,24 +53,35 @@ def run(cfg: DictConfig) -> ConversionSummary:
         resize = None
     elif resize is not None:
         resize = [int(v) for v in resize]
-    return write_lerobot_dataset(
-        reader,
-        cfg.output,
-        inputs=_inputs(cfg.input),
-        repo_id=cfg.repo_id,
-        fps=int(cfg.fps),
-        task=cfg.task or "",
-        # a reader whose stage fixes the action semantics (e.g. human_capture's
-        # stage=retargeted_absolute) says so in `action_mode`; otherwise the converter's setting
-        action_mode=getattr(reader, "action_mode", None) or cfg.action_mode,
-        image_size=resize,
-        on_error=cfg.on_error,
-        overwrite=bool(cfg.overwrite),
-        video=video,
-        robot_type=cfg.robot_type,
-        encode_workers=int(cfg.encode_workers),
-        show_progress=bool(cfg.progress),
-    )
+    configure = getattr(reader, "configure_output", None)
+    if callable(configure):  # readers that encode in worker processes need the output settings
+        configure(int(cfg.fps), None if resize is None else tuple(resize), video, resize is not None)
+    try:
+        summary = write_lerobot_dataset(
+            reader,
+            cfg.output,
+            inputs=_inputs(cfg.input),
+            repo_id=cfg.repo_id,
+            fps=int(cfg.fps),
+            task=cfg.task or "",
+            # a reader whose stage fixes the action semantics (e.g. human_capture's
+            # stage=retargeted_absolute) says so in `action_mode`; otherwise the converter's setting
+            action_mode=getattr(reader, "action_mode", None) or cfg.action_mode,
+            image_size=resize,
+            on_error=cfg.on_error,
+            overwrite=bool(cfg.overwrite),
+            video=video,
+            robot_type=cfg.robot_type,
+            encode_workers=int(cfg.encode_workers),
+            show_progress=bool(cfg.progress),
+        )
+    finally:
+        close = getattr(reader, "close", None)
+        if callable(close):
+            close()
+    # files a reader passed over while discovering (pending/aborted captures) are listed too
+    summary.skipped[:0] = list(getattr(reader, "skipped", []) or [])
+    return summary
 
 
 @hydra.main(config_path="pkg://dexroam_train.conf", config_name="convert", version_base="1.3")

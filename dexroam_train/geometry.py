@@ -71,6 +71,17 @@ def matrix_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
     return q.reshape(R.shape[:-2] + (4,))
 
 
+def continuous_quaternions(q: np.ndarray) -> np.ndarray:
+    """(T, 4) quaternions with signs flipped so that consecutive ones have a non-negative dot
+    product (the first kept), as recorders and the public alignment write them."""
+    q = np.array(q, dtype=np.float64, copy=True)
+    if len(q) < 2:
+        return q
+    flip = np.sum(q[1:] * q[:-1], axis=-1) < 0
+    sign = np.concatenate([[1.0], np.where(np.cumsum(flip) % 2 == 1, -1.0, 1.0)])
+    return q * sign[:, None]
+
+
 def pose7_to_matrix(p: np.ndarray) -> np.ndarray:
     """(..., 7) xyz + quaternion xyzw -> (..., 4, 4)."""
     p = np.asarray(p, dtype=np.float64)

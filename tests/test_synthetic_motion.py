@@ -1,11 +1,11 @@
-"""The shared task-motion model and the synthetic human capture generator."""
+"""The shared task-motion model and the synthetic recorder-capture generator."""
 
 from __future__ import annotations
 
-import json
-
+import h5py
 import numpy as np
 import pytest
+import yaml
 
 from dexroam_train import geometry as geo
 from dexroam_train.data_adapters.synthetic import (
@@ -15,8 +15,8 @@ from dexroam_train.data_adapters.synthetic import (
     MotionParams,
     TaskMotion,
     generate_human_captures,
-    human_capture_arrays,
     minimum_jerk,
+    recorder_poses,
     simulate_task_motion,
     webxr_hand_joints,
 )
@@ -98,9 +98,9 @@ def test_demonstrator_parameters_shape_the_motion():
     assert "turn" in simulate_task_motion("pour_water", rng=0).phase_names()
     # tracking noise: the recorded headset position scatters around the truth by its std
     m = run()
-    clean = human_capture_arrays(m, DemonstratorParams(position_noise=0.0, rotation_noise=0.0), rng=1)
-    noisy = human_capture_arrays(m, DemonstratorParams(position_noise=0.01, rotation_noise=0.0), rng=1)
-    err = (noisy["head"][:, 12:15] - clean["head"][:, 12:15]).astype(np.float64)  # translation
+    clean = recorder_poses(m, DemonstratorParams(position_noise=0.0, rotation_noise=0.0), rng=1)
+    noisy = recorder_poses(m, DemonstratorParams(position_noise=0.01, rotation_noise=0.0), rng=1)
+    err = noisy["head"][:, :3, 3] - clean["head"][:, :3, 3]  # translation
     assert 0.008 < err.std() < 0.012
 
 
@@ -144,21 +144,28 @@ def test_hand_joints_follow_the_webxr_convention():
         assert sign * J[0, 4, 0, 3] > 0.03
 
 
-def test_generator_writes_the_documented_layout(tmp_path):
+def test_generator_writes_the_recorder_schema(tmp_path):
     params = DemonstratorParams(dropout_rate=2.0)
     paths = generate_human_captures(tmp_path, num_episodes=2, task="pour_water", seed=0,
-                                    image_size=(384, 108), fps=10.0, duration_s=2.0, params=params,
-                                    video="jpeg")
-    assert [p.name for p in paths] == ["episode_000000", "episode_000001"]
-    meta = json.loads((paths[0] / "meta.json").read_text())
-    assert meta["format"] == "dexroam-human-capture" and meta["stereo"]["size"] == [384, 108]
-    assert len(meta["body_joint_names"]) == 33 and meta["body_joint_names"][0] == "hips"
-    with np.load(paths[0] / "capture.npz") as z:
-        assert z["head"].shape == (21, 16) and z["body"].shape == (21, 33, 16)
-        assert z["left_hand"].shape == (21, 25, 16) and z["timestamps"].shape == (21,)
-        lost = ~z["left_hand_valid"] | np.isnan(z["left_hand"]).any(axis=(1, 2))
-        assert lost.any()  # dropouts appear as false flags or NaN
-    assert len(list((paths[0] / "frames").glob("*.jpg"))) == 21
-    gt = TaskMotion.load(paths[1] / "gt.npz")
+                                    image_size=(384, 108), fps=10.0, duration_s=2.0, params=params)
+    assert [p.name for p in paths] == ["episode0001.h5", "episode0002.h5"]
+    with h5py.File(paths[0]) as f:
+        meta = dict(f["meta"].attrs)
+        assert meta["schema"] == "wholebody-async-jpeg-v1" and meta["capture_status"] == "stopped"
+        assert (meta["frame_width"], meta["frame_height"]) == (384, 108)
+        names = [n.decode() for n in f["body/joint_names"][()]]
+        assert len(names) == 33 and names[0] == "hips" and names[11] == "left-hand-wrist-twist"
+        assert f["head/matrix_f32"].shape == (21, 4, 4) and f["body/matrices_f32"].shape == (21, 33, 4, 4)
+        assert f["body/left_hand_matrices_f32"].shape == (21, 25, 4, 4)
+        assert np.array_equal(f["head/sample_wall_ns"][()], f["body/sample_wall_ns"][()])
+        assert (np.diff(f["body/sample_wall_ns"][()]) > 0).all()
+        lost = np.isnan(f["body/left_hand_matrices_f32"][()]).any(axis=(1, 2, 3))
+        assert lost.any() and not lost.all()  # dropouts appear as NaN matrices
+        jpeg = bytes(f["zed/frame_jpeg_bytes"][0])
+        assert jpeg[:2] == b"\xff\xd8" and len(f["zed/frame_jpeg_bytes"]) == 21
+        assert int(f["stats/zed_count"][()]) == 21
+    gt = TaskMotion.load(tmp_path / "episode0002.gt.npz")
     assert gt.task == "pour_water" and len(gt) == 21
-    assert meta["demonstrator_id"] != json.loads((paths[1] / "meta.json").read_text())["demonstrator_id"]
+    mapping = yaml.safe_load((tmp_path / "tasks.yaml").read_text())
+    assert mapping["episode0001.h5"]["demonstrator"] != mapping["episode0002.h5"]["demonstrator"]
+    assert mapping["episode0001.h5"]["task"] == mapping["episode0002.h5"]["task"]

@@ -1,44 +1,44 @@
-# Embodiment alignment for the S1-like robot (DESIGN sections 4 and 8).
-# Loaded by dexroam_train.data_adapters.alignment.embodiment.EmbodimentConfig.load("s1");
-# the human_capture reader takes `embodiment: s1` (this file) or a path to your own copy.
+# Embodiment alignment for the Astribot S1-like robot: the public DexRoam alignment's constants.
+# Loaded by dexroam_train.data_adapters.alignment.embodiment.EmbodimentConfig.load("s1"); the
+# human_capture reader takes `embodiment: s1` (this file), a path to an operator's own copy, or a
+# mapping of keys to override (docs/human_capture_format.md, "Embodiment alignment").
+#
+# Recorder poses are z-up (x forward, y left, z up); a stored joint's local z is the native
+# WebXR +Y of that joint.
 
-# WebXR world (y up, -z forward, local-floor origin on the ground) -> z-up world:
-# x_world = -z_webxr (forward), y_world = -x_webxr (left), z_world = y_webxr (up).
-world_from_webxr: [[0, 0, -1], [-1, 0, 0], [0, 1, 0]]
-# Gravity in the z-up world; the root frame's z axis is -gravity/|gravity| (paper, section 3.2).
-gravity: [0, 0, -1]
-# Forward axis of the pelvis (WebXR `hips` joint) in its own frame: WebXR joints look along -Z.
-pelvis_forward_axis: [0, 0, -1]
-# Head command limits [[yaw_lo, yaw_hi], [pitch_lo, pitch_hi]] rad; null = layout.HEAD_LIMITS
-# (S1 head: yaw +-1.57, pitch +-1.22). Signs: yaw about +z then pitch about +y (right-hand rule):
-# yaw > 0 = look left, pitch > 0 = look down, as the S1-like model's head joints (docs/human_capture_format.md).
-head_limits: null
+# Root frame: front = horizontal projection of this local axis of the first joint that gives one
+# (the next joints are fallbacks), else the previous frame's front, else default_front.
+forward_joints: [hips, chest]
+forward_axis: [0, 0, 1]
+default_front: [1, 0, 0]
+origin_joint: hips          # root origin = this joint's position with z := ground_z (the floor)
+ground_z: 0.0
+# A: a vector (left, up, front) in the human root frame is (front, left, up) in the robot base.
+base_from_root: [[0, 0, 1], [1, 0, 0], [0, 1, 0]]
 
-# Per component, with H_T_joint = [R_J | p]: T_link = [R_J R | position_scale * p + root_offset + R_J translation]
-# (the joint position is scaled and offset in F_H; the link offset `translation` is not scaled)
-# rotation columns = the robot link's x, y, z axes written in the human joint frame.
-# WebXR joint frames (headset, hips/chest, hand wrist): -Z forward / along the fingers, +Y up /
-# out of the back of the hand, +X right. Robot link frames (torso, head, EE): x forward / along
-# the fingers, y left, z up / out of the back of a palm-down hand. Hence the same axis map for
-# all four components; positions stay in F_H metres (scale 1, no offset: identity-ish).
+# Per component: rotation = A R_H^T R_joint C K, position = position_scale * A R_H^T
+# (p_joint - o_H) + offset (metres, base axes). C = `rotation`, K = `correction` (rows).
 components:
-  torso:      # <- WebXR `chest`
-    rotation: [[0, -1, 0], [0, 0, 1], [-1, 0, 0]]
-    translation: [0, 0, 0]
-    root_offset: [0, 0, 0]
+  torso:
+    joint: chest
+    rotation: [[0, 1, 0], [0, 0, 1], [1, 0, 0]]
+    correction: [[1, 0, 0], [0, 1, 0], [0, 0, 1]]
     position_scale: 1.0
-  arm_left:   # <- left hand `wrist` joint
-    rotation: [[0, -1, 0], [0, 0, 1], [-1, 0, 0]]
-    translation: [0, 0, 0]
-    root_offset: [0, 0, 0]
+    offset: [0, 0, 0]
+  arm_left:
+    joint: left-hand-wrist-twist      # the body-tracking wrist, not the hand-tracking one
+    rotation: [[0, 0, -1], [0, -1, 0], [-1, 0, 0]]
+    correction: [[0, 0, -1], [0, 1, 0], [1, 0, 0]]
     position_scale: 1.0
-  arm_right:  # <- right hand `wrist` joint
-    rotation: [[0, -1, 0], [0, 0, 1], [-1, 0, 0]]
-    translation: [0, 0, 0]
-    root_offset: [0, 0, 0]
+    offset: [0, 0, 0]
+  arm_right:
+    joint: right-hand-wrist-twist
+    rotation: [[0, 0, 1], [0, 1, 0], [-1, 0, 0]]
+    correction: [[0, 0, 1], [0, 1, 0], [-1, 0, 0]]
     position_scale: 1.0
-  head:       # <- headset pose (viewer); only yaw and pitch are kept
-    rotation: [[0, -1, 0], [0, 0, 1], [-1, 0, 0]]
-    translation: [0, 0, 0]
-    root_offset: [0, 0, 0]
-    position_scale: 1.0
+    offset: [0, 0, 0]
+
+# Head [yaw, pitch] (yaw > 0 = look left, pitch > 0 = nose down). The public alignment does not
+# clip; head_clip: true clips to head_limits (null = the S1 head: yaw +-1.57, pitch +-1.22 rad).
+head_clip: false
+head_limits: null

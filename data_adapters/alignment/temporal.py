@@ -32,8 +32,12 @@ class TemporalConfig:
     target_length: int | None = None  # N_r given directly...
     robot_dataset: str | None = None  # ...or the mean length of a robot LeRobot dataset's task
     robot_task: str | None = None  # task text to look up there (default: the episode's task)
+    robot_dir: str | None = None  # ...or the mean length of the robot DexRoam HDF5 files there
+    speed_factor: float | None = None  # ...or N_r = round(N_h / speed_factor)
     length_ratio: float | None = None  # ...or N_r = round(ratio * N_h) when no robot data exist
     fps: float | None = None  # timestamps of the result (default: robot dataset fps, else 30)
+
+    MODES = ("target_length", "robot_dataset", "robot_dir", "speed_factor", "length_ratio")
 
     @classmethod
     def from_dict(cls, d: dict[str, Any] | None) -> TemporalConfig:
@@ -44,17 +48,30 @@ class TemporalConfig:
             raise ValueError(f"temporal: unknown keys {sorted(unknown)}; expected {sorted(names)}")
         return cls(**d)
 
+    @property
+    def mode(self) -> str | None:
+        """The one N_r option that is set (None when none is)."""
+        given = [m for m in self.MODES if getattr(self, m) is not None]
+        return given[0] if given else None
+
     def check(self) -> None:
-        if self.enabled and self.target_length is None and self.robot_dataset is None \
-                and self.length_ratio is None:
+        given = [m for m in self.MODES if getattr(self, m) is not None]
+        if self.enabled and not given:
             raise ValueError(
-                "temporal.enabled=true needs temporal.target_length=<int>, "
-                "temporal.robot_dataset=<LeRobot root> or temporal.length_ratio=<float> "
+                "temporal.enabled=true needs one of temporal.target_length=<int>, "
+                "temporal.robot_dataset=<LeRobot root>, temporal.robot_dir=<robot HDF5 folder>, "
+                "temporal.speed_factor=<float> or temporal.length_ratio=<float> "
                 "(or temporal.enabled=false for the no-resampling ablation); on the converter's "
                 "command line these are source.reader.temporal.<key>=..."
             )
+        if len(given) > 1:
+            raise ValueError(f"temporal: set only one of {given} (they choose N_r differently)")
         if self.target_length is not None and int(self.target_length) < 2:
             raise ValueError(f"temporal.target_length must be >= 2, got {self.target_length}")
+        for key in ("speed_factor", "length_ratio"):
+            value = getattr(self, key)
+            if value is not None and not float(value) > 0:
+                raise ValueError(f"temporal.{key} must be > 0, got {value}")
 
 
 def progress_query(original_length: int, target_length: int) -> np.ndarray:
@@ -146,6 +163,62 @@ def resample_by_progress(episode: Episode, target_length: int, fps: float | None
 
 
 # --------------------------------------------------------------------------- robot lengths
+def round_half_up(x: float) -> int:
+    """floor(x + 0.5): the public alignment's rounding of lengths (Python's round() would round
+    59.5 to 60 but 58.5 to 58)."""
+    return int(np.floor(float(x) + 0.5))
+
+
+# Where the public alignment looks for a robot episode's length, in order (first non-empty).
+ROBOT_LENGTH_DATASETS = (
+    "time",
+    "joints_dict/joints_position_state",
+    "joints_dict/joints_position_command",
+    "mobile_dict/relative_position",
+    "mobile_dict/absolute_position",
+    "dex_hand_dict/left/state",
+    "dex_hand_dict/right/state",
+    "fk_poses_dict_from_state/astribot_torso",
+)
+ROBOT_IMAGE_GROUPS = ("images_dict/head_rgbd/color", "images_dict/head_stereo/color",
+                      "images_dict/head/color")
+
+
+def robot_hdf5_length(path: str | Path) -> int:
+    """Frames of one robot DexRoam HDF5 episode: the first non-empty of `ROBOT_LENGTH_DATASETS`,
+    else the summed lengths of the `timestamp_<n>` datasets of the first head image group."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        for key in ROBOT_LENGTH_DATASETS:
+            obj = f.get(key)
+            if obj is not None and hasattr(obj, "shape") and obj.shape and obj.shape[0] > 0:
+                return int(obj.shape[0])
+        for group in ROBOT_IMAGE_GROUPS:
+            g = f.get(group)
+            if g is None or not hasattr(g, "keys"):
+                continue
+            total = sum(int(g[k].shape[0]) for k in g
+                        if k.startswith("timestamp_") and hasattr(g[k], "shape") and g[k].shape)
+            if total > 0:
+                return total
+    raise ValueError(f"{path}: no robot episode length found (looked for {ROBOT_LENGTH_DATASETS} "
+                     f"and timestamp_<n> under {ROBOT_IMAGE_GROUPS})")
+
+
+def robot_dir_length(root: str | Path) -> tuple[int, list[int]]:
+    """The public `--robot-dir` rule: N_r = max(2, floor(mean + 0.5)) over every .hdf5/.h5 file
+    under `root` (one target for the whole run, tasks not separated). Returns (N_r, lengths)."""
+    root = Path(root).expanduser()
+    if not root.is_dir():
+        raise FileNotFoundError(f"temporal.robot_dir {root}: not a directory")
+    files = sorted(p for p in root.rglob("*") if p.is_file() and p.suffix.lower() in (".hdf5", ".h5"))
+    if not files:
+        raise FileNotFoundError(f"temporal.robot_dir {root}: no .hdf5/.h5 robot episodes")
+    lengths = [robot_hdf5_length(p) for p in files]
+    return max(2, round_half_up(float(np.mean(lengths)))), lengths
+
+
 def robot_task_lengths(root: str | Path) -> tuple[dict[str, float], float]:
     """{task: mean episode length} and fps of a robot LeRobot v3.0 dataset at `root`."""
     from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
@@ -174,6 +247,10 @@ class TargetLength:
     def _load(self) -> None:
         if self._lengths is None and self.config.robot_dataset is not None:
             self._lengths, self._fps = robot_task_lengths(self.config.robot_dataset)
+        if self._lengths is None and self.config.robot_dir is not None:
+            n_r, lengths = robot_dir_length(self.config.robot_dir)
+            self._lengths = {"*": float(n_r)}
+            self.robot_lengths = lengths
 
     @property
     def fps(self) -> float:
@@ -195,5 +272,11 @@ class TargetLength:
                     f"robot dataset {c.robot_dataset} has no episodes of task {key!r}; its tasks: "
                     f"{sorted(self._lengths)} (set temporal.robot_task to pick one)"
                 )
-            return max(2, int(round(self._lengths[key])))
-        return max(2, int(round(float(c.length_ratio) * original_length)))
+            return max(2, round_half_up(self._lengths[key]))
+        if c.robot_dir is not None:
+            self._load()
+            assert self._lengths is not None
+            return int(self._lengths["*"])
+        if c.speed_factor is not None:
+            return max(2, round_half_up(original_length / float(c.speed_factor)))
+        return max(2, round_half_up(float(c.length_ratio) * original_length))

@@ -1,7 +1,7 @@
 """The bundled demo (`python -m dexroam_train` with no arguments), fully offline:
 
-1. simulate robot teleop logs and raw human captures of one task (data_adapters.synthetic_teleop,
-   data_adapters.synthetic);
+1. simulate robot teleop logs and DexRoam recorder captures (HDF5) of one task
+   (data_adapters.synthetic_teleop, data_adapters.synthetic);
 2. convert both with the project's converters (robot teleop stream sync; human embodiment,
    temporal alignment to the robot episode length, action semantics) into LeRobot v3.0 datasets;
 3. train a tiny GR00T-style policy with Human Pretrain + Cotrain FT (the paper's best recipe),
@@ -63,11 +63,7 @@ def _convert(source: str, raw: Path, out: Path, extra: list[str]) -> Any:
 def make_demo_data(s: DemoSettings) -> tuple[Path, Path]:
     """Simulated robot + human demonstrations, converted to two LeRobot datasets."""
     from dexroam_train.data_adapters.synthetic import generate_human_captures
-    from dexroam_train.data_adapters.synthetic_teleop import (
-        TASK_TEXT,
-        generate_teleop_dataset,
-        tiny_sim,
-    )
+    from dexroam_train.data_adapters.synthetic_teleop import generate_teleop_dataset, tiny_sim
 
     raw_robot, raw_human = s.out / "raw" / "robot_teleop", s.out / "raw" / "human_capture"
     robot_root, human_root = s.out / "datasets" / "robot", s.out / "datasets" / "human"
@@ -76,15 +72,18 @@ def make_demo_data(s: DemoSettings) -> tuple[Path, Path]:
     _convert("robot_teleop", raw_robot, robot_root,
              [f"source.reader.sbs_width={2 * VIEW_W}", f"source.reader.sbs_height={VIEW_H}",
               f"source.reader.view_width={VIEW_W}", f"source.reader.view_height={VIEW_H}"])
-    # Human captures: a small side-by-side frame; the reader crops/resizes each view to VIEW_WxVIEW_H
-    # and resamples each episode to the mean robot episode length (temporal alignment).
-    # the human performs the task about 1.75x faster than the teleoperated robot (paper, DESIGN 3)
+    # Human captures in the DexRoam recorder's HDF5 schema (a small side-by-side JPEG frame); the
+    # reader crops/resizes each view to VIEW_WxVIEW_H, takes task and demonstrator from the
+    # generator's mapping file (the recorder stores neither) and resamples each episode to the
+    # mean robot episode length of its task (temporal alignment). The human performs the task
+    # about 1.75x faster than the teleoperated robot (paper).
     generate_human_captures(raw_human, num_episodes=s.human_episodes, task=TASK, seed=s.seed + 1,
                             image_size=(8 * VIEW_W, 2 * VIEW_H + 12), fps=30.0,
                             duration_s=s.robot_duration_s / 1.75)
     _convert("human_capture", raw_human, human_root,
-             ["source.reader.stereo_size=null", f"source.reader.image_size=[{VIEW_W},{VIEW_H}]",
-              f"source.reader.temporal.robot_dataset={robot_root}", f"source.reader.task='{TASK_TEXT[TASK]}'"])
+             [f"source.reader.image_size=[{VIEW_W},{VIEW_H}]",
+              f"source.reader.temporal.robot_dataset={robot_root}",
+              f"source.reader.task_map={raw_human / 'tasks.yaml'}"])
     return robot_root, human_root
 
 

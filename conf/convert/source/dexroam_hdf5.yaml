@@ -4,7 +4,9 @@
 name: dexroam_hdf5
 reader:
   _target_: dexroam_train.data_adapters.dexroam_hdf5.DexRoamHDF5Reader
-  source_tag: robot        # robot | human (already-aligned human episodes in the same schema)
+  source_tag: auto         # auto (robot release schema -> robot, public alignment output -> human) | robot | human
+  joint_range_check: true  # refuse recorded hand/head values outside the range (limits + margin)
+  joint_range_margin: 0.35 # rad beyond the joint limits
   task: null               # task for all files of this source (else file attr `task`, else cfg.task)
   demonstrator_id: null
   bgr: true                # images are stored BGR despite the `rgb` name
