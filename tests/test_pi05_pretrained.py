@@ -3,13 +3,16 @@ published real-size parameter counts (built on the meta device)."""
 
 from __future__ import annotations
 
+import json
 import re
+from pathlib import Path
 
 import pytest
 import torch
 from _pi05_util import single_thread, tiny_config  # noqa: F401  (fixture)
 from safetensors.torch import save_file
 
+from dexroam_train.policies.common.pretrained import PretrainedLoadError
 from dexroam_train.policies.pi05.configuration_pi05 import DexroamPi05Config
 from dexroam_train.policies.pi05.modeling_pi05 import DexroamPi05Policy
 from dexroam_train.policies.pi05.pretrained_pi05 import load_lerobot_pi05_state
@@ -30,15 +33,20 @@ def lerobot_key(ours: str, layout: str = "new") -> str:
         return f"{pwe}{mid}multi_modal_projector.linear.{leaf}"
     if k.startswith(pwe + "language_model."):
         rest = k.removeprefix(pwe + "language_model.")
-        mid = "paligemma.model.language_model." if layout == "new" else "paligemma.language_model.model."
+        mid = (
+            "paligemma.model.language_model."
+            if layout == "new"
+            else "paligemma.language_model.model."
+        )
         return pwe + mid + rest
     if k.startswith(pwe + "expert."):
         return pwe + "gemma_expert.model." + k.removeprefix(pwe + "expert.")
     return k  # action_in_proj, action_out_proj, time_mlp_in, time_mlp_out
 
 
-def synthetic_lerobot_state(policy: DexroamPi05Policy, *, action_dim: int = 32, layout: str = "new",
-                            prefix: str = "") -> dict[str, torch.Tensor]:
+def synthetic_lerobot_state(
+    policy: DexroamPi05Policy, *, action_dim: int = 32, layout: str = "new", prefix: str = ""
+) -> dict[str, torch.Tensor]:
     """Tiny lerobot-layout checkpoint: random tensors with our shapes, openpi's 32-D action
     projections, the two text heads, and one key no rule knows."""
     g = torch.Generator().manual_seed(0)
@@ -51,9 +59,13 @@ def synthetic_lerobot_state(policy: DexroamPi05Policy, *, action_dim: int = 32, 
             shape = [action_dim, *shape[1:]]
         state[prefix + lerobot_key(key, layout)] = torch.randn(shape, generator=g)
     vocab, width = policy.config.vocab_size, policy.config.vlm_width
-    head = "paligemma.lm_head.weight" if layout == "new" else "paligemma.language_model.lm_head.weight"
+    head = (
+        "paligemma.lm_head.weight" if layout == "new" else "paligemma.language_model.lm_head.weight"
+    )
     state[prefix + "paligemma_with_expert." + head] = torch.randn(vocab, width, generator=g)
-    state[prefix + "paligemma_with_expert.gemma_expert.lm_head.weight"] = torch.randn(vocab, policy.config.expert_width)
+    state[prefix + "paligemma_with_expert.gemma_expert.lm_head.weight"] = torch.randn(
+        vocab, policy.config.expert_width
+    )
     state[prefix + "some_future_module.weight"] = torch.zeros(3)
     return state
 
@@ -69,7 +81,9 @@ PROJECTIONS = {
 @pytest.mark.parametrize(("layout", "prefix"), [("new", ""), ("new", "model."), ("old", "")])
 def test_key_map_report_lists_loaded_reinitialized_unused(layout: str, prefix: str) -> None:
     torch.manual_seed(0)
-    policy = DexroamPi05Policy(tiny_config())
+    policy = DexroamPi05Policy(
+        tiny_config(pretrained_allow_unused=[r"(model\.)?some_future_module\..*"])
+    )
     state = synthetic_lerobot_state(policy, layout=layout, prefix=prefix)
     report = load_lerobot_pi05_state(policy, state)
 
@@ -77,11 +91,14 @@ def test_key_map_report_lists_loaded_reinitialized_unused(layout: str, prefix: s
     assert set(report.loaded) == ours - PROJECTIONS
     assert {k for k, _, _ in report.reinitialized} == PROJECTIONS
     shapes = {k: (src, dst) for k, src, dst in report.reinitialized}
-    assert shapes["model.action_in_proj.weight"] == ((policy.config.expert_width, 32), (policy.config.expert_width, 56))
-    assert shapes["model.action_out_proj.bias"] == ((32,), (56,))
-    assert sorted(report.unused) == sorted(
-        k for k in state if k.endswith("lm_head.weight") or "some_future_module" in k
+    assert shapes["model.action_in_proj.weight"] == (
+        (policy.config.expert_width, 32),
+        (policy.config.expert_width, 56),
     )
+    assert shapes["model.action_out_proj.bias"] == ((32,), (56,))
+    heads = sorted(k for k in state if k.endswith("lm_head.weight"))
+    assert sorted(report.dropped) == heads  # the text heads, on purpose
+    assert sorted(report.unused) == sorted([*heads, prefix + "some_future_module.weight"])
     assert report.missing == []
     # loaded tensors are the checkpoint's; the projections keep a fresh init (bias included,
     # although its 1024-D shape would have matched: the module is re-initialized as a whole)
@@ -96,10 +113,49 @@ def test_key_map_report_lists_loaded_reinitialized_unused(layout: str, prefix: s
     assert "re-initialized model.action_out_proj.weight" in text and "unused" in text
 
 
+def test_strict_load_fails_listing_the_groups_and_copies_nothing() -> None:
+    torch.manual_seed(0)
+    policy = DexroamPi05Policy(tiny_config())
+    state = synthetic_lerobot_state(policy)
+    for proj in ("gate_proj", "up_proj", "down_proj"):  # one expert MLP the checkpoint lacks
+        del state[f"paligemma_with_expert.gemma_expert.model.layers.0.mlp.{proj}.weight"]
+    before = {k: v.clone() for k, v in policy.state_dict().items()}
+    with pytest.raises(PretrainedLoadError) as err:
+        load_lerobot_pi05_state(policy, state)
+    text = str(err.value)
+    assert "1 checkpoint tensors left unused" in text and "some_future_module.weight" in text
+    assert "3 model tensors left at their fresh init" in text
+    assert re.search(
+        r"model\.paligemma_with_expert\.expert\.layers\.(0|N)\.mlp\.up_proj\.weight", text
+    )
+    assert "lm_head" not in text  # dropped on purpose, not a failure
+    assert all(torch.equal(before[k], v) for k, v in policy.state_dict().items())
+    # re-initializing anything the config does not declare fails too
+    strict_reinit = DexroamPi05Policy(
+        tiny_config(pretrained_reinit=[], pretrained_allow_unused=[r".*future.*"])
+    )
+    with pytest.raises(
+        PretrainedLoadError, match=r"4 model tensors re-initialized .*\n.*action_in_proj"
+    ):
+        load_lerobot_pi05_state(strict_reinit, synthetic_lerobot_state(strict_reinit))
+    # the config switch relaxes it
+    relaxed = DexroamPi05Policy(tiny_config(pretrained_strict=False))
+    report = load_lerobot_pi05_state(relaxed, state)
+    assert len(report.missing) == 3 and "some_future_module.weight" in report.unused
+    named = DexroamPi05Policy(
+        tiny_config(
+            pretrained_allow_unused=[r"some_future_module\..*"],
+            pretrained_allow_missing=[r"model\.paligemma_with_expert\.expert\.layers\.0\.mlp\..*"],
+        )
+    )
+    assert len(load_lerobot_pi05_state(named, state).missing) == 3
+
+
 def test_pretrained_path_in_config_loads_at_construction(tmp_path) -> None:
     torch.manual_seed(0)
     donor = DexroamPi05Policy(tiny_config())
     state = synthetic_lerobot_state(donor, action_dim=56)  # same action size: nothing to re-init
+    del state["some_future_module.weight"]  # (strict by default)
     save_file(state, str(tmp_path / "model.safetensors"))
     policy = DexroamPi05Policy(tiny_config(pretrained_weights_path=str(tmp_path)))
     report = policy.load_report
@@ -114,19 +170,36 @@ def test_pretrained_path_in_config_loads_at_construction(tmp_path) -> None:
     torch.testing.assert_close(reloaded.model.time_mlp_in.bias, policy.model.time_mlp_in.bias)
 
 
-def test_tied_embedding_only_checkpoint_uses_lm_head_as_embedding() -> None:
+def test_tied_embedding_saved_once_under_either_name() -> None:
     torch.manual_seed(0)
-    policy = DexroamPi05Policy(tiny_config())
-    state = synthetic_lerobot_state(policy)
-    del state["paligemma_with_expert.paligemma.model.language_model.embed_tokens.weight"]
-    report = load_lerobot_pi05_state(policy, state)
+    policy = DexroamPi05Policy(tiny_config(pretrained_allow_unused=[r"some_future_module\..*"]))
+    embed_src = "paligemma_with_expert.paligemma.model.language_model.embed_tokens.weight"
+    head_src = "paligemma_with_expert.paligemma.lm_head.weight"
+    embed_dst = "model.paligemma_with_expert.language_model.embed_tokens.weight"
     emb = policy.model.paligemma_with_expert.language_model.embed_tokens.weight
-    assert torch.equal(emb, state["paligemma_with_expert.paligemma.lm_head.weight"])
-    assert "model.paligemma_with_expert.language_model.embed_tokens.weight" in report.loaded
+    # only the lm_head name saved: it is the embedding
+    state = synthetic_lerobot_state(policy)
+    del state[embed_src]
+    report = load_lerobot_pi05_state(policy, state)
+    assert torch.equal(emb, state[head_src]) and report.renamed[head_src] == embed_dst
+    assert report.missing == [] and head_src not in report.unused
+    # only the embedding saved
+    state = synthetic_lerobot_state(policy)
+    del state[head_src]
+    report = load_lerobot_pi05_state(policy, state)
+    assert torch.equal(emb, state[embed_src]) and report.missing == []
+    # both saved with different values (LeRobot 0.7 unties them and never trains the head): the
+    # embedding loads, the head is dropped on purpose
+    state = synthetic_lerobot_state(policy)
+    assert not torch.equal(state[embed_src], state[head_src])
+    report = load_lerobot_pi05_state(policy, state)
+    assert torch.equal(emb, state[embed_src]) and head_src in report.dropped
 
 
 def _count(module: torch.nn.Module, exclude: str | None = None) -> int:
-    return sum(p.numel() for n, p in module.named_parameters() if not (exclude and re.search(exclude, n)))
+    return sum(
+        p.numel() for n, p in module.named_parameters() if not (exclude and re.search(exclude, n))
+    )
 
 
 def test_real_size_parameter_counts_on_meta_device() -> None:
@@ -157,8 +230,20 @@ def test_real_size_parameter_counts_on_meta_device() -> None:
     heads = _count(policy.model) - _count(pwe)
     assert heads == (56 * 1024 + 1024) + (1024 * 56 + 56) + 2 * (1024 * 1024 + 1024)
     cfg = policy.config
-    assert (cfg.expert_width, cfg.vlm_depth, cfg.expert_mlp_dim, cfg.num_heads, cfg.num_kv_heads, cfg.head_dim) == (
-        1024, 18, 4096, 8, 1, 256,
+    assert (
+        cfg.expert_width,
+        cfg.vlm_depth,
+        cfg.expert_mlp_dim,
+        cfg.num_heads,
+        cfg.num_kv_heads,
+        cfg.head_dim,
+    ) == (
+        1024,
+        18,
+        4096,
+        8,
+        1,
+        256,
     )
 
 
@@ -175,19 +260,39 @@ def test_key_map_covers_stock_transformers_paligemma_and_gemma_names() -> None:
     torch.manual_seed(0)
     cfg = tiny_config()
     policy = DexroamPi05Policy(cfg)
-    text = dict(hidden_size=cfg.vlm_width, intermediate_size=cfg.vlm_mlp_dim, num_hidden_layers=cfg.vlm_depth,
-                num_attention_heads=cfg.num_heads, num_key_value_heads=cfg.num_kv_heads, head_dim=cfg.head_dim,
-                vocab_size=cfg.vocab_size)
-    vision = dict(hidden_size=cfg.vision_width, intermediate_size=cfg.vision_mlp_dim,
-                  num_hidden_layers=cfg.vision_depth, num_attention_heads=cfg.vision_num_heads,
-                  image_size=cfg.image_size, patch_size=cfg.vision_patch_size, projection_dim=cfg.vlm_width,
-                  vision_use_head=False)
+    text = {
+        "hidden_size": cfg.vlm_width,
+        "intermediate_size": cfg.vlm_mlp_dim,
+        "num_hidden_layers": cfg.vlm_depth,
+        "num_attention_heads": cfg.num_heads,
+        "num_key_value_heads": cfg.num_kv_heads,
+        "head_dim": cfg.head_dim,
+        "vocab_size": cfg.vocab_size,
+    }
+    vision = {
+        "hidden_size": cfg.vision_width,
+        "intermediate_size": cfg.vision_mlp_dim,
+        "num_hidden_layers": cfg.vision_depth,
+        "num_attention_heads": cfg.vision_num_heads,
+        "image_size": cfg.image_size,
+        "patch_size": cfg.vision_patch_size,
+        "projection_dim": cfg.vlm_width,
+        "vision_use_head": False,
+    }
     pali = PaliGemmaForConditionalGeneration(
-        PaliGemmaConfig(text_config=text, vision_config=vision, vocab_size=cfg.vocab_size,
-                        projection_dim=cfg.vlm_width, hidden_size=cfg.vlm_width)
+        PaliGemmaConfig(
+            text_config=text,
+            vision_config=vision,
+            vocab_size=cfg.vocab_size,
+            projection_dim=cfg.vlm_width,
+            hidden_size=cfg.vlm_width,
+        )
     )
-    expert = GemmaForCausalLM(GemmaConfig(**{**text, "hidden_size": cfg.expert_width,
-                                             "intermediate_size": cfg.expert_mlp_dim}))
+    expert = GemmaForCausalLM(
+        GemmaConfig(
+            **{**text, "hidden_size": cfg.expert_width, "intermediate_size": cfg.expert_mlp_dim}
+        )
+    )
     state = {f"paligemma_with_expert.paligemma.{k}": v for k, v in pali.state_dict().items()}
     for k, v in expert.state_dict().items():
         if k.endswith("layernorm.weight") or k == "model.norm.weight":  # adaRMS: weight -> dense
@@ -203,5 +308,77 @@ def test_key_map_covers_stock_transformers_paligemma_and_gemma_names() -> None:
     report = load_lerobot_pi05_state(policy, state)
     assert report.missing == [] and report.reinitialized == []
     assert set(report.loaded) == set(policy.state_dict())
-    assert all(k.endswith("lm_head.weight") or k.endswith("gemma_expert.model.embed_tokens.weight")
-               for k in report.unused), report.unused
+    assert all(
+        k.endswith(("lm_head.weight", "gemma_expert.model.embed_tokens.weight"))
+        for k in report.unused
+    ), report.unused
+
+
+# ---- the real checkpoint layout (names and shapes of lerobot/pi05_base) at real size ----
+
+LAYOUT = Path(__file__).parent / "fixtures" / "checkpoint_layouts" / "lerobot_pi05_base.json"
+HEAD = "paligemma_with_expert.paligemma.lm_head.weight"
+EXPERT_HEAD = "paligemma_with_expert.gemma_expert.lm_head.weight"
+EMBED = "paligemma_with_expert.paligemma.model.language_model.embed_tokens.weight"
+
+
+def _layout_variant(variant: str) -> dict[str, list[int]]:
+    names = json.loads(LAYOUT.read_text())
+    if variant == "model_prefix":  # as lerobot-train writes it
+        return {f"model.{k}": v for k, v in names.items()}
+    if variant == "tied_once_as_head":  # safetensors kept the lm_head name of the tie
+        return {k: v for k, v in names.items() if k != EMBED}
+    if variant == "tied_once_as_embed":
+        return {k: v for k, v in names.items() if k != HEAD}
+    if variant == "transformers5":  # LeRobot 0.7 on transformers 5: no `vision_model.` level
+        return {
+            k.replace("vision_tower.vision_model.", "vision_tower."): v for k, v in names.items()
+        }
+    return names
+
+
+@pytest.fixture(scope="module")
+def real_policy_on_meta():
+    with torch.device("meta"):
+        return DexroamPi05Policy(DexroamPi05Config.real())
+
+
+@pytest.mark.parametrize(
+    "variant", ["bare", "model_prefix", "tied_once_as_head", "tied_once_as_embed", "transformers5"]
+)
+def test_reference_layout_loads_at_real_size_with_the_exact_report(
+    real_policy_on_meta, variant: str
+) -> None:
+    policy = real_policy_on_meta
+    names = _layout_variant(variant)
+    state = {k: torch.empty(shape, device="meta") for k, shape in names.items()}
+    report = load_lerobot_pi05_state(policy, state)  # strict: raises on anything undeclared
+    prefix = "model." if variant == "model_prefix" else ""
+    ours = set(policy.state_dict())
+    assert len(ours) == 813 - 2 and report.missing == []  # all but the two text heads
+    assert set(report.loaded) == ours - PROJECTIONS and len(report.loaded) == 807
+    assert sorted(report.reinitialized) == sorted(
+        [
+            ("model.action_in_proj.weight", (1024, 32), (1024, 56)),
+            ("model.action_in_proj.bias", (1024,), (1024,)),  # re-initialized with its weight
+            ("model.action_out_proj.weight", (32, 1024), (56, 1024)),
+            ("model.action_out_proj.bias", (32,), (56,)),
+        ]
+    )
+    heads = [prefix + EXPERT_HEAD] + (
+        [] if variant in ("tied_once_as_head", "tied_once_as_embed") else [prefix + HEAD]
+    )
+    assert sorted(report.unused) == sorted(report.dropped) == sorted(heads)
+    embed_src = HEAD if variant == "tied_once_as_head" else prefix + EMBED
+    assert (
+        report.renamed[embed_src]
+        == "model.paligemma_with_expert.language_model.embed_tokens.weight"
+    )
+    # every source name is accounted for exactly once
+    reinit_src = {
+        "action_in_proj.weight",
+        "action_in_proj.bias",
+        "action_out_proj.weight",
+        "action_out_proj.bias",
+    }
+    assert set(report.renamed) | set(report.unused) | {prefix + k for k in reinit_src} == set(names)

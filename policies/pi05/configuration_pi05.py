@@ -128,6 +128,15 @@ class DexroamPi05Config(ChunkPolicyConfigMixin, PreTrainedConfig):
 
     # ---- pretrained init: local dir with a lerobot pi05 `model.safetensors` ----
     pretrained_weights_path: str | None = None
+    # Strict by default: the load fails, listing the groups, when a checkpoint tensor is unused
+    # (other than the text heads, dropped on purpose), a model tensor keeps its fresh init, or a
+    # tensor outside `pretrained_reinit` is re-initialized. Regexes match full key names:
+    # `pretrained_reinit` model keys (None: action_in_proj / action_out_proj, the action-width
+    # tensors), `pretrained_allow_unused` checkpoint keys, `pretrained_allow_missing` model keys.
+    pretrained_strict: bool = True
+    pretrained_reinit: list[str] | None = None
+    pretrained_allow_unused: list[str] = field(default_factory=list)
+    pretrained_allow_missing: list[str] = field(default_factory=list)
 
     # ---- optimizer / scheduler (paper appendix table: AdamW 2.5e-5, wd 1e-10, 1000 warmup) ----
     optimizer_lr: float = 2.5e-5

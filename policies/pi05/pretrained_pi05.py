@@ -23,6 +23,7 @@ modules when their shapes differ (32-D openpi actions vs our 56-D), as the paper
 from __future__ import annotations
 
 import logging
+import re
 from pathlib import Path
 
 import torch
@@ -81,30 +82,48 @@ LEROBOT_PI05_KEY_MAP: list[KeyRule] = [
 
 # Re-initialized as a whole if any of their tensors has another shape in the checkpoint.
 
-_EMBED = "paligemma.model.language_model.embed_tokens.weight"
+# Tensors that hold the action width: LeRobot/openpi pad actions to 32-D, the project's are 56-D,
+# so these are re-initialized (as whole modules, bias included) and declared as such for the
+# strict load (`pretrained_reinit` overrides). pi0.5 has no state projection (state is text).
+REINIT_ACTION_PROJECTIONS: list[str] = [r"model\.action_(in|out)_proj\.(weight|bias)"]
+
+_EMBED_SRC = _SRC + r"paligemma\.(?:model\.language_model|language_model\.model)\.embed_tokens\.weight"
+_LM_HEAD_SRC = _SRC + r"paligemma\.(?:language_model\.)?lm_head\.weight"
 
 
-def _untie_embedding(state: dict[str, Tensor]) -> dict[str, Tensor]:
-    """Gemma ties lm_head to embed_tokens; a checkpoint deduplicated to the lm_head name only
-    still carries the embedding, so use it as the embedding (the lm_head key stays unused)."""
-    keys = list(state)
-    has_embed = any(k.endswith("embed_tokens.weight") and ".paligemma." in k for k in keys)
-    if has_embed:
-        return state
-    for k in keys:
-        if k.endswith(("paligemma.lm_head.weight", "paligemma.language_model.lm_head.weight")):
-            prefix = "model." if k.startswith("model.") else ""
-            state = dict(state)
-            state[prefix + "paligemma_with_expert." + _EMBED] = state[k]
-            logger.info("checkpoint has no embed_tokens; using tied %s as the token embedding", k)
-            break
-    return state
+def rules_for(state: dict[str, Tensor]) -> list[KeyRule]:
+    """The key map for one checkpoint. Gemma's LM head is the tied token embedding; a checkpoint
+    that saved the tie once under the `lm_head` name loads it as the embedding. When both names
+    are present the embedding loads and the head is dropped on purpose: LeRobot 0.7 unties them
+    and never trains the head, so its value may differ from the embedding."""
+    if any(re.fullmatch(_EMBED_SRC, k) for k in state):
+        return LEROBOT_PI05_KEY_MAP
+    return [(_LM_HEAD_SRC, _DST + "language_model.embed_tokens.weight"), *LEROBOT_PI05_KEY_MAP]
 
 
-def load_lerobot_pi05_state(policy: nn.Module, state: dict[str, Tensor]) -> LoadReport:
-    """Apply LEROBOT_PI05_KEY_MAP to an in-memory state dict (tests use tiny synthetic ones)."""
-    # the 32-D openpi action projections vs our 56-D: re-initialized as whole modules (weight + bias)
-    report = load_with_key_map(policy, _untie_embedding(state), LEROBOT_PI05_KEY_MAP)
+def declared_reinit(config) -> list[str]:
+    reinit = getattr(config, "pretrained_reinit", None)
+    return list(REINIT_ACTION_PROJECTIONS if reinit is None else reinit)
+
+
+def load_lerobot_pi05_state(
+    policy: nn.Module, state: dict[str, Tensor], *, source_name: str = "checkpoint"
+) -> LoadReport:
+    """Apply the key map to an in-memory state dict. Strict (the config's `pretrained_strict`,
+    default on): fails, listing the groups, if a checkpoint tensor is left unused (the text heads
+    are dropped on purpose), a model tensor keeps its fresh init, or a tensor other than the
+    declared `pretrained_reinit` is re-initialized; nothing is copied then."""
+    cfg = policy.config
+    report = load_with_key_map(
+        policy,
+        state,
+        rules_for(state),
+        strict=bool(getattr(cfg, "pretrained_strict", True)),
+        expected_reinit=declared_reinit(cfg),
+        allow_unused=list(getattr(cfg, "pretrained_allow_unused", None) or []),
+        allow_missing=list(getattr(cfg, "pretrained_allow_missing", None) or []),
+        source_name=source_name,
+    )
     logger.info(report.summary())
     return report
 
@@ -117,6 +136,6 @@ def load_lerobot_pi05(policy: nn.Module, path: str | Path) -> LoadReport:
             f"pi05 pretrained weights: {path} does not exist (local paths only)"
         )
     with torch.no_grad():
-        report = load_lerobot_pi05_state(policy, read_state_dict(path))
+        report = load_lerobot_pi05_state(policy, read_state_dict(path), source_name=str(path))
     print(report.summary())
     return report
