@@ -48,16 +48,16 @@ def _one_thread():
 
 
 def ours_config(tmp: Path, **overrides) -> DexroamGrootConfig:
-    kw = dict(
-        device="cpu",
-        chunk_size=H,
-        n_action_steps=H,
-        num_embodiments=SLOTS,
-        max_state_dim=WIDTH,
-        max_action_dim=WIDTH,
-        embodiment_of_source=[NEW_EMBODIMENT] * 2,
-        tokenizer_name=str(tmp / "vlm"),
-    )
+    kw = {
+        "device": "cpu",
+        "chunk_size": H,
+        "n_action_steps": H,
+        "num_embodiments": SLOTS,
+        "max_state_dim": WIDTH,
+        "max_action_dim": WIDTH,
+        "embodiment_of_source": [NEW_EMBODIMENT] * 2,
+        "tokenizer_name": str(tmp / "vlm"),
+    }
     kw.update(overrides)
     return DexroamGrootConfig(**kw)
 
@@ -76,13 +76,13 @@ def write_backbone_dir(path: Path, cfg: DexroamGrootConfig) -> None:
     ).save_pretrained(path)
     build_tiny_tokenizer(chat=True).save_pretrained(path)
     v = cfg.vlm_vision_config
-    common = dict(
-        patch_size=v["patch_size"],
-        merge_size=v["spatial_merge_size"],
-        temporal_patch_size=v["temporal_patch_size"],
-        image_mean=[0.5] * 3,
-        image_std=[0.5] * 3,
-    )
+    common = {
+        "patch_size": v["patch_size"],
+        "merge_size": v["spatial_merge_size"],
+        "temporal_patch_size": v["temporal_patch_size"],
+        "image_mean": [0.5] * 3,
+        "image_std": [0.5] * 3,
+    }
     Qwen2VLImageProcessor(
         size={"shortest_edge": 16 * 16, "longest_edge": 256 * 256}, **common
     ).save_pretrained(path)
@@ -106,25 +106,25 @@ def lerobot_network(cfg: DexroamGrootConfig, backbone_dir: Path) -> GR00TN17:
         max_num_embodiments=SLOTS,
         model_dtype="float32",
         dtype="float32",
-        diffusion_model_cfg=dict(
-            positional_embeddings=None,
-            num_layers=cfg.dit_layers,
-            num_attention_heads=cfg.dit_heads,
-            attention_head_dim=cfg.dit_head_dim,
-            norm_type="ada_norm",
-            dropout=0.2,
-            final_dropout=True,
-            output_dim=cfg.hidden_size,
-            interleave_self_attention=True,
-        ),
-        vl_self_attention_cfg=dict(
-            positional_embeddings=None,
-            num_layers=cfg.vl_self_attention_layers,
-            num_attention_heads=cfg.vl_self_attention_heads,
-            attention_head_dim=cfg.vl_self_attention_head_dim,
-            dropout=0.2,
-            final_dropout=True,
-        ),
+        diffusion_model_cfg={
+            "positional_embeddings": None,
+            "num_layers": cfg.dit_layers,
+            "num_attention_heads": cfg.dit_heads,
+            "attention_head_dim": cfg.dit_head_dim,
+            "norm_type": "ada_norm",
+            "dropout": 0.2,
+            "final_dropout": True,
+            "output_dim": cfg.hidden_size,
+            "interleave_self_attention": True,
+        },
+        vl_self_attention_cfg={
+            "positional_embeddings": None,
+            "num_layers": cfg.vl_self_attention_layers,
+            "num_attention_heads": cfg.vl_self_attention_heads,
+            "attention_head_dim": cfg.vl_self_attention_head_dim,
+            "dropout": 0.2,
+            "final_dropout": True,
+        },
     )
     return GR00TN17(n17, load_backbone_weights=False).eval()
 
@@ -201,7 +201,14 @@ def setup(tmp_path_factory):
         )
     }
     inputs["embodiment_id"] = torch.full((2,), NEW_EMBODIMENT, dtype=torch.long)
-    return dict(tmp=tmp, network=network, ckpt=ckpt, policy=policy, ours=ours, inputs=inputs)
+    return {
+        "tmp": tmp,
+        "network": network,
+        "ckpt": ckpt,
+        "policy": policy,
+        "ours": ours,
+        "inputs": inputs,
+    }
 
 
 def _close(name: str, a: torch.Tensor, b: torch.Tensor, atol: float = ATOL) -> None:

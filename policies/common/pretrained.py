@@ -76,13 +76,21 @@ class PretrainedLoadError(RuntimeError):
 
 
 def key_groups(keys: Sequence[str]) -> list[str]:
-    """Compact listing: keys with their layer indices replaced by N, with counts
-    (`dit.blocks.N.attn.q.weight (x16)`), in first-seen order."""
-    counts: dict[str, int] = {}
+    """Compact listing, in first-seen order: keys that differ only in layer indices form one group
+    with the varying indices written N and a count (`dit.blocks.N.attn.q.weight (x16)`); an index
+    that is the same for the whole group stays literal."""
+    groups: dict[tuple[str, ...], list[list[str]]] = {}
     for key in keys:
-        group = re.sub(r"\.\d+(?=\.|$)", ".N", key)
-        counts[group] = counts.get(group, 0) + 1
-    return [f"{g} (x{n})" if n > 1 else g for g, n in counts.items()]
+        parts = key.split(".")
+        shape = tuple("" if p.isdigit() else p for p in parts)  # "" marks an index position
+        groups.setdefault(shape, []).append([p for p in parts if p.isdigit()])
+    out = []
+    for shape, indices in groups.items():
+        columns = [sorted(set(col)) for col in zip(*indices, strict=True)]
+        fill = iter(col[0] if len(col) == 1 else "N" for col in columns)
+        shown = ".".join(p if p else next(fill) for p in shape)
+        out.append(f"{shown} (x{len(indices)})" if len(indices) > 1 else shown)
+    return out
 
 
 def _matches(key: str, patterns: Sequence[str]) -> bool:
