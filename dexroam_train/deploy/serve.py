@@ -70,6 +70,26 @@ def _positive(text: str) -> float:
     return value
 
 
+def check_port_free(host: str, port: int) -> None:
+    """Fail before minutes of model loading if the address cannot be bound (the server binds it
+    again for real once the policy is loaded)."""
+    import socket
+
+    if port == 0:
+        return
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)
+    except socket.gaierror as e:
+        fail(f"error: cannot serve on {host}:{port}: {e}")
+    family, kind, proto, _, address = infos[0]
+    with socket.socket(family, kind, proto) as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the servers bind
+        try:
+            probe.bind(address)
+        except OSError as e:
+            fail(f"error: cannot serve on {host}:{port}: {e.strerror or e}")
+
+
 def build_parser() -> OneLineParser:
     p = OneLineParser(
         prog="python -m dexroam_train.serve",
@@ -149,6 +169,8 @@ def main(argv: list[str] | None = None) -> None:
         read_bundle_meta(args.bundle)  # cheap and before torch: "not a bundle" fails fast
     except BundleError as e:
         fail(f"error: {e}")
+    port = DEFAULT_PORTS[args.transport] if args.port is None else args.port
+    check_port_free(args.host, port)
 
     from dexroam_train.deploy.runtime import load_policy  # heavy (torch)
 
@@ -175,7 +197,7 @@ def main(argv: list[str] | None = None) -> None:
         log.info(
             "warm-up inference on %s: %.1f ms", policy.device, (time.perf_counter() - t0) * 1e3
         )
-    server = make_server(policy, args.transport, args.host, args.port, **options)
+    server = make_server(policy, args.transport, args.host, port, **options)
     try:
         server.start()
     except OSError as e:
