@@ -217,21 +217,22 @@ def bench_pi05(args: argparse.Namespace) -> None:
 
 # ---------------------------------------------------------------------------------------- groot
 def _groot_batch(config, batch_size: int, device: torch.device, hw=(480, 640)) -> dict:
-    """A preprocessed batch: stereo views at 640x480 (letterboxed inside the policy), the prompt
+    """A preprocessed batch: stereo views at 640x480 (resized inside the policy), the prompt
     [vision_start, image_pad x n, vision_end] per view + random text ids, normalized actions."""
     from lerobot.utils.constants import OBS_LANGUAGE_ATTENTION_MASK, OBS_LANGUAGE_TOKENS
 
     batch, g = _base_batch(config, batch_size, device, hw)
     image_part = ([config.vision_start_token_id] + [config.image_token_id] * config.tokens_per_image
                   + [config.vision_end_token_id]) * len(layout.IMAGE_KEYS)
-    text_len = int(0.85 * config.tokenizer_max_length)
+    max_text = config.tokenizer_max_length or 32  # N1.7 prompts: chat markers + a short task
+    text_len = int(0.85 * max_text)
     vocab = config.vlm_text_config["vocab_size"]
     low = 1000 if vocab > 2000 else 10
     # random text ids never hit the vision markers (a stray image token would not match the features)
     specials = [config.image_token_id, config.vision_start_token_id, config.vision_end_token_id]
     high = min([vocab - 1, *(i for i in specials if i > low)])
     text = torch.randint(low, high, (batch_size, text_len), generator=g)
-    total = len(image_part) + config.tokenizer_max_length
+    total = len(image_part) + max_text
     ids = torch.zeros(batch_size, total, dtype=torch.long)
     ids[:, : len(image_part)] = torch.tensor(image_part)
     ids[:, len(image_part): len(image_part) + text_len] = text
@@ -276,7 +277,8 @@ def _groot_measure(config, device: torch.device, train_batch: int, repeats: int,
             vl, m, im = model.encode_vl(one)
             return -model.velocity(x, t, model.encode_state(one, emb), vl, m, im, emb)
 
-        return fm.euler_integrate(v, noise, config.num_inference_steps)
+        # the model's padded (action_steps, max_action_dim) chunk, as sample() integrates it
+        return fm.euler_integrate(v, model.padded_noise(noise), config.num_inference_steps)
 
     @torch.no_grad()
     def vl_only() -> object:
@@ -461,7 +463,7 @@ def real_on_cpu_groot(args: argparse.Namespace) -> None:
     model, cpu = policy.model, torch.device("cpu")
     batch = _groot_batch(cfg, 1, cpu)
     emb = model.embodiment_ids(batch, 1, cpu)
-    x = torch.randn(1, cfg.chunk_size, layout.ACTION_DIM, dtype=torch.bfloat16)
+    x = torch.randn(1, cfg.action_steps, cfg.max_action_dim, dtype=torch.bfloat16)  # padded slots
     t = torch.ones(1)
     state: dict = {}
 

@@ -279,3 +279,39 @@ def test_prompt_is_n1d7_chat_turn_and_tokenizer_must_match_vlm_token_ids(tmp_pat
     assert row[0] == 7 and (row[row.tolist().index(4) :][:5] == torch.tensor([4, 5, 5, 5, 6])).all()
     with pytest.raises(ValueError, match="do not match"):
         GrootPromptTokenizerStep(tokenizer_name=str(tmp_path / "tok"), image_token_id=151655)
+
+
+def test_paper_experiment_uses_dexroam_n1d7_finetune_settings() -> None:
+    import sys
+    from pathlib import Path
+
+    from hydra.utils import instantiate
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from test_train_recipes import compose_train
+
+    cfg = compose_train(
+        ["+experiment=paper_groot", "data.robot.roots=[/d/robot]", "data.human.roots=[/d/human]"]
+    )
+    policy = instantiate(cfg.policy, _convert_="all", device="cpu")
+    assert (
+        policy.preset,
+        policy.select_layer,
+        policy.dit_layers,
+        policy.vl_self_attention_layers,
+    ) == ("n1d7", 16, 32, 4)
+    assert not policy.tune_llm and not policy.tune_visual and policy.tune_vlln
+    assert (
+        policy.tune_projector and policy.tune_diffusion_model and policy.state_dropout_prob == 0.2
+    )
+    assert (
+        policy.normalization_mapping["STATE"]
+        == policy.normalization_mapping["ACTION"]
+        == "QUANTILES"
+    )
+    assert policy.embodiment_of_source == [10, 10] and policy.num_embodiments == 32
+    assert (policy.max_state_dim, policy.max_action_dim, policy.model_action_horizon) == (
+        132,
+        132,
+        40,
+    )

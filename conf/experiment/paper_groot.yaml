@@ -6,9 +6,22 @@
 # policy config (train.betas/eps/grad_clip_norm are null -> policy.optimizer_betas (0.95, 0.999),
 # eps 1e-8, grad clip 1.0) and cosine decay to 0. Only the projector and action head train (frozen VLM).
 # Horizon 32 (the public configs); images 256x256 (policy.image_size), resized from 640x480.
+# Policy: the GR00T N1.7-3B release architecture with DexRoam's own finetune settings (its
+# DexRoam-Policy-Training release: frozen LLM and vision, tuned VL layer norm / self-attention,
+# projector and DiT; state dropout 0.2; quantile normalization; NEW_EMBODIMENT = slot 10), set in
+# conf/policy/groot.yaml and repeated below so the experiment states them.
 # Launch: accelerate launch --num_processes 4 -m dexroam_train +experiment=paper_groot recipe=... data...
 defaults:
   - override /policy: groot
+policy:
+  tune_llm: false
+  tune_visual: false
+  tune_vlln: true
+  tune_projector: true
+  tune_diffusion_model: true
+  state_dropout_prob: 0.2
+  normalization_mapping: {VISUAL: IDENTITY, STATE: QUANTILES, ACTION: QUANTILES}
+  embodiment_of_source: [10, 10]   # robot and human under NEW_EMBODIMENT (slot 10)
 train:
   steps: 40000
   batch_size: 6               # per GPU
