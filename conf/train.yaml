@@ -32,6 +32,8 @@ train:
   mixed_precision: "no"       # no | bf16 | fp16
   num_workers: 0
   find_unused_parameters: false  # DDP: every trainable parameter of both policies reaches the loss (tested); true for custom policies that leave some out
+  fsdp: false                 # shard weights, gradients and optimizer state over the ranks (torch FSDP2) instead of DDP: full fine-tuning past one GPU's memory (docs/training.md)
+  fsdp_wrap_modules: null     # FSDP unit class names; null = the policy's own _fsdp_wrap_modules
   log_every: 10
   save_every: 500             # checkpoint interval (steps); the final step is always saved
   keep_last: 2                # checkpoints kept besides the final one (null: keep all)

@@ -23,6 +23,7 @@ import os
 import random
 import shutil
 from pathlib import Path
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -96,9 +97,13 @@ def save_checkpoint(
     config_yaml: str | None = None,
     extra: dict[str, Any] | None = None,
     rng_states: list[dict[str, Any]] | None = None,
+    model_state: dict[str, torch.Tensor] | None = None,
+    optimizer_state: dict[str, Any] | None = None,
 ) -> Path:
     """Write checkpoint `step` atomically and point `last` at it. Returns its directory.
-    rng_states: every rank's `rng_state()` (gathered by the caller); None = this process only."""
+    rng_states: every rank's `rng_state()` (gathered by the caller); None = this process only.
+    model_state / optimizer_state: the full states gathered from a sharded run (written in the
+    single-process layout instead of `policy.state_dict()` / `optimizer.state_dict()`)."""
     ckpt_root = checkpoints_dir(output_dir)
     ckpt_root.mkdir(parents=True, exist_ok=True)
     final = ckpt_root / get_step_identifier(step, total_steps)
@@ -106,7 +111,14 @@ def save_checkpoint(
     if tmp.exists():
         shutil.rmtree(tmp)
     model_dir = tmp / PRETRAINED_MODEL_DIR
-    policy.save_pretrained(model_dir)
+    if model_state is None:
+        policy.save_pretrained(model_dir)
+    else:  # what LeRobot's save_pretrained writes, from the gathered weights
+        from huggingface_hub import save_torch_state_dict
+
+        model_dir.mkdir(parents=True)
+        policy.config._save_pretrained(model_dir)
+        save_torch_state_dict(model_state, str(model_dir), max_shard_size=policy._max_shard_size)
     if preprocessor is not None:
         preprocessor.save_pretrained(model_dir)
     if postprocessor is not None:
@@ -118,7 +130,9 @@ def save_checkpoint(
     state_dir.mkdir(parents=True)
     (state_dir / TRAINING_STEP).write_text(json.dumps({"step": step, **(extra or {})}, indent=2))
     torch.save({"per_rank": rng_states or [rng_state()]}, state_dir / RNG_STATE)
-    if optimizer is not None:
+    if optimizer_state is not None:
+        torch.save(optimizer_state, state_dir / OPTIMIZER_STATE)
+    elif optimizer is not None:
         torch.save(optimizer.state_dict(), state_dir / OPTIMIZER_STATE)
     if scheduler is not None:
         (state_dir / SCHEDULER_STATE).write_text(json.dumps(scheduler.state_dict(), indent=2))
@@ -209,15 +223,24 @@ def prune(output_dir: Path, keep_last: int | None, protect: tuple[str, ...] = ()
 
 
 def load_training_state(
-    ckpt: Path, optimizer: torch.optim.Optimizer, scheduler: Any | None, rank: int = 0, world_size: int = 1
+    ckpt: Path, optimizer: torch.optim.Optimizer, scheduler: Any | None, rank: int = 0, world_size: int = 1,
+    load_optimizer: Callable[[dict[str, Any]], None] | None = None,
 ) -> tuple[int, dict[str, Any] | None]:
     """Restore optimizer, scheduler and this rank's RNG from `ckpt/training_state`; returns
-    (step, sampler state)."""
+    (step, sampler state). load_optimizer: how to load the saved optimizer state (a sharded run
+    loads its gathered state into the shards); default `optimizer.load_state_dict`."""
     state_dir = Path(ckpt) / TRAINING_STATE_DIR
     if not state_dir.is_dir():
         raise FileNotFoundError(f"{ckpt}: no {TRAINING_STATE_DIR}/ (not a resumable checkpoint)")
     step = int(json.loads((state_dir / TRAINING_STEP).read_text())["step"])
-    optimizer.load_state_dict(torch.load(state_dir / OPTIMIZER_STATE, map_location="cpu", weights_only=False))
+    saved = torch.load(state_dir / OPTIMIZER_STATE, map_location="cpu", weights_only=False)
+    try:
+        (load_optimizer or optimizer.load_state_dict)(saved)
+    except (KeyError, ValueError, RuntimeError) as exc:
+        raise ValueError(
+            f"{state_dir / OPTIMIZER_STATE}: cannot restore the optimizer ({exc}); was the "
+            "checkpoint written with another train.fsdp setting or other trainable parameters?"
+        ) from exc
     if scheduler is not None and (state_dir / SCHEDULER_STATE).exists():
         scheduler.load_state_dict(json.loads((state_dir / SCHEDULER_STATE).read_text()))
     own = rng_state_of_rank(torch.load(state_dir / RNG_STATE, weights_only=False), rank, world_size)

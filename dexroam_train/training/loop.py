@@ -24,6 +24,7 @@ import torch
 
 from dexroam_train import layout
 from dexroam_train.training import checkpoints as ckpt_io
+from dexroam_train.training import sharding
 from dexroam_train.training import mixture
 from dexroam_train.training.validation import validate
 
@@ -74,6 +75,8 @@ class Shared:
     policy_config_factory: Any  # () -> a fresh PreTrainedConfig
     normalization: str = "per_source"
     drop_last_frames: int = 0  # episode-aware: no window starts in the last N frames of an episode
+    fsdp: bool = False  # shard the policy over the ranks (training/sharding.py) instead of DDP
+    fsdp_wrap_modules: list[str] | None = None  # None: the policy's _fsdp_wrap_modules
 
 
 def warmup_steps_for(steps: int, warmup_steps: int | None, warmup_ratio: float | None) -> int:
@@ -167,6 +170,18 @@ def train_stage(spec: StageSpec, shared: Shared) -> dict[str, Any]:
     policy, pre, post = build_policy(shared, stats)
     if spec.init_from is not None:
         ckpt_io.load_policy_weights(policy, spec.init_from)
+    if acc.is_main_process:
+        stale = ckpt_io.remove_stale(spec.output_dir)
+        if stale:
+            logger.info("%s: removed unfinished checkpoint files of a killed run: %s", spec.name, stale)
+    acc.wait_for_everyone()
+    last = ckpt_io.last_checkpoint(spec.output_dir) if spec.resume else None
+    if last is not None:
+        ckpt_io.load_policy_weights(policy, last)
+    tied: list[str] = []
+    if shared.fsdp:  # shard the loaded weights; the optimizer is built over the shards
+        tied = sharding.tied_duplicates(policy)
+        sharding.shard(policy, acc.device, str(acc.mixed_precision), shared.fsdp_wrap_modules)
 
     # the policy decides what is trainable (GR00T: frozen VLM); param groups pass through as given
     params = list(policy.get_optim_params() if hasattr(policy, "get_optim_params") else policy.parameters())
@@ -184,23 +199,22 @@ def train_stage(spec: StageSpec, shared: Shared) -> dict[str, Any]:
         frames, spec.weights, seed=spec.seed, rank=acc.process_index, world_size=acc.num_processes
     )
     step = 0
-    if acc.is_main_process:
-        stale = ckpt_io.remove_stale(spec.output_dir)
-        if stale:
-            logger.info("%s: removed unfinished checkpoint files of a killed run: %s", spec.name, stale)
-    acc.wait_for_everyone()
-    last = ckpt_io.last_checkpoint(spec.output_dir) if spec.resume else None
     if last is not None:
-        ckpt_io.load_policy_weights(policy, last)
+        load_optimizer = None
+        if shared.fsdp:
+            def load_optimizer(state):
+                sharding.load_full_optimizer_state(policy, optimizer, state)
         step, sampler_state = ckpt_io.load_training_state(last, optimizer, scheduler, rank=acc.process_index,
-                                                          world_size=acc.num_processes)
+                                                          world_size=acc.num_processes,
+                                                          load_optimizer=load_optimizer)
         logger.info("%s: resumed from %s (step %d)", spec.name, last, step)
     samples_per_step = spec.batch_size * spec.grad_accum_steps * acc.num_processes
     sampler.start = step * samples_per_step
     if last is not None and sampler_state is not None:
         sampler.load_state_dict(sampler_state)  # the data position as saved (even if the batch changed)
 
-    model, optimizer = acc.prepare(policy, optimizer)
+    # sharded: the policy is already distributed (FSDP2); otherwise accelerate wraps it (DDP)
+    model, optimizer = (policy, optimizer) if shared.fsdp else acc.prepare(policy, optimizer)
     loader = mixture.make_train_loader(
         shared.dataset, sampler, spec.batch_size, spec.num_workers, pin_memory=acc.device.type == "cuda"
     )
@@ -236,12 +250,17 @@ def train_stage(spec: StageSpec, shared: Shared) -> dict[str, Any]:
 
             rng_states = gather_object(rng_states)
         path = None
+        model_state = optimizer_state = None
+        if shared.fsdp:  # gathered to rank 0 (collectives: every rank takes this branch)
+            model_state = sharding.full_model_state(model, drop=tied)
+            optimizer_state = sharding.full_optimizer_state(model, optimizer)
         if acc.is_main_process:
             path = ckpt_io.save_checkpoint(
                 spec.output_dir, at_step, spec.steps, acc.unwrap_model(model), pre, post,
                 optimizer.optimizer if hasattr(optimizer, "optimizer") else optimizer, scheduler,
                 sampler.state_dict(consumed), spec.config_yaml,
                 extra={"stage": spec.name, "samples_consumed": consumed}, rng_states=rng_states,
+                model_state=model_state, optimizer_state=optimizer_state,
             )
             ckpt_io.prune(spec.output_dir, spec.keep_last)
         acc.wait_for_everyone()
@@ -264,12 +283,21 @@ def train_stage(spec: StageSpec, shared: Shared) -> dict[str, Any]:
             batch = next(data)
             human += int((batch[layout.SOURCE_ID_KEY] == layout.source_id("human")).sum())
             batch = pre(batch)
-            sync = contextlib.nullcontext() if micro == spec.grad_accum_steps - 1 else acc.no_sync(model)
+            last_micro = micro == spec.grad_accum_steps - 1
+            if shared.fsdp:  # FSDP2 reduce-scatters gradients only on the last micro-batch
+                model.set_requires_gradient_sync(last_micro)
+                sync = contextlib.nullcontext()
+            else:
+                sync = contextlib.nullcontext() if last_micro else acc.no_sync(model)
             with sync, acc.autocast():
                 loss, _ = model(batch)
                 acc.backward(loss / spec.grad_accum_steps)
             loss_sum += float(loss.detach()) / spec.grad_accum_steps
-        grad_norm = acc.clip_grad_norm_(model.parameters(), spec.grad_clip_norm) if spec.grad_clip_norm else None
+        grad_norm = None
+        if spec.grad_clip_norm and shared.fsdp:
+            grad_norm = sharding.clip_grad_norm(model, spec.grad_clip_norm)
+        elif spec.grad_clip_norm:
+            grad_norm = acc.clip_grad_norm_(model.parameters(), spec.grad_clip_norm)
         lr_used = scheduler.get_last_lr()[0]  # the rate this update used (logged below)
         optimizer.step()
         scheduler.step()

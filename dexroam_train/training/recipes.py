@@ -217,6 +217,18 @@ def make_accelerator(cfg: DictConfig) -> Any:
                        kwargs_handlers=[ddp])
 
 
+def use_fsdp(cfg: DictConfig, accelerator: Any) -> bool:
+    """Shard with FSDP when `train.fsdp=true` or accelerate's config says `distributed_type: FSDP`
+    (the trainer shards the policy itself: training/sharding.py)."""
+    from accelerate.utils import DistributedType
+
+    wanted = bool(cfg.train.get("fsdp", False)) or accelerator.distributed_type == DistributedType.FSDP
+    if wanted and accelerator.num_processes < 2:
+        logger.warning("train.fsdp: a single process has nothing to shard over; training unsharded")
+        return False
+    return wanted
+
+
 def policy_config_factory(cfg: DictConfig, horizon: int | None):
     from hydra.utils import instantiate
 
@@ -279,6 +291,8 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         accelerator=accelerator, catalog=catalog, split=split, dataset=mixture.MixtureDataset(catalog),
         policy_config_factory=factory, normalization=str(cfg.data.normalization),
         drop_last_frames=int(cfg.data.drop_last_frames),
+        fsdp=use_fsdp(cfg, accelerator),
+        fsdp_wrap_modules=list(cfg.train.get("fsdp_wrap_modules") or []) or None,
     )
 
     init_from = None
