@@ -481,7 +481,8 @@ class HumanCaptureReader:
     max_missing_frames: stereo frames that may be missing (failed grabs) before it is an error.
     crop_size / image_size: per-view center crop (at 1920x1080, scaled) and output (W, H).
     workers: > 1 reads, aligns and encodes that many episodes in parallel processes (the
-        converter sets the output settings through `configure_output`).
+        converter sets the output settings through `configure_output`); start_method: how they
+        start ("fork" inherits the imported libraries; "spawn" starts clean but slowly).
     """
 
     source = "human"
@@ -503,9 +504,12 @@ class HumanCaptureReader:
         crop_size: tuple[int, int] | None = DEFAULT_CROP,
         image_size: tuple[int, int] | None = (layout.IMAGE_WIDTH, layout.IMAGE_HEIGHT),
         workers: int = 1,
+        start_method: str = "fork",
         hand_factory: Any = None,
     ):
-        self._init_kwargs = {k: v for k, v in locals().items() if k not in ("self", "workers")}
+        self._init_kwargs = {
+            k: v for k, v in locals().items() if k not in ("self", "workers", "start_method")
+        }
         if stages is None:
             if stage not in STAGE_LISTS:
                 raise ValueError(f"stage must be one of {sorted(STAGE_LISTS)}, got {stage!r}")
@@ -551,6 +555,16 @@ class HumanCaptureReader:
         if hand_factory is not None and int(workers) > 1:
             raise ValueError("workers > 1 needs the default (dex-retargeting) retargeters")
         self.workers = max(1, int(workers))
+        import multiprocessing as mp
+
+        if start_method not in mp.get_all_start_methods():
+            raise ValueError(
+                f"start_method {start_method!r} is not available here "
+                f"({mp.get_all_start_methods()})"
+            )
+        # fork: workers inherit the imported modules (torch, dex-retargeting, LeRobot take many
+        # seconds to import); the pool is started before the writer starts any thread
+        self.start_method = start_method
         self.skipped: list[tuple[str, str]] = []
         self.output: OutputSettings | None = None
         self._pending: list[Path] = []
@@ -636,14 +650,15 @@ class HumanCaptureReader:
         assert out is not None
         if self._encode_dir is None:
             self._encode_dir = Path(tempfile.mkdtemp(prefix="dexroam-encode-"))
-        folder = Path(tempfile.mkdtemp(dir=self._encode_dir))
+        # one folder per view: LeRobot removes a committed video's temporary folder
+        folders = {key: Path(tempfile.mkdtemp(dir=self._encode_dir)) for key in episode.images}
         try:
             with ThreadPoolExecutor(2) as pool:  # both views share each decoded frame
                 futures = {
                     key: pool.submit(
                         encode_view,
                         frames,
-                        folder / f"{key}.mp4",
+                        folders[key] / f"{key}.mp4",
                         out.fps,
                         out.image_hw,
                         out.video,
@@ -658,7 +673,7 @@ class HumanCaptureReader:
             for frames in episode.images.values():
                 frames.close()
         episode.images = {
-            key: EncodedView(folder / f"{key}.mp4", len(episode), out.image_hw, stats[key])
+            key: EncodedView(folders[key] / f"{key}.mp4", len(episode), out.image_hw, stats[key])
             for key in stats
         }
         return episode
@@ -668,10 +683,15 @@ class HumanCaptureReader:
         import multiprocessing as mp
 
         if self._pool is None:
+            if self.start_method == "fork":  # import once here, every worker inherits it
+                import lerobot.datasets.compute_stats  # noqa: F401
+
+                if any(s.name == "hands" for s in self.pipeline.stages):
+                    import dexroam_train.data_adapters.alignment.hands  # noqa: F401
             self._encode_dir = Path(tempfile.mkdtemp(prefix="dexroam-encode-"))
             self._pool = cf.ProcessPoolExecutor(
                 self.workers,
-                mp_context=mp.get_context("spawn"),
+                mp_context=mp.get_context(self.start_method),
                 initializer=_worker_init,
                 initargs=(self._init_kwargs, self.output, str(self._encode_dir)),
             )

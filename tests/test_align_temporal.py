@@ -1,5 +1,6 @@
 """Temporal alignment: progress resampling keeps endpoints and path, SLERP, yaw across +-pi,
-nearest images, target length from a robot LeRobot dataset."""
+nearest images, N_r from a robot LeRobot dataset, a robot HDF5 folder or a speed factor, and
+parity with the public resampling on the recorder fixtures."""
 
 from __future__ import annotations
 
@@ -153,3 +154,88 @@ def test_target_length_is_the_mean_robot_length_of_the_task(tmp_path):
         target("pour", 20)
     with pytest.raises(FileNotFoundError, match="not a LeRobot dataset root"):
         robot_task_lengths(tmp_path)
+
+
+# --------------------------------------------------------------------------- public parity
+def write_robot_hdf5_dir(folder):
+    """Robot DexRoam HDF5 episodes of 55, 60 and 62 frames, each found by another rule of the
+    public length search: /time; joints_dict/joints_position_command (no /time); the summed
+    timestamp_<n> datasets of images_dict/head_stereo/color."""
+    import h5py
+
+    folder.mkdir(parents=True, exist_ok=True)
+    with h5py.File(folder / "robot_a.hdf5", "w") as f:
+        f["time"] = np.arange(55) / 30.0
+        f["joints_dict/joints_position_state"] = np.zeros((0, 2))  # empty: skipped
+    with h5py.File(folder / "robot_b.hdf5", "w") as f:
+        f["joints_dict/joints_position_command"] = np.zeros((60, 16))
+    with h5py.File(folder / "robot_c.h5", "w") as f:
+        f["images_dict/head_stereo/color/timestamp_0"] = np.zeros(30)
+        f["images_dict/head_stereo/color/timestamp_1"] = np.zeros(32)
+    return folder
+
+
+def test_robot_dir_rule_and_speed_factor(tmp_path):
+    from dexroam_train.data_adapters.alignment.temporal import robot_dir_length, robot_hdf5_length
+
+    folder = write_robot_hdf5_dir(tmp_path / "robot")
+    assert [robot_hdf5_length(p) for p in sorted(folder.iterdir())] == [55, 60, 62]
+    assert robot_dir_length(folder) == (59, [55, 60, 62])  # floor(59 + 0.5)
+    assert TargetLength(TemporalConfig(robot_dir=str(folder)))("any task", 40) == 59
+    # the public speed rule: max(2, floor(N_h / s + 0.5))
+    assert TargetLength(TemporalConfig(speed_factor=0.8))("t", 41) == 51  # 51.25
+    assert TargetLength(TemporalConfig(speed_factor=2.0))("t", 41) == 21  # 20.5 rounds up
+    with pytest.raises(ValueError, match="set only one of"):
+        TemporalConfig(target_length=30, speed_factor=1.5).check()
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(FileNotFoundError, match="no .hdf5/.h5 robot episodes"):
+        robot_dir_length(tmp_path / "empty")
+
+
+@pytest.fixture(scope="module")
+def public_runs(tmp_path_factory):
+    """Each fixture capture aligned by this project for the public runs `robotdir` (robot files of
+    55/60/62 frames -> 59) and `target30`, with hands (reset per episode)."""
+    from _capture_fixtures import EPISODES, capture
+
+    from dexroam_train.data_adapters.human_capture import HumanCaptureReader
+
+    robot = write_robot_hdf5_dir(tmp_path_factory.mktemp("robot"))
+    out = {}
+    for run, temporal in (("robotdir", {"robot_dir": str(robot)}), ("target30", {"target_length": 30})):
+        reader = HumanCaptureReader(default_task="t", temporal=temporal, image_size=(32, 24))
+        out[run] = {name: reader.read(capture(name))[0] for name in EPISODES}
+    return out
+
+
+@pytest.mark.parametrize("run", ["robotdir", "target30"])
+def test_resampling_equals_the_public_one(public_runs, run):
+    """Body to 1e-6 on every fixture; hands (degrees) within 0.5 mean / 3 max on episode0001,
+    the one file whose public run started its retargeters fresh."""
+    from _capture_fixtures import EPISODES, pose7_error, public
+
+    for name in EPISODES:
+        ep, ref = public_runs[run][name], public(name)
+        assert len(ep) == len(ref[f"{run}__frame_times_s"])
+        for comp in ("arm_left", "arm_right", "torso"):
+            dp, dq = pose7_error(getattr(ep, comp), ref[f"{run}__{comp}_pose7"])
+            assert dp < 1e-6 and dq < 1e-6, (name, comp, dp, dq)
+        assert np.abs(ep.base_pose - ref[f"{run}__chassis_xyyaw"]).max() < 1e-6
+        assert np.abs(ep.head - ref[f"{run}__head_cmd_yaw_pitch"]).max() < 1e-6
+        temporal = ep.metadata["alignment"]["temporal"]
+        assert temporal["original_length"] == len(ref["plain__frame_times_s"])
+        assert temporal["target_length"] == len(ep)
+    ep, ref = public_runs[run]["episode0001"], public("episode0001")
+    for side in ("left", "right"):
+        err = np.abs(np.rad2deg(getattr(ep, f"hand_{side}")) - ref[f"{run}__xhand_{side}_deg"])
+        assert err.mean() <= 0.5 and err.max() <= 3.0, (side, err.mean(), err.max())
+
+
+def test_relative_actions_are_built_on_the_resampled_sequence(public_runs):
+    ep = public_runs["target30"]["episode0002"]
+    state, action = sem.episode_to_arrays(ep)
+    assert state.shape == (30, 53) and action.shape == (30, 56)
+    rel = geo.pose9_to_matrix(action[:-1, 24:33])  # left arm, T_t^-1 T_{t+1} of resampled frames
+    assert np.abs(rel - geo.consecutive_relative(ep.arm_left)).max() < 1e-5
+    base = action[:-1, 53:56]
+    assert np.abs(base - geo.planar_delta_xyyaw(ep.base_pose[:-1], ep.base_pose[1:])).max() < 1e-6
