@@ -22,7 +22,9 @@ from dexroam_train.eval import smoothness as sm
 def baseline_mmd(x: np.ndarray, y: np.ndarray) -> float:
     """The appendix formula written plainly: scipy distances, np.median, numpy exp."""
     b = float(np.median(pdist(np.concatenate([x, y]), "sqeuclidean")))
-    k = lambda a, c: np.exp(-cdist(a, c, "sqeuclidean") / (2 * b))
+    def k(a, c):
+        return np.exp(-cdist(a, c, "sqeuclidean") / (2 * b))
+
     return float(np.sqrt(max(k(x, x).mean() + k(y, y).mean() - 2 * k(x, y).mean(), 0.0)))
 
 

@@ -110,7 +110,9 @@ def run_distribution(cfg: DictConfig) -> dict:
     elif cfg.derive_stage0 and key == "action":
         stage0_origin = "derived"
         stage0 = (human, robot)
-        derived = lambda e: dist.absolute_actions_from_states(e.state, e.action)
+        def derived(e):
+            return dist.absolute_actions_from_states(e.state, e.action)
+
         stage0_column = (derived, derived)
 
     raw_relative = None

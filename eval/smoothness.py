@@ -176,14 +176,14 @@ def episode_smoothness(
 ) -> EpisodeSmoothness:
     """LDLJ and SPARC of every (T, C) scalar channel, averaged over the channels that move."""
     channels = np.asarray(channels, dtype=np.float64)
-    l = np.array([ldlj(channels[:, c], fs, ldlj_kind) for c in range(channels.shape[1])])
-    s = np.array(
+    ldljs = np.array([ldlj(channels[:, c], fs, ldlj_kind) for c in range(channels.shape[1])])
+    sparcs = np.array(
         [sparc(channels[:, c], fs, cutoff_hz, amplitude_threshold) for c in range(channels.shape[1])]
     )
-    ok = np.isfinite(l) & np.isfinite(s)
+    ok = np.isfinite(ldljs) & np.isfinite(sparcs)
     if not ok.any():
         return EpisodeSmoothness(float("nan"), float("nan"), 0)
-    return EpisodeSmoothness(float(l[ok].mean()), float(s[ok].mean()), int(ok.sum()))
+    return EpisodeSmoothness(float(ldljs[ok].mean()), float(sparcs[ok].mean()), int(ok.sum()))
 
 
 def dataset_smoothness(

@@ -9,7 +9,9 @@ from dexroam_train.eval import distribution as dist
 
 def naive_mmd(x, y, b):
     """Direct V-statistic from the appendix formula (scipy cdist, float64)."""
-    k = lambda a, c: np.exp(-cdist(a, c, "sqeuclidean") / (2 * b))
+    def k(a, c):
+        return np.exp(-cdist(a, c, "sqeuclidean") / (2 * b))
+
     v = k(x, x).mean() + k(y, y).mean() - 2 * k(x, y).mean()
     return np.sqrt(max(v, 0.0))
 
