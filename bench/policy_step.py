@@ -305,7 +305,7 @@ def _groot_report(title: str, r: dict, config) -> None:
     print(f"\n== groot {title}: {r['params'] / 1e6:.2f}M params, {r['trainable'] / 1e6:.2f}M trainable "
           f"(built in {r['build_s']:.1f} s) ==")
     _report_train(r)
-    print(f"chunk latency, {config.num_inference_steps} Euler steps (batch 1, incl. letterbox): {_fmt(r['chunk'])}")
+    print(f"chunk latency, {config.num_inference_steps} Euler steps (batch 1, incl. image resize): {_fmt(r['chunk'])}")
     print(f"  of which VLM + adapter (once per chunk):            {_fmt(r['backbone'])}")
     print(f"baseline, VLM re-run in every Euler step:             {_fmt(r['baseline'])}")
     ratio = statistics.median(r["baseline"]) / statistics.median(r["chunk"])
