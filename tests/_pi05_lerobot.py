@@ -117,8 +117,14 @@ def lerobot_features(action_dim: int = 32) -> tuple[dict, dict]:
     return inputs, {layout.ACTION_KEY: PolicyFeature(FeatureType.ACTION, (action_dim,))}
 
 
-def tiny_lerobot_pi05(seed: int = 0, *, empty_cameras: int = 1, s: TinySizes = SIZES):
-    """LeRobot's PI05Policy (float32, CPU) at tiny sizes with seeded random weights."""
+def tiny_lerobot_pi05(
+    seed: int = 0,
+    *,
+    empty_cameras: int = 1,
+    dtype: torch.dtype = torch.float32,
+    s: TinySizes = SIZES,
+):
+    """LeRobot's PI05Policy (CPU) at tiny sizes with seeded random weights."""
     inputs, outputs = lerobot_features()
     cfg = PI05Config(
         device="cpu",
@@ -128,6 +134,7 @@ def tiny_lerobot_pi05(seed: int = 0, *, empty_cameras: int = 1, s: TinySizes = S
         empty_cameras=empty_cameras,
         input_features=inputs,
         output_features=outputs,
+        dtype=dtype,
     )
     with _tiny_lerobot_sizes(s):
         policy = lerobot_pi05.PI05Policy(cfg)

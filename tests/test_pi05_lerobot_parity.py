@@ -302,3 +302,33 @@ def test_same_image_tensors_as_lerobot_resize_with_pad(hw: tuple[int, int]) -> N
         expected = (expected * 2.0 - 1.0).permute(0, 3, 1, 2)
         assert torch.equal(images[:, view], expected)
     assert torch.equal(images[:, 2], torch.full_like(images[:, 2], -1.0)) and not masks[:, 2].any()
+    # channels-last frames give the same tensors (LeRobot accepts both layouts)
+    last = {k: v.permute(0, 2, 3, 1) for k, v in batch.items()}
+    assert torch.equal(
+        prepare_images(last, layout.IMAGE_KEYS, 224, 1, torch.device("cpu"))[0], images
+    )
+
+
+def test_bfloat16_keeps_lerobots_float32_parts_and_samples_alike(tmp_path) -> None:
+    """Under bfloat16 the same tensors are float32 as in LeRobot's pi05 (SigLIP, projector,
+    norms, adaRMS, flow heads), and the sampled chunks agree to bf16 precision."""
+    torch.manual_seed(0)
+    lerobot_policy = tiny_lerobot_pi05(seed=1, dtype=torch.bfloat16)
+    lerobot_policy.save_pretrained(tmp_path)
+    ours = DexroamPi05Policy(
+        matching_config(dtype="bfloat16", pretrained_weights_path=str(tmp_path))
+    ).eval()
+    theirs = {k: v.dtype for k, v in lerobot_policy.state_dict().items()}
+    ours_dtypes = {k: v.dtype for k, v in ours.state_dict().items()}
+    for src, dst in ours.load_report.renamed.items():
+        assert ours_dtypes[dst] == theirs[src], (dst, ours_dtypes[dst], theirs[src])
+    assert {theirs[k] for k in theirs} == {torch.float32, torch.bfloat16}  # a real mix
+    batch = _model_batch(seed=8)
+    noise = torch.randn(B, SIZES.chunk, 32, generator=torch.Generator().manual_seed(9))
+    with torch.no_grad():
+        lr_chunk = lerobot_policy.predict_action_chunk(batch, noise=noise)
+        chunk = ours.predict_action_chunk(batch, noise=noise)
+    assert chunk.dtype == torch.float32
+    scale = float(lr_chunk.abs().max())
+    print(f"bf16 sampled chunk: max diff {_max_diff(lr_chunk, chunk):.2e} of max |a| {scale:.2f}")
+    assert _max_diff(lr_chunk, chunk) <= 0.01 * scale, (_max_diff(lr_chunk, chunk), scale)

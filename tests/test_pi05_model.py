@@ -36,7 +36,9 @@ def test_forward_backward_reaches_every_parameter() -> None:
     # MLP, norms), which only feeds the unused prefix output: the actions read the last layer's
     # prefix keys/values, never its output (as in openpi; the policy skips computing it)
     frozen = {n for n, p in policy.named_parameters() if not p.requires_grad}
-    assert {id(p) for p in policy.get_optim_params()} == {id(p) for p in policy.parameters() if p.requires_grad}
+    assert {id(p) for p in policy.get_optim_params()} == {
+        id(p) for p in policy.parameters() if p.requires_grad
+    }
     last = f"model.paligemma_with_expert.language_model.layers.{policy.config.vlm_depth - 1}."
     assert frozen == {
         last + "self_attn.q_proj.weight",
@@ -63,7 +65,9 @@ def test_overfitting_one_batch_drives_loss_down() -> None:
 
     def fixed_loss() -> float:
         with torch.no_grad():
-            v, u = policy.model(images, image_masks, tokens, token_masks, actions, noise=noise, time=time)
+            v, u = policy.model(
+                images, image_masks, tokens, token_masks, actions, noise=noise, time=time
+            )
         return float(((v - u) ** 2).mean())
 
     before = fixed_loss()
@@ -73,7 +77,9 @@ def test_overfitting_one_batch_drives_loss_down() -> None:
         if step % 2:  # the policy's own loss (fresh noise and time)
             loss, _ = policy.forward(batch)
         else:  # the same noisy sample every time: true overfitting of one batch
-            v, u = policy.model(images, image_masks, tokens, token_masks, actions, noise=noise, time=time)
+            v, u = policy.model(
+                images, image_masks, tokens, token_masks, actions, noise=noise, time=time
+            )
             loss = ((v - u) ** 2).mean()
         opt.zero_grad()
         loss.backward()
@@ -105,7 +111,9 @@ def test_padded_action_steps_are_masked_in_the_loss() -> None:
 def test_sampling_shape_and_seeded_determinism() -> None:
     policy_a, pre, post = tiny_policy(seed=5)
     policy_b, _, _ = tiny_policy(seed=5)
-    for (na, pa), (nb, pb) in zip(policy_a.state_dict().items(), policy_b.state_dict().items(), strict=True):
+    for (na, pa), (nb, pb) in zip(
+        policy_a.state_dict().items(), policy_b.state_dict().items(), strict=True
+    ):
         assert na == nb and torch.equal(pa, pb)
     batch = _prepared(policy_a, pre)
     torch.manual_seed(11)
@@ -146,7 +154,9 @@ def test_block_mask_prefix_cannot_see_actions() -> None:
     prefix, suffix = slice(0, 7), slice(7, 10)
     assert not mask[prefix, suffix].any()  # prefix never sees action tokens
     assert mask[suffix, suffix].all()  # actions see each other (bidirectional block)
-    assert torch.equal(mask[suffix, prefix], pad[0, :7].expand(3, 7))  # and every valid prefix token
+    assert torch.equal(
+        mask[suffix, prefix], pad[0, :7].expand(3, 7)
+    )  # and every valid prefix token
     assert mask[:5, :5].all()  # valid prefix is bidirectional
     assert not mask[:5, 5:7].any()  # nobody attends to padding
 
@@ -224,7 +234,9 @@ def test_kv_cached_sampling_equals_uncached() -> None:
     noise = torch.randn(2, policy.config.chunk_size, layout.ACTION_DIM)
     pwe = policy.model.paligemma_with_expert
     passes = []  # (prefix given?, suffix given?) of every backbone pass
-    hook = pwe.register_forward_pre_hook(lambda _m, args: passes.append((args[0] is not None, args[1] is not None)))
+    hook = pwe.register_forward_pre_hook(
+        lambda _m, args: passes.append((args[0] is not None, args[1] is not None))
+    )
     cached = policy.model.sample_actions(*inputs, noise=noise, use_kv_cache=True)
     # the prefix runs once; the 10 Euler steps run the expert alone against its cached keys/values
     assert passes == [(True, False)] + [(False, True)] * policy.config.num_inference_steps
@@ -236,7 +248,9 @@ def test_kv_cached_sampling_equals_uncached() -> None:
     # the prefix does condition the actions (so equality is not trivial)
     other = dict(batch)
     other["observation.language.tokens"] = torch.flip(batch["observation.language.tokens"], [0])
-    other["observation.language.attention_mask"] = torch.flip(batch["observation.language.attention_mask"], [0])
+    other["observation.language.attention_mask"] = torch.flip(
+        batch["observation.language.attention_mask"], [0]
+    )
     flipped = policy.model.sample_actions(*policy._inputs(other), noise=noise)
     assert (flipped - cached).abs().max() > 1e-4
 
@@ -255,7 +269,9 @@ def test_save_load_round_trip_gives_identical_actions(tmp_path) -> None:
     loaded = DexroamPi05Policy.from_pretrained(tmp_path)
     pre2, post2 = load_pre_post_processors(tmp_path)
     batch2 = pre2(dict(raw))
-    torch.testing.assert_close(batch2["observation.language.tokens"], pre(dict(raw))["observation.language.tokens"])
+    torch.testing.assert_close(
+        batch2["observation.language.tokens"], pre(dict(raw))["observation.language.tokens"]
+    )
     got = post2(loaded.predict_action_chunk(batch2, noise=noise))
     assert torch.equal(got, expected)
 
@@ -281,10 +297,29 @@ def test_gradient_checkpointing_gives_the_same_loss_and_gradients() -> None:
 def test_bfloat16_policy_trains_and_samples_with_fp32_norms() -> None:
     policy, pre, _ = tiny_policy(dtype="bfloat16")
     dtypes = {n: p.dtype for n, p in policy.named_parameters()}
-    assert dtypes["model.paligemma_with_expert.expert.layers.0.input_layernorm.dense.weight"] == torch.float32
-    assert dtypes["model.paligemma_with_expert.language_model.layers.0.input_layernorm.weight"] == torch.float32
-    assert dtypes["model.paligemma_with_expert.language_model.layers.0.mlp.up_proj.weight"] == torch.bfloat16
-    assert dtypes["model.action_in_proj.weight"] == torch.bfloat16
+    assert (
+        dtypes["model.paligemma_with_expert.expert.layers.0.input_layernorm.dense.weight"]
+        == torch.float32
+    )
+    assert (
+        dtypes["model.paligemma_with_expert.language_model.layers.0.input_layernorm.weight"]
+        == torch.float32
+    )
+    assert (
+        dtypes["model.paligemma_with_expert.language_model.layers.0.mlp.up_proj.weight"]
+        == torch.bfloat16
+    )
+    # float32 as in LeRobot's pi05: the SigLIP tower, projector and flow-matching heads
+    assert dtypes["model.action_in_proj.weight"] == torch.float32
+    assert (
+        dtypes["model.paligemma_with_expert.vision_tower.embeddings.patch_embedding.weight"]
+        == torch.float32
+    )
+    assert dtypes["model.paligemma_with_expert.multi_modal_projector.weight"] == torch.float32
+    assert (
+        dtypes["model.paligemma_with_expert.expert.layers.0.self_attn.q_proj.weight"]
+        == torch.bfloat16
+    )
     batch = _prepared(policy, pre)
     loss, _ = policy.forward(batch)
     loss.backward()
@@ -307,9 +342,12 @@ def test_skipping_the_unused_prefix_output_changes_nothing_for_the_actions() -> 
     mask = make_att_2d_masks(pad, torch.cat([prefix[2], s_ar], 1))
     pos = torch.cumsum(pad.long(), 1) - 1
     with torch.no_grad():
-        p_full, s_full, kv_full = pwe(prefix[0], s_embs, mask, pos, adarms_cond=cond, return_kv=True)
-        p_skip, s_skip, kv_skip = pwe(prefix[0], s_embs, mask, pos, adarms_cond=cond, return_kv=True,
-                                      prefix_output=False)
+        p_full, s_full, kv_full = pwe(
+            prefix[0], s_embs, mask, pos, adarms_cond=cond, return_kv=True
+        )
+        p_skip, s_skip, kv_skip = pwe(
+            prefix[0], s_embs, mask, pos, adarms_cond=cond, return_kv=True, prefix_output=False
+        )
     assert p_full is not None and p_skip is None
     torch.testing.assert_close(s_skip, s_full, atol=1e-6, rtol=1e-6)
     for (k1, v1), (k2, v2) in zip(kv_full, kv_skip, strict=True):

@@ -4,7 +4,7 @@ The two streams keep separate weights (norms, q/k/v/o projections, MLPs) but att
 in every layer the prefix (image + language tokens, VLM weights) and the suffix (action tokens,
 expert weights) project their own queries/keys/values, the sequences are concatenated, one
 attention runs under the block mask, and each stream takes its slice of the output back through
-its own o_proj and MLP. The modules are stock `transformers` 4.57 classes built from config
+its own o_proj and MLP. The modules are stock `transformers` 5 classes built from config
 (SiglipVisionModel, GemmaModel, GemmaDecoderLayer); only the layer loop is ours, because stock
 GemmaModel cannot run two weight sets inside one attention.
 
@@ -164,8 +164,21 @@ class PaliGemmaWithExpert(nn.Module):
         patched PaliGemma (and its JAX original) feed the projected SigLIP tokens unscaled.
         """
         dtype = self.multi_modal_projector.weight.dtype
-        feats = self.vision_tower(pixel_values=pixel_values.to(dtype)).last_hidden_state
-        return self.multi_modal_projector(feats)
+        # float32 weights under bfloat16 too (LeRobot); serving on CUDA runs them under bf16
+        # autocast as LeRobot's pi05 does (training keeps float32 math)
+        autocast = (
+            not self.training
+            and pixel_values.device.type == "cuda"
+            and self.backbone_dtype == torch.bfloat16
+        )
+        with torch.autocast("cuda", dtype=torch.bfloat16, enabled=autocast):
+            feats = self.vision_tower(pixel_values=pixel_values.to(dtype)).last_hidden_state
+            return self.multi_modal_projector(feats).to(dtype)
+
+    @property
+    def backbone_dtype(self) -> torch.dtype:
+        """The dtype of the Gemma layers (the activations between layers)."""
+        return self.language_model.layers[0].self_attn.q_proj.weight.dtype
 
     def embed_tokens(self, tokens: Tensor) -> Tensor:
         # transformers 5's Gemma embedding applies Gemma's sqrt(width) normalizer itself

@@ -50,6 +50,8 @@ def prepare_images(
             img = img.unsqueeze(0)
         if img.ndim == 5:  # (B, T, C, H, W) with n_obs_steps=1
             img = img[:, -1]
+        if img.ndim == 4 and img.shape[1] != 3 and img.shape[-1] == 3:  # channels-last, as LeRobot
+            img = img.permute(0, 3, 1, 2)
         if img.ndim != 4 or img.shape[1] != 3:
             raise ValueError(
                 f"image {key!r} must be (B, 3, H, W) in [0, 1], got {tuple(img.shape)}"

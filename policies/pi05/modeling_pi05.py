@@ -71,6 +71,7 @@ class Pi05FlowModel(nn.Module):
 
     @property
     def dtype(self) -> torch.dtype:
+        """The flow-matching heads' dtype (float32 also under bfloat16, as LeRobot's)."""
         return self.action_in_proj.weight.dtype
 
     # ---- embeddings ----
@@ -85,8 +86,10 @@ class Pi05FlowModel(nn.Module):
         patches = img.shape[1]
         img = img.reshape(b, v * patches, img.shape[-1])
         img_pad = image_masks.bool()[:, :, None].expand(b, v, patches).reshape(b, v * patches)
-        lang = self.paligemma_with_expert.embed_tokens(tokens).to(img.dtype)
-        embs = torch.cat([img, lang], dim=1)
+        lang = self.paligemma_with_expert.embed_tokens(tokens)
+        # in the VLM's dtype (bf16 under bfloat16; the float32 SigLIP features are cast, as LeRobot)
+        dtype = self.paligemma_with_expert.backbone_dtype
+        embs = torch.cat([img.to(dtype), lang.to(dtype)], dim=1)
         pad = torch.cat([img_pad, token_masks.bool()], dim=1)
         ar = torch.zeros_like(pad)
         return embs, pad, ar
@@ -123,7 +126,7 @@ class Pi05FlowModel(nn.Module):
             adarms_cond=cond,
             prefix_output=False,
         )
-        return self.action_out_proj(suffix_out[:, -x_t.shape[1] :]).float()
+        return self.action_out_proj(suffix_out[:, -x_t.shape[1] :].to(self.dtype)).float()
 
     def forward(
         self,
@@ -191,7 +194,7 @@ class Pi05FlowModel(nn.Module):
             adarms_cond=cond,
             past_key_values=kv,
         )
-        return self.action_out_proj(suffix_out).float()
+        return self.action_out_proj(suffix_out.to(self.dtype)).float()
 
     @torch.no_grad()
     def sample_actions(
@@ -228,6 +231,10 @@ class DexroamPi05Policy(PreTrainedPolicy):
 
     config_class = DexroamPi05Config
     name = "dexroam_pi05"
+    # FSDP units (LeRobot's declaration): modules whose forward() runs. The joint VLM/expert
+    # layer loop uses the Gemma layers piecewise, so those stay in the root unit (gathered for the
+    # step; their gradients and optimizer state are still sharded).
+    _fsdp_wrap_modules = ["SiglipEncoderLayer"]
 
     def __init__(self, config: DexroamPi05Config, **kwargs):
         super().__init__(config)
@@ -246,14 +253,25 @@ class DexroamPi05Policy(PreTrainedPolicy):
         self.reset()
 
     def _to_bfloat16_keep_norms_fp32(self) -> None:
-        """bf16 weights, but the Gemma RMSNorm scales and the adaRMS modulation layers stay
-        float32 (openpi keeps its `*_layernorm` / `norm` parameters in float32 under bf16); both
-        norms compute their statistics in float32 and return the activation dtype."""
+        """bf16 weights where LeRobot's pi05 has them: the Gemma and expert layers. Float32 stay,
+        as in LeRobot's `to_bfloat16_for_selected_params` and its heads (never cast): the SigLIP
+        tower and projector, every Gemma RMSNorm and adaRMS modulation layer (both norms compute
+        their statistics in float32 and return the activation dtype), and the flow-matching heads
+        (action_in_proj / action_out_proj, time_mlp_in / time_mlp_out)."""
         self.model.to(torch.bfloat16)
         pwe = self.model.paligemma_with_expert
         for module in [*pwe.language_model.modules(), *pwe.expert.modules()]:
             if isinstance(module, AdaRMSNorm | GemmaRMSNorm):
                 module.float()
+        pwe.vision_tower.float()
+        pwe.multi_modal_projector.float()
+        for head in (
+            self.model.action_in_proj,
+            self.model.action_out_proj,
+            self.model.time_mlp_in,
+            self.model.time_mlp_out,
+        ):
+            head.float()
 
     def to_inference_dtype(self, dtype: torch.dtype) -> DexroamPi05Policy:
         """Cast the weights for serving: bfloat16 keeps the norms float32 as in training."""

@@ -1,6 +1,7 @@
 """Explicit key map: lerobot's pi05 checkpoint layout (openpi PyTorch port) -> this policy.
 
-lerobot 0.4.4 `PI05Policy` saves `model.safetensors` with keys such as
+LeRobot's `PI05Policy` saves `model.safetensors` with keys such as (LeRobot 0.4.4 on
+transformers 4; LeRobot 0.7 on transformers 5 writes SigLIP without the `vision_model.` level)
 
     paligemma_with_expert.paligemma.model.vision_tower.vision_model.encoder.layers.N...
     paligemma_with_expert.paligemma.model.multi_modal_projector.linear.{weight,bias}
@@ -15,9 +16,10 @@ lerobot 0.4.4 `PI05Policy` saves `model.safetensors` with keys such as
 either bare (converted openpi checkpoints such as lerobot/pi05_base) or under a `model.` prefix
 (checkpoints written by lerobot-train). Older transformers wrote the PaliGemma parts as
 `paligemma.vision_tower...`, `paligemma.multi_modal_projector...`,
-`paligemma.language_model.model...`; those are mapped too. Text heads (`lm_head`) are unused on
+`paligemma.language_model.model...`; those are mapped too. Text heads (`lm_head`) are dropped on
 purpose: pi0.5 here trains no text loss. The action projections are re-initialized as whole
-modules when their shapes differ (32-D openpi actions vs our 56-D), as the paper does.
+modules when their shapes differ (32-D openpi actions vs our 56-D), as the paper does, and are the
+only re-initialization the strict load accepts by default.
 """
 
 from __future__ import annotations
@@ -87,7 +89,9 @@ LEROBOT_PI05_KEY_MAP: list[KeyRule] = [
 # strict load (`pretrained_reinit` overrides). pi0.5 has no state projection (state is text).
 REINIT_ACTION_PROJECTIONS: list[str] = [r"model\.action_(in|out)_proj\.(weight|bias)"]
 
-_EMBED_SRC = _SRC + r"paligemma\.(?:model\.language_model|language_model\.model)\.embed_tokens\.weight"
+_EMBED_SRC = (
+    _SRC + r"paligemma\.(?:model\.language_model|language_model\.model)\.embed_tokens\.weight"
+)
 _LM_HEAD_SRC = _SRC + r"paligemma\.(?:language_model\.)?lm_head\.weight"
 
 

@@ -96,7 +96,8 @@ class Pi05StatePromptTokenizerStep(PromptTokensStep):
                 f"pi05 preprocessor: observation lacks {layout.STATE_KEY!r} (have {sorted(obs)})"
             )
         tasks = self.task_texts(transition, self.task_key, "pi05")
-        state2d = state.reshape(state.shape[0], -1) if state.ndim > 1 else state[None]
+        # (B, D); a (B, T, D) history contributes its current frame, as LeRobot's pi05
+        state2d = state[:, -1] if state.ndim == 3 else (state if state.ndim == 2 else state[None])
         if len(tasks) != state2d.shape[0]:
             raise ValueError(
                 f"pi05 preprocessor: {len(tasks)} tasks for a batch of {state2d.shape[0]} states"
