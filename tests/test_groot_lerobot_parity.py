@@ -2,7 +2,8 @@
 backbone, AlternateVLDiT action head), both at a tiny size with random weights, on CPU in float32.
 
 LeRobot's network is built from its classes (GR00TN17 with a tiny Qwen3-VL config written to a
-local directory) and saved as its `GrootPolicy` saves it (`_groot_model.` prefix, safetensors
+local directory), saved as a base model, loaded by LeRobot's own `GrootPolicy` (its
+`base_model_path`) and saved by it as a policy checkpoint (`_groot_model.` prefix, safetensors
 keeping the tied embedding / LM head pair once). Ours is initialized from that file through its
 public path (`pretrained_groot_path`, strict by default). Both preprocessors run on the same raw
 frames and task: LeRobot's pack + Qwen3-VL processor steps (with a local tokenizer carrying the
@@ -23,8 +24,10 @@ from lerobot.policies.common.flow_matching import sample_beta, sample_noise
 from lerobot.policies.groot.groot_n1_7 import GR00TN17, GR00TN17Config
 from lerobot.policies.groot.processor_groot import GrootN17PackInputsStep, GrootN17VLMEncodeStep
 from lerobot.processor import PolicyProcessorPipeline
-from safetensors.torch import load_file, save_model
-from torch import nn
+from lerobot.configs import FeatureType, PolicyFeature
+from lerobot.policies.groot.configuration_groot import GrootConfig
+from lerobot.policies.groot.modeling_groot import GrootPolicy
+from safetensors.torch import load_file
 from transformers import Qwen2VLImageProcessor, Qwen3VLConfig, Qwen3VLVideoProcessor
 
 from dexroam_train import layout
@@ -129,12 +132,25 @@ def lerobot_network(cfg: DexroamGrootConfig, backbone_dir: Path) -> GR00TN17:
     return GR00TN17(n17, load_backbone_weights=False).eval()
 
 
-class _LeRobotPolicyLayout(nn.Module):
-    """What LeRobot's GrootPolicy.state_dict() looks like: the network under `_groot_model`."""
-
-    def __init__(self, network: nn.Module) -> None:
-        super().__init__()
-        self._groot_model = network
+def lerobot_policy_checkpoint(network: GR00TN17, tmp: Path) -> tuple[Path, GR00TN17]:
+    """LeRobot's GrootPolicy built on `network` saved as a base model, then saved by the policy:
+    -> (its policy checkpoint directory, the policy's network in eval mode)."""
+    network.save_pretrained(tmp / "lerobot_base")
+    features = {k: PolicyFeature(FeatureType.VISUAL, (3, 48, 64)) for k in layout.IMAGE_KEYS}
+    features[layout.STATE_KEY] = PolicyFeature(FeatureType.STATE, (layout.STATE_DIM,))
+    config = GrootConfig(
+        base_model_path=str(tmp / "lerobot_base"),
+        input_features=features,
+        chunk_size=H,
+        n_action_steps=H,
+        output_features={
+            layout.ACTION_KEY: PolicyFeature(FeatureType.ACTION, (layout.ACTION_DIM,))
+        },
+        device="cpu",
+    )
+    policy = GrootPolicy(config)
+    policy.save_pretrained(tmp / "lerobot_policy")
+    return tmp / "lerobot_policy", policy._groot_model.eval()
 
 
 def lerobot_pipeline(backbone_dir: Path, cfg: DexroamGrootConfig) -> PolicyProcessorPipeline:
@@ -166,9 +182,12 @@ def setup(tmp_path_factory):
     with torch.no_grad():  # random, non-trivial values everywhere (LayerNorms, biases, zero inits)
         for p in network.parameters():
             p.add_(torch.randn_like(p) * 0.05)
-    ckpt = tmp / "lerobot_groot" / "model.safetensors"
-    ckpt.parent.mkdir()
-    save_model(_LeRobotPolicyLayout(network), str(ckpt))  # as LeRobot saves: tied pair once
+    built = {k: v.clone() for k, v in network.state_dict().items()}
+    ckpt_dir, network = lerobot_policy_checkpoint(network, tmp)
+    assert all(
+        torch.equal(v, built[k]) for k, v in network.state_dict().items()
+    )  # LeRobot's own round trip
+    ckpt = ckpt_dir / "model.safetensors"
     torch.manual_seed(1)
     policy, pre, _ = make_policy_and_processors(
         ours_config(tmp, pretrained_groot_path=str(ckpt)), _policy_util.stats(loc=0.3, scale=2.0)
@@ -322,7 +341,7 @@ def test_at_56d_only_the_reinitialized_projections_differ(setup) -> None:
         setup["tmp"],
         max_state_dim=layout.STATE_DIM,
         max_action_dim=layout.ACTION_DIM,
-        pretrained_groot_path=str(setup["ckpt"]),
+        pretrained_groot_path=str(setup["ckpt"].parent),
     )
     torch.manual_seed(2)
     policy, _, _ = make_policy_and_processors(cfg, _policy_util.stats(loc=0.3, scale=2.0))
