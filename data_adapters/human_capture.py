@@ -16,6 +16,7 @@ from `task=` or a mapping file (data_adapters.task_map).
 
 from __future__ import annotations
 
+import logging
 import shutil
 import tempfile
 from concurrent.futures import ThreadPoolExecutor
@@ -45,6 +46,8 @@ from dexroam_train.data_adapters.frames import (
 )
 from dexroam_train.data_adapters.reader import EpisodeReadError, discover_files
 from dexroam_train.data_adapters.task_map import TaskMap
+
+logger = logging.getLogger(__name__)
 
 SCHEMAS = {"wholebody-async-jpeg-v1": "jpeg", "wholebody-async-raw-v1": "raw"}
 """meta/schema -> image mode."""
@@ -528,8 +531,19 @@ class HumanCaptureReader:
             else TemporalConfig.from_dict(dict(temporal) if temporal is not None else None)
         )
         self.temporal = tc
+        self.temporal_note = None
         if "temporal" in stages and not tc.enabled:
             stages = [s for s in stages if s != "temporal"]  # temporal.enabled=false: ablation
+            self.temporal_note = "disabled (temporal.enabled=false)"
+        elif "temporal" in stages and tc.mode is None:
+            # as the public alignment without --robot-dir/--target-length/--speed-factor
+            stages = [s for s in stages if s != "temporal"]
+            self.temporal_note = "not resampled: no N_r option given"
+            logger.warning(
+                "human_capture: no temporal N_r option (source.reader.temporal.robot_dir, "
+                "robot_dataset, target_length, speed_factor or length_ratio): episodes are not "
+                "resampled"
+            )
         self.hands_name = hands if isinstance(hands, str) else "custom"
         self.pipeline = build_pipeline(
             stages,
@@ -625,6 +639,11 @@ class HumanCaptureReader:
 
     def align(self, capture: RawCapture) -> Episode:
         episode = self.pipeline(capture)
+        if self.temporal_note is not None:
+            episode.metadata["alignment"]["temporal"] = {
+                "enabled": False,
+                "note": self.temporal_note,
+            }
         try:
             episode.validate()
         except ValueError as exc:

@@ -84,6 +84,15 @@ def test_joints_are_found_by_name_and_timestamps_rebased(tmp_path):
     assert ep.timestamps[0] == 0 and np.allclose(ep.timestamps, (ns - ns[0]) * 1e-9)
 
 
+def test_without_an_n_r_option_episodes_are_not_resampled():
+    """As the public alignment run without a resampling option (its `plain` run)."""
+    reader = HumanCaptureReader(default_task="t", stages=["embodiment", "temporal", "action_semantic"])
+    (ep,) = reader.read(capture("episode0003"))
+    assert len(ep) == len(public("episode0003")["plain__frame_times_s"])
+    assert ep.metadata["alignment"]["temporal"]["enabled"] is False
+    assert "temporal" not in ep.metadata["alignment"]["stages"]
+
+
 def test_pending_and_error_files_are_skipped_with_the_reason(tmp_path):
     copy_capture("episode0001", tmp_path)
     copy_capture("episode0002", tmp_path / "episode0005.pending.h5")
@@ -91,7 +100,7 @@ def test_pending_and_error_files_are_skipped_with_the_reason(tmp_path):
     reader = body_reader()
     found = reader.discover([tmp_path])
     assert [p.name for p in found] == ["episode0001.h5"]
-    reasons = dict((p.rsplit("/", 1)[-1], r) for p, r in reader.skipped)
+    reasons = {p.rsplit("/", 1)[-1]: r for p, r in reader.skipped}
     assert "aborted" in reasons["episode0004.error.h5"]
     assert "still being recorded" in reasons["episode0005.pending.h5"]
     # named explicitly, the aborted file is an error naming the file and meta/capture_status
