@@ -335,3 +335,31 @@ def test_released_n1d5_layout_is_refused() -> None:
     assert "Eagle 2.5 backbone tensors: 585 (backbone.eagle_model.vision_model (x448), " in text
     assert "backbone.eagle_model.language_model (x135), backbone.eagle_model.mlp1 (x2))" in text
     assert text.endswith("action head tensors: 314 (not loaded)")
+
+
+def test_vlm_only_init_is_explicit_and_layers_above_select_layer_are_dropped(tmp_path) -> None:
+    torch.manual_seed(0)
+    cfg = DexroamGrootConfig()
+    vlm = {
+        k[len("backbone.model.") :]: v
+        for k, v in n1d7_state(cfg).items()
+        if k.startswith("backbone.model.")
+    }
+    path = _save(tmp_path, vlm, "vlm.safetensors")
+    with pytest.raises(PretrainedLoadError, match="fresh init") as err:
+        DexroamGrootPolicy(DexroamGrootConfig(pretrained_vlm_path=str(path)))
+    assert "dit.blocks.N.attn.q.weight (x4)" in str(err.value) and "\n    vlm." not in str(
+        err.value
+    )
+    policy = DexroamGrootPolicy(
+        DexroamGrootConfig(pretrained_vlm_path=str(path), pretrained_allow_missing=[r"(?!vlm\.).*"])
+    )
+    rep = policy.load_report["vlm"]
+    assert {k for k in rep.dropped} == {k for k in vlm if ".layers.2." in k or ".layers.3." in k}
+    assert all(k.startswith("vlm.") for k in rep.loaded) and not any(
+        k.startswith("vlm.") for k in rep.missing
+    )
+    torch.testing.assert_close(
+        policy.model.vlm.language_model.layers[1].mlp.up_proj.weight,
+        vlm["model.language_model.layers.1.mlp.up_proj.weight"],
+    )
