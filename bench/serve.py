@@ -1,15 +1,21 @@
-"""Benchmark: what serving adds on top of inference, per transport.
+"""Benchmark: what serving adds on top of inference, per transport (target: 2 ms per request).
 
-    python bench/serve.py          # tiny pi0.5-style bundle, 640x480 stereo, 20 requests
-    python bench/serve.py --policy dexroam_groot --requests 50 --height 240 --width 320
+    python bench/serve.py          # tiny pi0.5-style bundle, 640x480 stereo, 30 requests
+    python bench/serve.py --requests 100 --height 240 --width 320
 
-Measured in one run, on the same bundle and observation:
-1. direct `BundlePolicy.infer` (the baseline: preprocessing, sampling, postprocessing, decoding);
-2. the wire codec alone: packing a request (two uint8 stereo images + state + task) and
-   unpacking the reply, ms per round;
-3. websocket and ZMQ loopback round trips through `PolicyClient`, ms per request, and the ratio
-   round trip / direct (1.0 = serving is free).
-Fixed seeds, so every path computes the same chunk.
+Measured in one run, on the same bundle and a two-view observation, over loopback:
+1. direct in-process `DeployedPolicy.infer` (the baseline: preprocessing, sampling,
+   postprocessing, decoding);
+2. the wire codec alone (pack the request, unpack it, pack the reply, unpack it), per layout;
+3. the libraries alone: a websocket / ZMQ echo of the same request bytes (no codec, no server
+   code), the floor this machine sets;
+4. per transport, through the light client (`dexroam_client`: openpi protocol over websocket,
+   Isaac-GR00T protocol over ZMQ), with (a) a policy that returns a precomputed result (the whole
+   serving path, no inference) and (b) the real policy: the round trip, and the transport
+   overhead of each request = its round trip minus the in-process inference time the server
+   measured for that very request, against the target.
+Fixed seeds, so every path computes the same chunk. On a small shared machine (b) also contains
+the scheduling delays of waking the I/O threads after a burst of inference: compare with (a).
 """
 
 from __future__ import annotations
@@ -26,6 +32,8 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 import numpy as np
 
+TARGET_MS = 2.0
+
 
 def build_bundle(policy_type: str, out: Path, height: int, width: int) -> Path:
     """A tiny real policy with synthetic stats, saved as training saves it, then exported."""
@@ -33,7 +41,7 @@ def build_bundle(policy_type: str, out: Path, height: int, width: int) -> Path:
     from lerobot.configs.types import FeatureType, PolicyFeature
 
     from dexroam_train import layout
-    from dexroam_train.export import export_bundle
+    from dexroam_train.deploy.export import export_bundle
     from dexroam_train.policies.factory import make_policy_and_processors
     from dexroam_train.training.checkpoints import save_checkpoint
 
@@ -74,7 +82,7 @@ def build_bundle(policy_type: str, out: Path, height: int, width: int) -> Path:
     )
     run = out / "run"
     save_checkpoint(run, 1, 1, policy, pre, post, None, None, None)
-    return export_bundle(run, out / "bundle").bundle
+    return export_bundle(run, out / "bundle", action_mode="relative").bundle
 
 
 def timed(fn, n: int) -> list[float]:
@@ -86,65 +94,207 @@ def timed(fn, n: int) -> list[float]:
     return times
 
 
-def summary(name: str, ms: list[float], baseline: float | None = None) -> str:
+def line(name: str, ms: list[float], extra: str = "") -> str:
     med = statistics.median(ms)
-    ratio = f"  ratio vs direct {med / baseline:5.3f}" if baseline else ""
-    return f"  {name:28s} median {med:8.2f} ms  p90 {np.percentile(ms, 90):8.2f} ms{ratio}"
+    return f"  {name:44s} median {med:8.2f} ms  p90 {np.percentile(ms, 90):8.2f} ms{extra}"
+
+
+def verdict(overhead: list[float]) -> str:
+    med = statistics.median(overhead)
+    state = "within" if med <= TARGET_MS else "OVER"
+    return f"  ratio to target {med / TARGET_MS:5.2f} ({state} the {TARGET_MS:.0f} ms target)"
+
+
+class PrecomputedPolicy:
+    """Serves one precomputed result: the serving path without inference."""
+
+    def __init__(self, policy, result: dict):
+        self.metadata, self.horizon, self.action_mode = (
+            policy.metadata,
+            policy.horizon,
+            policy.action_mode,
+        )
+        self._result = result
+
+    def infer(self, observation: dict, seed: int | None = None) -> dict:
+        return dict(self._result)
+
+    def reset(self) -> None:
+        pass
+
+
+def echo_round_trips(payload: bytes, n: int) -> dict[str, list[float]]:
+    """Websocket and ZMQ REQ/REP echo of `payload` over loopback (a small reply), ms each."""
+    import threading
+
+    import zmq
+    from websockets.sync.client import connect
+    from websockets.sync.server import serve
+
+    out: dict[str, list[float]] = {}
+
+    def ws_handler(ws) -> None:
+        for _ in ws:
+            ws.send(b"ok")
+
+    with serve(ws_handler, "127.0.0.1", 0, compression=None, max_size=None) as srv:
+        threading.Thread(target=srv.serve_forever, daemon=True).start()
+        with connect(
+            f"ws://127.0.0.1:{srv.socket.getsockname()[1]}", compression=None, max_size=None
+        ) as ws:
+            ws.send(payload)
+            ws.recv()
+            out["websocket"] = timed(lambda: (ws.send(payload), ws.recv()), n)
+        srv.shutdown()
+    ctx = zmq.Context()
+    rep, req = ctx.socket(zmq.REP), ctx.socket(zmq.REQ)
+    port = rep.bind_to_random_port("tcp://127.0.0.1")
+    req.connect(f"tcp://127.0.0.1:{port}")
+
+    def rep_loop() -> None:
+        for _ in range(n + 1):
+            rep.recv()
+            rep.send(b"ok")
+
+    thread = threading.Thread(target=rep_loop, daemon=True)
+    thread.start()
+    req.send(payload)
+    req.recv()
+    out["zmq"] = timed(lambda: (req.send(payload), req.recv()), n)
+    thread.join()
+    rep.close(0)
+    req.close(0)
+    ctx.term()
+    return out
+
+
+def measure_transport(client_call, n: int) -> tuple[list[float], list[float]]:
+    """(round trips, overheads) in ms; client_call() -> server-measured inference ms."""
+    client_call()  # warm the connection
+    rtts, overheads = [], []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        infer_ms = client_call()
+        rtt = (time.perf_counter() - t0) * 1e3
+        rtts.append(rtt)
+        overheads.append(rtt - infer_ms)
+    return rtts, overheads
 
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--policy", default="dexroam_pi05", choices=["dexroam_pi05", "dexroam_groot"])
-    ap.add_argument("--requests", type=int, default=20)
+    ap.add_argument("--requests", type=int, default=30)
     ap.add_argument("--height", type=int, default=480)
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument(
         "--threads",
         type=int,
         default=1,
-        help="torch intra-op threads (default 1: on a loaded 2-core machine OpenMP spin-waits "
-        "make the main thread's multi-threaded timings meaningless)",
+        help="torch intra-op threads (default 1: on a loaded 2-core machine OpenMP "
+        "spin-waits make multi-threaded timings meaningless)",
     )
     args = ap.parse_args(argv)
+    # before torch loads: OpenMP's thread count is per thread, and the servers infer on their own
+    # threads (torch.set_num_threads in the main thread would not reach them)
+    os.environ["OMP_NUM_THREADS"] = str(args.threads)
     import torch
 
     torch.set_num_threads(args.threads)
 
     from dexroam_train import layout
-    from dexroam_train.export import load_bundle
-    from dexroam_train.serve import PolicyClient, PolicyServer, packb, unpackb
+    from dexroam_train.client import Gr00tClient, OpenpiClient, codec
+    from dexroam_train.deploy.runtime import load_policy
+    from dexroam_train.deploy.websocket_server import WebsocketPolicyServer
+    from dexroam_train.deploy.zmq_server import ZmqPolicyServer
 
     with tempfile.TemporaryDirectory() as tmp:
         bundle_dir = build_bundle(args.policy, Path(tmp), args.height, args.width)
-        policy = load_bundle(bundle_dir, device="cpu")
+        policy = load_policy(bundle_dir, device="cpu")
         obs = policy.dummy_observation(args.height, args.width)
         rng = np.random.default_rng(1)
         for k in layout.IMAGE_KEYS:
             obs[k] = rng.integers(0, 256, size=(args.height, args.width, 3), dtype=np.uint8)
+        left, right = (obs[k] for k in layout.IMAGE_KEYS)
+        state = obs[layout.STATE_KEY]
+        openpi_obs = {
+            "observation/images/head_stereo_left": left,
+            "observation/images/head_stereo_right": right,
+            "observation/state": state,
+            "prompt": obs["task"],
+            "seed": 0,
+        }
+        parts, start = {}, 0
+        for key, dim in zip(
+            codec_keys().GR00T_STATE_KEYS, codec_keys().GR00T_STATE_DIMS, strict=True
+        ):
+            parts[key] = state[None, None, start : start + dim]
+            start += dim
+        gr00t_obs = {
+            "video": {"head_stereo_left": left[None, None], "head_stereo_right": right[None, None]},
+            "state": parts,
+            "language": {codec_keys().GR00T_LANGUAGE_KEY: [[obs["task"]]]},
+        }
         policy.infer(obs, seed=0)  # warm-up
         n = args.requests
+        req_mib = len(codec.packb(openpi_obs)) / 2**20
         print(
-            f"{args.policy} tiny, {args.width}x{args.height} stereo, {n} requests, torch threads "
-            f"{__import__('torch').get_num_threads()}"
+            f"{args.policy} tiny, {args.width}x{args.height} stereo ({req_mib:.2f} MiB per request), "
+            f"{n} requests, torch threads {torch.get_num_threads()}, loopback"
         )
 
         direct = timed(lambda: policy.infer(obs, seed=0), n)
-        base = statistics.median(direct)
-        print(summary("direct BundlePolicy.infer", direct))
-        reply = {"status": "ok", "endpoint": "infer", "data": policy.infer(obs, seed=0)}
-        request = {"endpoint": "infer", "data": obs, "seed": 0}
-        codec = timed(lambda: (unpackb(packb(request)), unpackb(packb(reply))), n)
-        size = len(packb(request)) / 2**20
-        print(summary(f"codec only ({size:.2f} MiB req)", codec, base))
-        for transport in ("websocket", "zmq"):
-            with PolicyServer(policy, "127.0.0.1", 0, transport) as server:
-                with PolicyClient("127.0.0.1", server.port, transport, timeout_s=300) as client:
-                    client.infer(obs, seed=0)
-                    remote = timed(lambda: client.infer(obs, seed=0), n)
-            print(summary(f"{transport} round trip", remote, base))
+        print(line("direct in-process infer", direct))
+        reply = policy.infer(obs, seed=0)
+        for layout_name, request in (("openpi", openpi_obs), ("msgpack_numpy", gr00t_obs)):
+            codec_ms = timed(
+                lambda r=request, ln=layout_name: codec.unpackb(
+                    codec.packb(codec.unpackb(codec.packb(r, ln)) and reply, ln)
+                ),
+                n,
+            )
+            print(line(f"codec only ({layout_name})", codec_ms))
+
+        echo = echo_round_trips(codec.packb(openpi_obs), n)
+        print(line("websocket library echo (floor)", echo["websocket"]))
+        print(line("zmq library echo (floor)", echo["zmq"]))
+
+        cached = PrecomputedPolicy(policy, reply)
+        for label, served in (("no inference", cached), ("real policy", policy)):
+            with WebsocketPolicyServer(served, "127.0.0.1", 0) as server:
+                client = OpenpiClient("127.0.0.1", server.port, timeout_s=300)
+                rtts, over = measure_transport(
+                    lambda c=client: c.infer(openpi_obs)["policy_timing"]["infer_ms"], n
+                )
+                client.close()
+            print(line(f"websocket (openpi), {label}: rtt", rtts))
+            print(line(f"websocket (openpi), {label}: overhead", over, verdict(over)))
+            with ZmqPolicyServer(served, "127.0.0.1", 0) as server:
+                gr00t = Gr00tClient("127.0.0.1", server.port, timeout_ms=300_000)
+                rtts, over = measure_transport(
+                    lambda g=gr00t: g.get_action(gr00t_obs, {"seed": 0})[1]["server_timing"][
+                        "infer_ms"
+                    ],
+                    n,
+                )
+                gr00t.close()
+            print(line(f"zmq (Isaac-GR00T), {label}: rtt", rtts))
+            print(line(f"zmq (Isaac-GR00T), {label}: overhead", over, verdict(over)))
         again = timed(lambda: policy.infer(obs, seed=0), n)  # load drift check on a shared machine
-        print(summary("direct again (drift check)", again, base))
+        print(
+            line(
+                "direct again (drift check)",
+                again,
+                f"  ratio to first {statistics.median(again) / statistics.median(direct):5.3f}",
+            )
+        )
     sys.stdout.flush()
+
+
+def codec_keys():
+    from dexroam_train.client import keys
+
+    return keys
 
 
 if __name__ == "__main__":

@@ -21,13 +21,16 @@ OBJ = {
     "empty": np.zeros((0, 56), dtype=np.float32),
     "nested": {"list": [1, "a", None], "tuple": (1, 2)},
     "noncontig": np.arange(12.0).reshape(3, 4)[:, ::2],
+    "fortran": np.asfortranarray(np.arange(12.0).reshape(3, 4)),
+    "datetime": np.array(["2026-01-01", "2026-06-30"], dtype="datetime64[D]"),
+    "zero_d": np.array(3.5, dtype=np.float32),
 }
 
 
 @pytest.mark.parametrize("layout", ["openpi", "msgpack_numpy"])
 def test_round_trip(layout):
     back = unpackb(packb(OBJ, layout=layout))
-    for k in ("f32", "u8", "i64", "bool", "empty", "noncontig"):
+    for k in ("f32", "u8", "i64", "bool", "empty", "noncontig", "fortran", "datetime", "zero_d"):
         np.testing.assert_array_equal(back[k], OBJ[k])
         assert back[k].dtype == OBJ[k].dtype and back[k].flags.writeable
     assert back["f32_scalar"] == 2.5 and isinstance(back["f32_scalar"], np.float32)

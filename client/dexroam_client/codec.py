@@ -39,13 +39,27 @@ def _check_dtype(dtype: np.dtype) -> np.dtype:
     return dtype
 
 
+def _c_order(obj: np.ndarray) -> np.ndarray:
+    # not np.ascontiguousarray: it turns a 0-d array into shape (1,)
+    return obj if obj.flags.c_contiguous else obj.copy(order="C")
+
+
+def _raw(arr: np.ndarray) -> Any:
+    """The C-order bytes of `arr` for msgpack, without a copy where numpy can lend its buffer
+    (a `memoryview` packs as bin, like bytes; `tobytes` would copy a 1 MB image once more)."""
+    try:
+        return memoryview(arr.reshape(-1)).cast("B")
+    except (TypeError, ValueError):  # dtypes without a buffer format (datetime64, ...)
+        return arr.tobytes()
+
+
 def _encode_openpi(obj: Any) -> Any:
     if isinstance(obj, np.ndarray):
         _check_dtype(obj.dtype)
-        arr = np.ascontiguousarray(obj)
+        arr = _c_order(obj)
         return {
             b"__ndarray__": True,
-            b"data": arr.tobytes(),
+            b"data": _raw(arr),
             b"dtype": arr.dtype.str,
             b"shape": list(arr.shape),
         }
@@ -58,13 +72,13 @@ def _encode_openpi(obj: Any) -> Any:
 def _encode_msgpack_numpy(obj: Any) -> Any:
     if isinstance(obj, np.ndarray):
         _check_dtype(obj.dtype)
-        arr = np.ascontiguousarray(obj)
+        arr = _c_order(obj)
         return {
             b"nd": True,
             b"type": arr.dtype.str,
             b"kind": b"",
             b"shape": list(arr.shape),
-            b"data": arr.tobytes(),
+            b"data": _raw(arr),
         }
     if isinstance(obj, np.generic):
         _check_dtype(obj.dtype)
