@@ -15,7 +15,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 SOURCES = ("pyproject.toml", "README.md", "dexroam_train", "data_adapters", "policies", "eval",
-           "conf")
+           "conf", "client")
 GENERIC = ("policies", "eval", "data_adapters", "conf")
 
 
@@ -56,6 +56,8 @@ def test_wheel_layout_and_imports_from_installed_copy(tmp_path):
         "dexroam_train/data_adapters/alignment/action_semantic.py",
         "dexroam_train/policies/__init__.py",
         "dexroam_train/eval/__init__.py",
+        "dexroam_train/client/codec.py",  # client/dexroam_client, the light client's wire codec
+        "dexroam_train/deploy/templates/model_card.md",
     ):
         assert required in names, required
     # every config and asset ships (the yaml-only conf groups are data, not packages: setuptools
