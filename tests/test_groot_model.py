@@ -198,7 +198,7 @@ def test_padded_steps_do_not_change_the_loss() -> None:
     assert l1.item() == pytest.approx(l2.item(), rel=1e-5)
 
 
-def test_any_camera_size_is_letterboxed() -> None:
+def test_any_camera_size_is_resized() -> None:
     policy, pre, _ = make()
     a = policy.predict_action_chunk(
         pre(raw_batch(hw=(30, 90))), noise=torch.zeros(2, H, layout.ACTION_DIM)

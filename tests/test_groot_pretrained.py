@@ -208,12 +208,16 @@ def test_n1d5_checkpoints_are_refused_with_a_clear_error(tmp_path) -> None:
     assert all(
         torch.equal(v, before[k]) for k, v in model.state_dict().items()
     )  # nothing was loaded
-    with pytest.raises(PretrainedLoadError, match="Eagle"):
-        DexroamGrootPolicy(
-            DexroamGrootConfig(
-                pretrained_groot_path=str(_save(tmp_path, src)), pretrained_groot_layout="n1d5"
+    path = str(_save(tmp_path, src))
+    for name in ("n1d5", "n1d7", "auto"):  # refused whatever layout the config names, strict or not
+        with pytest.raises(PretrainedLoadError, match="Eagle"):
+            DexroamGrootPolicy(
+                DexroamGrootConfig(
+                    pretrained_groot_path=path,
+                    pretrained_groot_layout=name,
+                    pretrained_strict=False,
+                )
             )
-        )
 
 
 @pytest.mark.parametrize("prefix", ["_groot_model.", "model.", ""])

@@ -1,4 +1,4 @@
-"""GR00T-style VLA (Isaac-GR00T N1.5-N1.7): frozen Qwen3-VL features from layer k, VL adapter,
+"""GR00T-style VLA (Isaac-GR00T N1.7): frozen Qwen3-VL features from layer k, VL adapter,
 alternating cross/self-attention DiT, embodiment-specific encoders, flow matching.
 
 Importing the package registers `dexroam_groot` with LeRobot (for

@@ -203,9 +203,10 @@ def load_groot_state(
 ) -> LoadReport:
     """Map one checkpoint's tensors into `model` (not strict; `load_pretrained` checks)."""
     state, _ = strip_prefix(state)
-    name = detect_layout(state) if layout_name == "auto" else layout_name
-    if name == "n1d5":
+    detected = detect_layout(state)
+    if detected == "n1d5" or layout_name == "n1d5":  # whatever layout the config names
         raise _n1d5_refusal(state)
+    name = detected if layout_name == "auto" else layout_name
     if name in ("n1d7", "dexroam"):
         state = select_embodiment_slots(state, getattr(config, "pretrained_embodiment_slots", None))
     return load_with_key_map(model, state, key_map(name, config.select_layer), tied=TIED_LM_HEAD)
