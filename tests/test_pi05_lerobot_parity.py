@@ -86,9 +86,13 @@ def test_lerobot_checkpoint_loads_through_the_pretrained_path(lerobot_checkpoint
         assert torch.equal(ours.state_dict()[dst], theirs[src]), dst
 
 
-def test_same_images_prefix_velocity_loss_and_chunk_at_32d(lerobot_checkpoint) -> None:
+@pytest.mark.parametrize("attention", ["eager", "sdpa"])
+def test_same_images_prefix_velocity_loss_and_chunk_at_32d(
+    lerobot_checkpoint, attention: str
+) -> None:
     lerobot_policy, path = lerobot_checkpoint
-    ours = DexroamPi05Policy(matching_config(pretrained_weights_path=str(path))).eval()
+    cfg = matching_config(pretrained_weights_path=str(path), attention_implementation=attention)
+    ours = DexroamPi05Policy(cfg).eval()
     batch = _model_batch()
     tokens = batch["observation.language.tokens"]
     token_mask = batch["observation.language.attention_mask"]
@@ -187,7 +191,10 @@ def test_same_images_prefix_velocity_loss_and_chunk_at_32d(lerobot_checkpoint) -
         chunk = ours.predict_action_chunk(batch, noise=noise)
         diffs["sampled chunk"] = _max_diff(lr_chunk, chunk)
         assert chunk.shape == (B, SIZES.chunk, 32)
-    print("max |LeRobot pi05 - ours| (float32, CPU):", {k: f"{d:.2e}" for k, d in diffs.items()})
+    print(
+        f"max |LeRobot pi05 - ours| (float32, CPU, {attention}):",
+        {k: f"{d:.2e}" for k, d in diffs.items()},
+    )
     assert all(d <= TOL for d in diffs.values()), diffs
 
 

@@ -7,6 +7,8 @@ _target_: dexroam_train.policies.pi05.configuration_pi05.DexroamPi05Config
 variant: real
 dtype: bfloat16
 gradient_checkpointing: false
+# eager: LeRobot's pi05 attention op for op (its numerics); sdpa: torch's fused attention (less memory)
+attention_implementation: eager
 chunk_size: 32
 n_action_steps: 32
 num_inference_steps: 10

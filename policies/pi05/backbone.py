@@ -59,6 +59,11 @@ def gemma_config(cfg: DexroamPi05Config, *, width: int, mlp_dim: int) -> GemmaCo
     )
 
 
+# Additive logit of a masked key in eager attention (openpi's / LeRobot's constant; a fully masked
+# row then spreads uniformly instead of producing NaN)
+MASKED_LOGIT = -2.3819763e38
+
+
 class AdaRMSNorm(nn.Module):
     """RMSNorm whose scale/shift/gate come from a conditioning vector (openpi adaRMS)."""
 
@@ -81,9 +86,7 @@ class AdaRMSNorm(nn.Module):
         if x.dim() == 3:
             modulation = modulation[:, None, :]
         scale, shift, gate = modulation.chunk(3, dim=-1)
-        out = torch.addcmul(
-            shift.float(), normed, 1.0 + scale.float()
-        )  # normed * (1 + scale) + shift
+        out = normed * (1.0 + scale.float()) + shift.float()  # LeRobot's op order (no fused FMA)
         return out.to(dtype), gate.to(dtype)
 
 
@@ -141,6 +144,7 @@ class PaliGemmaWithExpert(nn.Module):
         self.num_layers = cfg.vlm_depth
         self.head_dim = cfg.head_dim
         self.gradient_checkpointing = cfg.gradient_checkpointing
+        self.attention_implementation = cfg.attention_implementation
 
     def prefix_output_only_parameters(self) -> list[nn.Parameter]:
         """Parameters that only feed the prefix output, which the actions never read: the last
@@ -194,9 +198,16 @@ class PaliGemmaWithExpert(nn.Module):
         if groups > 1:  # GQA: share each KV head across its query group
             k = k.repeat_interleave(groups, dim=1)
             v = v.repeat_interleave(groups, dim=1)
-        out = F.scaled_dot_product_attention(
-            q, k, v, attn_mask=mask[:, None, :, :], scale=self.head_dim**-0.5
-        )
+        scale = self.head_dim**-0.5
+        if self.attention_implementation == "sdpa":
+            out = F.scaled_dot_product_attention(
+                q, k, v, attn_mask=mask[:, None, :, :], scale=scale
+            )
+        else:  # LeRobot's / transformers' eager attention, op for op (float32 softmax)
+            bias = torch.where(mask[:, None, :, :], 0.0, MASKED_LOGIT)
+            weights = torch.matmul(q, k.transpose(2, 3)) * scale + bias
+            weights = F.softmax(weights, dim=-1, dtype=torch.float32).to(q.dtype)
+            out = torch.matmul(weights, v)
         b, h, lq, d = out.shape
         return out.transpose(1, 2).reshape(b, lq, h * d)
 

@@ -93,6 +93,10 @@ class DexroamPi05Config(ChunkPolicyConfigMixin, PreTrainedConfig):
     # Norm statistics stay float32 either way.
     dtype: torch.dtype | None = torch.float32
     gradient_checkpointing: bool = False
+    # "eager": LeRobot's pi05 attention op for op (float32 softmax; the project's model then equals
+    # LeRobot's bit for bit in float32); "sdpa": torch's fused scaled_dot_product_attention (less
+    # attention memory on GPU, equal to ~1e-6)
+    attention_implementation: str = "eager"
     # torch.compile the denoising step reused 10x per chunk ("reduce-overhead" = CUDA graphs on
     # GPU: removes the per-op launch cost that dominates the small expert steps at batch 1)
     compile_sampling: bool = False
@@ -169,6 +173,11 @@ class DexroamPi05Config(ChunkPolicyConfigMixin, PreTrainedConfig):
             )
         if self.dtype not in (None, torch.float32, torch.bfloat16):
             raise ValueError(f"DexroamPi05Config.dtype: {self.dtype!r} is not float32 or bfloat16")
+        if self.attention_implementation not in ("eager", "sdpa"):
+            raise ValueError(
+                "DexroamPi05Config.attention_implementation: "
+                f"{self.attention_implementation!r} is not 'eager' or 'sdpa'"
+            )
         if self.empty_cameras < 0:
             raise ValueError(
                 f"DexroamPi05Config.empty_cameras must be >= 0, got {self.empty_cameras}"

@@ -51,7 +51,7 @@ def sinusoidal_time_embedding(t: Tensor, dim: int, min_period: float, max_period
     wide = torch.float64 if t.device.type != "mps" else torch.float32
     fraction = torch.linspace(0.0, 1.0, dim // 2, dtype=wide, device=t.device)
     period = min_period * (max_period / min_period) ** fraction
-    angle = (2 * math.pi / period)[None, :] * t.to(wide)[:, None]
+    angle = t.to(wide)[:, None] * (1.0 / period * 2 * math.pi)[None, :]  # openpi's op order
     return torch.cat([torch.sin(angle), torch.cos(angle)], dim=1)
 
 
