@@ -330,6 +330,8 @@ def _layout_variant(variant: str) -> dict[str, list[int]]:
         return {k: v for k, v in names.items() if k != EMBED}
     if variant == "tied_once_as_embed":
         return {k: v for k, v in names.items() if k != HEAD}
+    if variant == "model_prefix_tied_once_as_head":
+        return {f"model.{k}": v for k, v in names.items() if k != EMBED}
     if variant == "transformers5":  # LeRobot 0.7 on transformers 5: no `vision_model.` level
         return {
             k.replace("vision_tower.vision_model.", "vision_tower."): v for k, v in names.items()
@@ -344,7 +346,15 @@ def real_policy_on_meta():
 
 
 @pytest.mark.parametrize(
-    "variant", ["bare", "model_prefix", "tied_once_as_head", "tied_once_as_embed", "transformers5"]
+    "variant",
+    [
+        "bare",
+        "model_prefix",
+        "tied_once_as_head",
+        "tied_once_as_embed",
+        "model_prefix_tied_once_as_head",
+        "transformers5",
+    ],
 )
 def test_reference_layout_loads_at_real_size_with_the_exact_report(
     real_policy_on_meta, variant: str
@@ -353,7 +363,8 @@ def test_reference_layout_loads_at_real_size_with_the_exact_report(
     names = _layout_variant(variant)
     state = {k: torch.empty(shape, device="meta") for k, shape in names.items()}
     report = load_lerobot_pi05_state(policy, state)  # strict: raises on anything undeclared
-    prefix = "model." if variant == "model_prefix" else ""
+    prefix = "model." if variant.startswith("model_prefix") else ""
+    head_only = variant.endswith("tied_once_as_head")
     ours = set(policy.state_dict())
     assert len(ours) == 813 - 2 and report.missing == []  # all but the two text heads
     assert set(report.loaded) == ours - PROJECTIONS and len(report.loaded) == 807
@@ -366,10 +377,10 @@ def test_reference_layout_loads_at_real_size_with_the_exact_report(
         ]
     )
     heads = [prefix + EXPERT_HEAD] + (
-        [] if variant in ("tied_once_as_head", "tied_once_as_embed") else [prefix + HEAD]
+        [] if variant.endswith(("tied_once_as_head", "tied_once_as_embed")) else [prefix + HEAD]
     )
     assert sorted(report.unused) == sorted(report.dropped) == sorted(heads)
-    embed_src = HEAD if variant == "tied_once_as_head" else prefix + EMBED
+    embed_src = prefix + (HEAD if head_only else EMBED)
     assert (
         report.renamed[embed_src]
         == "model.paligemma_with_expert.language_model.embed_tokens.weight"
