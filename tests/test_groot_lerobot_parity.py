@@ -60,6 +60,7 @@ def ours_config(tmp: Path, **overrides) -> DexroamGrootConfig:
         "max_action_dim": WIDTH,
         "embodiment_of_source": [NEW_EMBODIMENT] * 2,
         "tokenizer_name": str(tmp / "vlm"),
+        "dropout": 0.2,  # the release's (LeRobot's config below has it too)
     }
     kw.update(overrides)
     return DexroamGrootConfig(**kw)
@@ -367,3 +368,41 @@ def test_at_56d_only_the_reinitialized_projections_differ(setup) -> None:
         layout.STATE_DIM,
         cfg.hidden_size,
     )
+
+
+@torch.no_grad()
+def test_dit_dropout_in_training_mode_is_drawn_as_the_release(setup) -> None:
+    """Same seed, same dropout masks: the DiT's dropouts sit where the release's diffusers
+    blocks have them (attention output twice, MLP after activation and output)."""
+    net, model = setup["network"], setup["policy"].model
+    head = net.action_head
+    out, action_in = _lerobot_vl(setup)
+    x = torch.randn(
+        2, H + 1, model.config.input_embedding_dim, generator=torch.Generator().manual_seed(9)
+    )
+    bucket = torch.tensor([100, 700])
+    head.model.train()
+    model.dit.train()
+    try:
+        torch.manual_seed(21)
+        ref = head.model(
+            hidden_states=x,
+            encoder_hidden_states=out.backbone_features,
+            timestep=bucket,
+            image_mask=out.image_mask,
+            backbone_attention_mask=out.backbone_attention_mask,
+        )
+        torch.manual_seed(21)
+        ours = model.dit(
+            x, out.backbone_features, bucket, out.backbone_attention_mask, out.image_mask
+        )
+    finally:
+        head.model.eval()
+        model.dit.eval()
+    torch.manual_seed(22)
+    other = model.dit.train()(
+        x, out.backbone_features, bucket, out.backbone_attention_mask, out.image_mask
+    )
+    model.dit.eval()
+    assert not torch.allclose(other, ours)  # dropout is active
+    _close("DiT output in training mode (dropout 0.2)", ours, ref)

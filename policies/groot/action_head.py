@@ -167,6 +167,10 @@ class TransformerBlock(nn.Module):
         self.attn = Attention(dim, heads, head_dim, kv_dim=kv_dim)
         self.norm2 = nn.LayerNorm(dim, elementwise_affine=not ada)
         self.ff = FeedForward(dim, dropout=dropout)
+        # as the release's diffusers blocks: the attention output is dropped out twice (the
+        # attention's own output dropout, then the block's final dropout), the MLP after its
+        # activation and after its output projection
+        self.attn_drop = nn.Dropout(dropout)
         self.drop = nn.Dropout(dropout)
 
     def forward(
@@ -177,7 +181,7 @@ class TransformerBlock(nn.Module):
         key_mask: Tensor | None = None,
     ) -> Tensor:
         h = self.norm1(x, temb) if self.ada else self.norm1(x)
-        x = x + self.drop(self.attn(h, context, key_mask))
+        x = x + self.drop(self.attn_drop(self.attn(h, context, key_mask)))
         return x + self.drop(self.ff(self.norm2(x)))
 
 
