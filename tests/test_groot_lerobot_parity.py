@@ -406,3 +406,31 @@ def test_dit_dropout_in_training_mode_is_drawn_as_the_release(setup) -> None:
     model.dit.eval()
     assert not torch.allclose(other, ours)  # dropout is active
     _close("DiT output in training mode (dropout 0.2)", ours, ref)
+
+
+def test_same_seed_same_training_loss_in_training_mode(setup) -> None:
+    """Nothing passed in: with one seed both draw the same VL-adapter and DiT dropout masks,
+    state dropout, noise and time, in the same order (LeRobot's head: state dropout 0.2)."""
+    net, policy = setup["network"], setup["policy"]
+    assert net.action_head.state_dropout_prob == 0.2
+    policy.config.state_dropout_prob = 0.2
+    net.train()
+    policy.train()
+    try:
+        losses = []
+        for seed in (31, 31, 32):
+            torch.manual_seed(seed)
+            ref = net(dict(setup["inputs"]))["loss"]
+            torch.manual_seed(seed)
+            loss, _ = policy.forward(setup["ours"])
+            losses.append(loss.item())
+            _close(
+                f"training-mode loss, seed {seed} (dropouts, state dropout, noise, time drawn)",
+                loss,
+                ref,
+            )
+        assert losses[0] == losses[1] != losses[2]
+    finally:
+        policy.config.state_dropout_prob = 0.0
+        net.eval()
+        policy.eval()

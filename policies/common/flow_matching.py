@@ -14,8 +14,9 @@ import torch
 from torch import Tensor
 
 
-def sample_time_pi05(batch_size: int, device: torch.device | str = "cpu",
-                     generator: torch.Generator | None = None) -> Tensor:
+def sample_time_pi05(
+    batch_size: int, device: torch.device | str = "cpu", generator: torch.Generator | None = None
+) -> Tensor:
     """openpi's t ~ Beta(1.5, 1) * 0.999 + 0.001 (more weight near t = 1, the noisy end)."""
     return _beta(1.5, 1.0, batch_size, device, generator) * 0.999 + 0.001
 
@@ -23,9 +24,16 @@ def sample_time_pi05(batch_size: int, device: torch.device | str = "cpu",
 GROOT_TIME_FORMULAS = ("n1d7", "n1d5")
 
 
-def sample_time_groot(batch_size: int, device: torch.device | str = "cpu",
-                      generator: torch.Generator | None = None, *, alpha: float = 1.5,
-                      beta: float = 1.0, s: float = 0.999, formula: str = "n1d7") -> Tensor:
+def sample_time_groot(
+    batch_size: int,
+    device: torch.device | str = "cpu",
+    generator: torch.Generator | None = None,
+    *,
+    alpha: float = 1.5,
+    beta: float = 1.0,
+    s: float = 0.999,
+    formula: str = "n1d7",
+) -> Tensor:
     """Isaac-GR00T's action head `sample_time`, u ~ Beta(alpha, beta) (noise_beta_alpha=1.5,
     noise_beta_beta=1.0, noise_s=0.999), tau the data weight:
     N1.6/N1.7 tau = (1 - u) * s, in [0, s]; N1.5 tau = (s - u) / s, in [(s - 1) / s, 1].
@@ -38,6 +46,31 @@ def sample_time_groot(batch_size: int, device: torch.device | str = "cpu",
     else:
         raise ValueError(f"GR00T time formula {formula!r}: expected one of {GROOT_TIME_FORMULAS}")
     return 1.0 - tau
+
+
+def sample_tau_groot(
+    batch_size: int,
+    device: torch.device | str = "cpu",
+    *,
+    alpha: float = 1.5,
+    beta: float = 1.0,
+    s: float = 0.999,
+    formula: str = "n1d7",
+) -> Tensor:
+    """GR00T's data weight tau (GR00T's own time; t = 1 - tau in ours), drawn as Isaac-GR00T /
+    LeRobot's `groot` draw it: u from torch.distributions.Beta on the CPU generator (float32),
+    N1.7 tau = (1 - u) * s, N1.5 tau = (s - u) / s. One seed, the same tau as theirs."""
+    dist = torch.distributions.Beta(
+        torch.tensor(alpha, dtype=torch.float32),
+        torch.tensor(beta, dtype=torch.float32),
+        validate_args=False,
+    )
+    u = dist.sample((batch_size,)).to(device)
+    if formula == "n1d7":
+        return (1 - u) * s
+    if formula == "n1d5":
+        return (s - u) / s
+    raise ValueError(f"GR00T time formula {formula!r}: expected one of {GROOT_TIME_FORMULAS}")
 
 
 def _beta(a: float, b: float, n: int, device, generator) -> Tensor:
@@ -75,8 +108,9 @@ def euler_integrate(
     return x
 
 
-def masked_mse(pred: Tensor, target: Tensor, action_is_pad: Tensor | None,
-               dim_mask: Tensor | None = None) -> tuple[Tensor, Tensor]:
+def masked_mse(
+    pred: Tensor, target: Tensor, action_is_pad: Tensor | None, dim_mask: Tensor | None = None
+) -> tuple[Tensor, Tensor]:
     """Mean squared error over valid (not padded) steps and dims.
 
     pred/target (B, H, D); action_is_pad (B, H) bool (True = padded, excluded); dim_mask (D,)

@@ -311,12 +311,16 @@ class DexroamGrootModel(nn.Module):
         emb = self.embodiment_ids(batch, b, actions.device)
         vl, vl_mask, image_mask = self.encode_vl(batch)
         state_tokens = self.encode_state(batch, emb)
+        # drawn as the release draws them (noise, then u ~ Beta on the CPU generator), so one seed
+        # gives LeRobot's `groot` and this model the same noise and time
         if noise is None:
-            noise = torch.randn_like(actions)
+            noise = torch.normal(
+                0.0, 1.0, size=actions.shape, dtype=actions.dtype, device=actions.device
+            )
         else:
             noise = self.padded_noise(noise.float())
         if t is None:
-            t = fm.sample_time_groot(
+            tau = fm.sample_tau_groot(
                 b,
                 actions.device,
                 alpha=c.noise_beta_alpha,
@@ -324,8 +328,15 @@ class DexroamGrootModel(nn.Module):
                 s=c.noise_s,
                 formula=c.time_formula,
             )
-        x_t = fm.make_noisy_actions(actions, noise, t)
-        pred = self.velocity(x_t, t, state_tokens, vl, vl_mask, image_mask, emb, pad)
+        else:
+            tau = 1.0 - t.float()
+        # GR00T's path: x = (1 - tau) * noise + tau * action, tau = 1 - t
+        tau3 = tau.to(actions.dtype).view(-1, 1, 1)
+        x_t = (1 - tau3) * noise + tau3 * actions
+        bucket = (tau * c.num_timestep_buckets).long()
+        pred = self.velocity(
+            x_t, 1.0 - tau, state_tokens, vl, vl_mask, image_mask, emb, pad, bucket
+        )
         target = actions - noise  # GR00T's velocity target (= -velocity_target in our t)
         dims = torch.zeros(actions.shape[-1], dtype=torch.bool, device=actions.device)
         dims[: layout.ACTION_DIM] = True
@@ -395,6 +406,8 @@ _LOADING_CHECKPOINT: ContextVar[bool] = ContextVar(
 class DexroamGrootPolicy(PreTrainedPolicy):
     config_class = DexroamGrootConfig
     name = "dexroam_groot"
+    # FSDP units (LeRobot's declaration): the DiT / VL self-attention blocks and the VLM's layers
+    _fsdp_wrap_modules = ["TransformerBlock", "Qwen3VLTextDecoderLayer", "Qwen3VLVisionBlock"]
 
     @classmethod
     def from_pretrained(
