@@ -12,8 +12,9 @@ encoded and cycled so that generating hours of capture stays cheap):
    optimizer, built beforehand), temporal (resampling to N_r = N_h / speed_factor), write (both
    views encoded to mp4 from decoded frames, with LeRobot's image statistics);
 2. end to end, `python -m dexroam_train.convert source=human_capture` on the whole directory
-   (every stage, LeRobot v3.0 dataset written), single process (workers=1) and with episodes in
-   parallel (workers=N), frames/s of captured frames; ratio = parallel / single process.
+   (LeRobot v3.0 dataset written; not resampled unless --speed-factor, as the public alignment's
+   default), single process (workers=1) and with episodes in parallel (workers=N), frames/s of
+   captured frames; ratio = parallel / single process.
 Target: >= 60 captured frames/s end to end with 2 workers on 2 cores.
 """
 
@@ -76,7 +77,8 @@ def stage_rates(path: Path, frames: int) -> dict[str, float]:
     n = min(frames, len(capture))
 
     tic = time.perf_counter()
-    views = [np.stack([capture.frames.view(i, w) for i in range(n)]) for w in (0, 1)]
+    pairs = [(capture.frames.view(i, 0), capture.frames.view(i, 1)) for i in range(n)]
+    views = [np.stack([p[w] for p in pairs]) for w in (0, 1)]
     out["decode"] = n / (time.perf_counter() - tic)
 
     short = capture_window(capture, n)
@@ -121,7 +123,9 @@ def capture_window(capture, n: int):
     )
 
 
-def convert_dir(inp: Path, out: Path, workers: int) -> tuple[int, float]:
+def convert_dir(
+    inp: Path, out: Path, workers: int, speed_factor: float | None
+) -> tuple[int, float]:
     from hydra import compose, initialize_config_module
     from hydra.core.global_hydra import GlobalHydra
 
@@ -139,7 +143,7 @@ def convert_dir(inp: Path, out: Path, workers: int) -> tuple[int, float]:
                 "overwrite=true",
                 f"workers={workers}",
                 'task="pick up the cup"',
-                f"source.reader.temporal.speed_factor={SPEED_FACTOR}",
+                *([f"source.reader.temporal.speed_factor={speed_factor}"] if speed_factor else []),
             ],
         )
     tic = time.perf_counter()
@@ -166,6 +170,13 @@ def main() -> None:
     ap.add_argument("--distinct-frames", type=int, default=90)
     ap.add_argument("--stage-frames", type=int, default=600, help="frames for decode/hands/write")
     ap.add_argument("--sbs", type=int, nargs=2, default=(3840, 1080), metavar=("W", "H"))
+    ap.add_argument(
+        "--speed-factor",
+        type=float,
+        default=None,
+        help="end to end: resample to N_h / speed_factor (default: no resampling, the "
+        "public alignment's default; 0.571 = the robot's ~1.75x longer episodes)",
+    )
     ap.add_argument("--dir", type=Path, default=None, help="work folder (default: a temp dir)")
     args = ap.parse_args()
     import cv2
@@ -190,10 +201,17 @@ def main() -> None:
         serial_est = 1.0 / sum(1.0 / r for r in rates.values())
         print(f"  all stages in sequence: {serial_est:.1f} frames/s (one core)")
 
-        print("\n2. end to end: python -m dexroam_train.convert source=human_capture (all stages)")
-        f1, s1 = convert_dir(work / "captures", work / "ds_single", 1)
+        resampling = (
+            f"resampled to N_h / {args.speed_factor}" if args.speed_factor else "not resampled"
+        )
+        print(
+            f"\n2. end to end: python -m dexroam_train.convert source=human_capture ({resampling})"
+        )
+        f1, s1 = convert_dir(work / "captures", work / "ds_single", 1, args.speed_factor)
         print(f"  single process (workers=1): {rate(f1, s1)}")
-        fn, sn = convert_dir(work / "captures", work / "ds_parallel", args.workers)
+        fn, sn = convert_dir(
+            work / "captures", work / "ds_parallel", args.workers, args.speed_factor
+        )
         print(f"  episodes in parallel (workers={args.workers}): {rate(fn, sn)}")
         print(f"  load average now {os.getloadavg()[0]:.1f} (other processes share the cores)")
         print(

@@ -128,27 +128,34 @@ def crop_size(
     )
 
 
-def resize(img: np.ndarray, size_wh: tuple[int, int]) -> np.ndarray:
-    """Resize to (W, H): area averaging when shrinking, bilinear when enlarging."""
+def resize(img: np.ndarray, size_wh: tuple[int, int], shrink: str = "area") -> np.ndarray:
+    """Resize to (W, H): when shrinking, area averaging (`shrink="area"`) or bilinear
+    (`"linear"`: about twice as fast; for the 2x / 1.5x of a 1280x720 crop to 640x480 it
+    averages pixel pairs across, so little is lost); bilinear when enlarging."""
     if (img.shape[1], img.shape[0]) == tuple(size_wh):
         return img
-    interp = cv2.INTER_AREA if img.shape[1] > size_wh[0] else cv2.INTER_LINEAR
+    if shrink not in ("area", "linear"):
+        raise ValueError(f"shrink interpolation must be 'area' or 'linear', got {shrink!r}")
+    area = img.shape[1] > size_wh[0] and shrink == "area"
+    interp = cv2.INTER_AREA if area else cv2.INTER_LINEAR
     return cv2.resize(img, tuple(int(v) for v in size_wh), interpolation=interp)
 
 
 class ViewGeometry:
     """What happens to each view after the split: optional center crop (given at `reference`,
-    scaled to the view's size), then optional resize to `size` (W, H)."""
+    scaled to the view's size), then optional resize to `size` (W, H) (`shrink`: see `resize`)."""
 
     def __init__(
         self,
         crop: tuple[int, int] | None = None,
         size: tuple[int, int] | None = None,
         reference: tuple[int, int] = REFERENCE_VIEW,
+        shrink: str = "area",
     ):
         self.crop = None if crop is None else (int(crop[0]), int(crop[1]))
         self.size = None if size is None else (int(size[0]), int(size[1]))
         self.reference = (int(reference[0]), int(reference[1]))
+        self.shrink = shrink
 
     def apply(self, view: np.ndarray) -> np.ndarray:
         if self.crop is not None:
@@ -157,7 +164,7 @@ class ViewGeometry:
             x0, y0 = (w - cw) // 2, (h - ch) // 2
             view = view[y0 : y0 + ch, x0 : x0 + cw]
         if self.size is not None:
-            view = resize(view, self.size)
+            view = resize(view, self.size, self.shrink)
         return np.ascontiguousarray(view)
 
     def output_size(self, view_wh: tuple[int, int]) -> tuple[int, int]:
@@ -396,6 +403,7 @@ def encode_view(
         # an allocation and a copy per frame); otherwise read, fit/resize, then copy in.
         direct = read_raw is not None and native_hw == tuple(hw)
         buf = np.empty((hw[0], hw[1], 3), np.uint8) if read_raw is not None else None
+        yuv_direct = settings.pix_fmt == "yuv420p" and hw[0] % 2 == 0 and hw[1] % 2 == 0
         for i in range(n):
             where = (episode_name, view, i)
             vf = None
@@ -417,6 +425,11 @@ def encode_view(
             if i in sampled:  # stats over RGB, as LeRobot computes them from its RGB PNGs
                 chw = auto_downsample_height_width(img.transpose(2, 0, 1))
                 samples.append((chw[::-1] if fmt == "bgr24" else chw).copy())
+            if vf is None and yuv_direct:
+                # OpenCV's SIMD RGB -> I420 (BT.601, as the encoder's own conversion) is ~2x
+                # faster than handing RGB frames to the encoder's converter
+                code = cv2.COLOR_BGR2YUV_I420 if fmt == "bgr24" else cv2.COLOR_RGB2YUV_I420
+                vf = av.VideoFrame.from_ndarray(cv2.cvtColor(img, code), format="yuv420p")
             if vf is None:
                 vf = av.VideoFrame.from_ndarray(img, format=fmt)
             vf.pts = i

@@ -482,7 +482,8 @@ class HumanCaptureReader:
         speed_factor or length_ratio).
     max_gap_frames: longest run of non-finite matrices that is interpolated.
     max_missing_frames: stereo frames that may be missing (failed grabs) before it is an error.
-    crop_size / image_size: per-view center crop (at 1920x1080, scaled) and output (W, H).
+    crop_size / image_size: per-view center crop (at 1920x1080, scaled) and output (W, H);
+        resize_interpolation: "linear" (fast; default) or "area" when shrinking.
     workers: > 1 reads, aligns and encodes that many episodes in parallel processes (the
         converter sets the output settings through `configure_output`); start_method: how they
         start ("fork" inherits the imported libraries; "spawn" starts clean but slowly).
@@ -506,6 +507,7 @@ class HumanCaptureReader:
         max_missing_frames: int = 3,
         crop_size: tuple[int, int] | None = DEFAULT_CROP,
         image_size: tuple[int, int] | None = (layout.IMAGE_WIDTH, layout.IMAGE_HEIGHT),
+        resize_interpolation: str = "linear",
         workers: int = 1,
         start_method: str = "fork",
         hand_factory: Any = None,
@@ -558,7 +560,7 @@ class HumanCaptureReader:
             required_joints=self.embodiment.required_joints,
             max_gap_frames=int(max_gap_frames),
             max_missing_frames=int(max_missing_frames),
-            geometry=ViewGeometry(crop=crop_size, size=image_size),
+            geometry=ViewGeometry(crop=crop_size, size=image_size, shrink=resize_interpolation),
         )
         self.tasks = TaskMap(
             task=task,

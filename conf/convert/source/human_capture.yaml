@@ -31,4 +31,5 @@ reader:
   max_missing_frames: 3      # stereo frames that may be missing (failed grabs), paired by time
   crop_size: [1280, 720]     # per-view center crop at the 1920x1080 view (scaled otherwise)
   image_size: [640, 480]     # per-view output [W, H]
+  resize_interpolation: linear  # linear (about 2x faster) | area, when shrinking the crop
   workers: ${workers}        # >1: read, align and encode that many episodes in parallel
