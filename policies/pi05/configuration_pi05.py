@@ -1,4 +1,4 @@
-"""Configuration of the pi0.5-style policy (openpi `Pi0Config(pi05=True)`, DESIGN section 5).
+"""Configuration of the pi0.5-style policy (openpi `Pi0Config(pi05=True)`).
 
 Architecture fields default to ``None`` and are filled from the ``variant`` preset in
 ``__post_init__`` ("real": PaliGemma-3B-pt-224 + Gemma-300M action expert, the published sizes;
