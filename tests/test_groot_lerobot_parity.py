@@ -331,6 +331,14 @@ def test_same_sampled_chunk_for_same_noise(setup) -> None:
     ref = net.get_action(inference, noise=noise)["action_pred"]
     full = policy.model.sample(setup["ours"], noise=noise, full=True)
     _close("sampled chunk (132-D)", full, ref)
+    torch.manual_seed(6)  # nothing passed in: one seed, the same noise drawn, the same chunk
+    drawn_ref = net.get_action(inference)["action_pred"]
+    torch.manual_seed(6)
+    _close(
+        "sampled chunk, noise drawn from one seed",
+        policy.model.sample(setup["ours"], full=True),
+        drawn_ref,
+    )
     chunk = policy.predict_action_chunk(setup["ours"], noise=noise)
     assert chunk.shape == (2, H, layout.ACTION_DIM)
     torch.testing.assert_close(chunk, full[:, :, : layout.ACTION_DIM], rtol=0, atol=0)

@@ -366,8 +366,9 @@ class DexroamGrootModel(nn.Module):
         emb = self.embodiment_ids(batch, b, state.device)
         vl, vl_mask, image_mask = self.encode_vl(batch)
         state_tokens = self.encode_state(batch, emb)
-        if noise is None:  # drawn and integrated in float32: one seed gives one chunk in any dtype
-            noise = torch.randn(b, c.action_steps, c.max_action_dim, device=state.device)
+        if noise is None:  # drawn (as the release) and integrated in float32: one seed, one chunk
+            size = (b, c.action_steps, c.max_action_dim)
+            noise = torch.normal(0.0, 1.0, size=size, dtype=torch.float32, device=state.device)
         x = self.padded_noise(noise.float())
         n = c.num_inference_steps
         for step in range(n):
