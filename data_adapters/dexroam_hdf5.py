@@ -234,7 +234,11 @@ class DexRoamHDF5Reader:
         )
         try:
             if self.joint_range_check:  # e.g. head commands logged in degrees
-                episode.check_joint_units(margin=self.joint_range_margin)
+                # a human head command (public alignment output) is not clipped to the robot's
+                # head limits: only its hands are recorded joint values there
+                fields = ("hand_left", "hand_right") if schema == "aligned" else (
+                    "hand_left", "hand_right", "head")
+                episode.check_joint_units(margin=self.joint_range_margin, fields=fields)
         except JointUnitError as exc:
             key = JOINT_COMMAND_KEY if exc.field == "head" else HAND_KEYS[exc.field]
             raise EpisodeReadError(name, str(exc), key, exc.frame) from exc

@@ -102,15 +102,18 @@ class Episode:
             return 30.0
         return float((len(self) - 1) / (self.timestamps[-1] - self.timestamps[0]))
 
-    def check_joint_units(self, where: str | None = None,
-                          margin: float = JOINT_UNIT_MARGIN) -> None:
+    def check_joint_units(self, where: str | None = None, margin: float = JOINT_UNIT_MARGIN,
+                          fields: tuple[str, ...] = ("hand_left", "hand_right", "head")) -> None:
         """Recorded joint values beyond the XHand / head range by more than `margin` (rad) are
         not motion (often degrees logged as radians, the public release's XHand unit): refuse
         them, naming the field, joint and frame. Readers of recorded joint streams call it
-        (switchable there); retargeted human hands come out of an optimizer within the limits."""
+        (switchable there); retargeted human hands come out of an optimizer within the limits.
+        `fields`: which of hand_left, hand_right, head to check."""
         where = where or self.name or "<episode>"
         ranges = {"hand_left": XHAND_LIMITS, "hand_right": XHAND_LIMITS, "head": HEAD_LIMITS}
         for key, limits in ranges.items():
+            if key not in fields:
+                continue
             value = np.asarray(getattr(self, key), dtype=np.float64)
             lo, hi = limits[:, 0] - margin, limits[:, 1] + margin
             bad = (value < lo) | (value > hi)

@@ -246,7 +246,11 @@ def _array(f: h5py.File, file: str, key: str, shape: tuple) -> np.ndarray:
     ok = len(ds.shape) == len(shape) and all(s is None or s == d for s, d in zip(shape, ds.shape))
     if not ok:
         want = "(" + ", ".join("T" if s is None else str(s) for s in shape) + ")"
-        raise EpisodeReadError(file, f"shape {tuple(ds.shape)}, expected {want}", key)
+        frame = None
+        if ds.shape and shape[0] is not None and ds.shape[0] != shape[0]:
+            # a stream shorter or longer than the pose samples: the first unpaired frame
+            frame = int(min(ds.shape[0], shape[0]))
+        raise EpisodeReadError(file, f"shape {tuple(ds.shape)}, expected {want}", key, frame)
     try:
         return ds[()]
     except Exception as exc:  # corrupt chunks: h5py raises OSError and others

@@ -151,7 +151,11 @@ def test_bad_input_names_file_dataset_and_frame(tmp_path):
             ds[i] = d
         replace(f, "zed/capture_wall_ns", f["zed/capture_wall_ns"][:34])
 
+    def head_short(f):
+        replace(f, "head/matrix_f32", f["head/matrix_f32"][:38])
+
     cases = {
+        "head": (head_short, r"head/matrix_f32.*frame 38.*shape \(38, 4, 4\), expected \(40, 4, 4\)"),
         "schema": (schema, r"meta/schema.*wholebody-async-jpeg-v9"),
         "joint": (joint, r"body/joint_names.*left-hand-wrist-twist"),
         "gap": (long_gap, r"body/matrices_f32.*frame 5.*'hips'.*7 frames"),
