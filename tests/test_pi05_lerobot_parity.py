@@ -339,3 +339,38 @@ def test_bfloat16_keeps_lerobots_float32_parts_and_samples_alike(tmp_path) -> No
     scale = float(lr_chunk.abs().max())
     print(f"bf16 sampled chunk: max diff {_max_diff(lr_chunk, chunk):.2e} of max |a| {scale:.2f}")
     assert _max_diff(lr_chunk, chunk) <= 0.01 * scale, (_max_diff(lr_chunk, chunk), scale)
+
+
+def test_end_to_end_raw_frames_to_actions_equal_lerobots(
+    lerobot_checkpoint, gemma_like_tokenizer_dir
+) -> None:
+    """Raw frames, state and task through each side's own pre-processor, policy and
+    post-processor (LeRobot: make_pi05_pre_post_processors + PI05Policy) give the same actions."""
+    from lerobot.policies.pi05.processor_pi05 import make_pi05_pre_post_processors
+
+    from dexroam_train.policies.pi05.processor_pi05 import make_dexroam_pi05_pre_post_processors
+
+    lerobot_policy, path = lerobot_checkpoint
+    st = stats(seed=11)
+    st[layout.ACTION_KEY] = {
+        k: v if k == "count" else v[:32] for k, v in st[layout.ACTION_KEY].items()
+    }
+    lr_cfg = lerobot_policy.config
+    lr_cfg.text_tokenizer_name, lr_cfg.tokenizer_max_length = str(gemma_like_tokenizer_dir), 200
+    lr_pre, lr_post = make_pi05_pre_post_processors(lr_cfg, dataset_stats=st)
+    cfg = matching_config(
+        pretrained_weights_path=str(path),
+        tokenizer_path=str(gemma_like_tokenizer_dir),
+        tokenizer_max_length=200,
+    )
+    ours = DexroamPi05Policy(cfg).eval()
+    pre, post = make_dexroam_pi05_pre_post_processors(cfg, dataset_stats=st)
+    raw = raw_batch(batch_size=B, horizon=SIZES.chunk, seed=12)
+    raw["task"] = ["open the drawer and put the bottle inside", "wipe_the table"]
+    obs = {k: v for k, v in raw.items() if k.startswith("observation.") or k == "task"}
+    noise = torch.randn(B, SIZES.chunk, 32, generator=torch.Generator().manual_seed(13))
+    with torch.no_grad():
+        theirs = lr_post(lerobot_policy.predict_action_chunk(lr_pre(dict(obs)), noise=noise))
+        mine = post(ours.predict_action_chunk(pre(dict(obs)), noise=noise))
+    assert mine.shape == theirs.shape == (B, SIZES.chunk, 32)
+    assert _max_diff(mine, theirs) <= TOL * max(1.0, float(theirs.abs().max()))
