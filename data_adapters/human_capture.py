@@ -418,16 +418,22 @@ def _read_open(f: h5py.File, file: str, s: CaptureSettings) -> RawCapture:
             _array(f, file, key, (T, 25, 4, 4)), file, key, f"{side} hand", s.max_gap_frames
         )
     H, W = int(meta.get("frame_height") or 0), int(meta.get("frame_width") or 0)
-    decode, zed_count = _frame_decoder(f, file, mode, (H, W))
-    if mode == "jpeg" and zed_count:
+    zed_key = JPEG_KEY if mode == "jpeg" else RAW_KEY
+    zed = _dataset(f, file, zed_key)
+    if mode == "jpeg" and len(zed):
         try:
-            size = jpeg_size(bytes(f[JPEG_KEY][0]))
+            size = jpeg_size(bytes(zed[0]))
         except ValueError as exc:
             raise EpisodeReadError(file, f"not a JPEG ({exc})", JPEG_KEY, 0) from exc
+        if not (H and W):  # meta without the frame size: the first frame's
+            W, H = size
         if size != (W, H):
             raise EpisodeReadError(
                 file, f"frame is {size[0]}x{size[1]}, meta says {W}x{H}", JPEG_KEY, 0
             )
+    elif mode == "raw" and not (H and W) and len(zed.shape) == 4:
+        H, W = int(zed.shape[1]), int(zed.shape[2])
+    decode, zed_count = _frame_decoder(f, file, mode, (H, W))
     zed_key = JPEG_KEY if mode == "jpeg" else RAW_KEY
     frame_index = pair_frames(f, file, zed_key, time_ns, zed_count, s.max_missing_frames)
     stats = {k: _text(f["stats"][k][()]) for k in f["stats"]} if "stats" in f else {}
@@ -645,6 +651,7 @@ class HumanCaptureReader:
 
     def align(self, capture: RawCapture) -> Episode:
         episode = self.pipeline(capture)
+        episode.metadata["alignment"]["stage"] = self.stage
         if self.temporal_note is not None:
             episode.metadata["alignment"]["temporal"] = {
                 "enabled": False,

@@ -51,6 +51,8 @@ class Capture(Protocol):
 
     def hand_matrices(self, side: str) -> np.ndarray: ...
 
+    def new_episode(self, **trajectories: np.ndarray) -> Episode: ...
+
 
 class Stage(Protocol):
     name: str
