@@ -112,3 +112,19 @@ def test_parallel_workers_write_the_same_dataset(tmp_path):
     _, s2, a2 = read_back(tmp_path / "parallel")
     assert np.array_equal(s1, s2) and np.array_equal(a1, a2)
     assert not list(tmp_path.glob("**/encode-*"))
+
+
+def test_lerobot_frames_are_true_rgb(tmp_path):
+    """Synthetic scene: red grows to the right, green downwards, blue is 0 at frame 0. Through the
+    recorder's swapped-channel JPEG, the reader and the video encoder, LeRobot decodes it so."""
+    from dexroam_train.data_adapters.synthetic import simulate_task_motion, write_recorder_capture
+
+    m = simulate_task_motion("pick_place", duration_s=0.5, fps=10.0, rng=0)
+    write_recorder_capture(tmp_path / "in" / "episode0001.h5", m, rng=0, image_size=(384, 108))
+    convert(tmp_path / "in", tmp_path / "ds", 'task="t"', "stage=retargeted_absolute")
+    ds, _, _ = read_back(tmp_path / "ds")
+    img = ds[0][IMAGE_KEYS[0]].numpy()  # (3, H, W) float in [0, 1], RGB
+    red, green, blue = img
+    assert red[:, -8:].mean() > red[:, :8].mean() + 0.3
+    assert green[-8:].mean() > green[:8].mean() + 0.3
+    assert blue.mean() < 0.15
