@@ -42,6 +42,7 @@ import av
 import numpy as np
 
 from dexroam_train import __version__, layout
+from dexroam_train.dataset_meta import SOURCE_FEATURE
 from dexroam_train.data_adapters.alignment.action_semantic import episode_to_arrays
 from dexroam_train.data_adapters.episode import Episode
 from dexroam_train.data_adapters.frames import EncodedView, encode_view, quiet_ffmpeg
@@ -150,6 +151,9 @@ def dataset_features(image_hw: tuple[int, int]) -> dict[str, dict]:
     feats[layout.ACTION_KEY] = {
         "dtype": "float32", "shape": (layout.ACTION_DIM,), "names": layout.action_names()
     }
+    # the episode's source on every frame: unlike per-episode columns, data columns survive all
+    # of LeRobot's dataset tools (delete and split rebuild meta/episodes); dataset_meta reads it
+    feats[SOURCE_FEATURE] = {"dtype": "int64", "shape": (1,), "names": None}
     return feats
 
 
@@ -227,8 +231,10 @@ def _lerobot_columns(record: dict) -> dict:
 
 
 def read_episode_metadata(root: str | Path) -> list[dict]:
-    """Per-episode metadata of a converted dataset (meta/dexroam_episodes.jsonl), ordered by
-    episode_index; training selects episodes by `source` from this."""
+    """The converter's record of each episode (meta/dexroam_episodes.jsonl: source file,
+    demonstrator, alignment details), ordered by episode_index. A human-readable record of the
+    conversion; what training and evaluation read is `dexroam_train.dataset_meta` (LeRobot's own
+    columns, which survive LeRobot's dataset tools, unlike this file)."""
     path = Path(root) / EPISODES_SIDECAR
     if not path.exists():
         raise FileNotFoundError(f"{path}: no DexRoam episode metadata (not converted by dexroam-train?)")
@@ -241,14 +247,6 @@ def read_episode_metadata(root: str | Path) -> list[dict]:
                 except json.JSONDecodeError as exc:
                     raise ValueError(f"{path}: line {line_no}: {exc}") from exc
     return sorted(rows, key=lambda r: r["episode_index"])
-
-
-def episodes_by_source(root: str | Path) -> dict[str, list[int]]:
-    """{source: [episode_index, ...]} of a converted dataset."""
-    out: dict[str, list[int]] = {}
-    for row in read_episode_metadata(root):
-        out.setdefault(row["source"], []).append(int(row["episode_index"]))
-    return out
 
 
 # ---------------------------------------------------------------------------------- builder
@@ -358,6 +356,7 @@ class _DatasetBuilder:
             "episode_index": np.full(T, ep_index, dtype=np.int64),
             "index": np.arange(meta.total_frames, meta.total_frames + T, dtype=np.int64),
             "task_index": np.full(T, task_index, dtype=np.int64),
+            SOURCE_FEATURE: np.full(T, layout.source_id(episode.source), dtype=np.int64),
         }
         ep_stats = compute_episode_stats(buffer, ds.features)
         for key, (_, image_stats) in videos.items():

@@ -2,9 +2,8 @@
 
 Metrics need only `observation.state` and `action`, so this reads the parquet data through stock
 `LeRobotDataset(...).hf_dataset` (no video decoding) and groups it by episode. The per-episode
-`source` and `task` come from the converter's sidecar `meta/dexroam_episodes.jsonl`
-(`data_adapters.lerobot_writer.read_episode_metadata`); a dataset without the sidecar gets
-`default_source` and LeRobot's own per-episode task.
+`source` and `task` come from `dexroam_train.dataset_meta` (LeRobot's own columns, so they
+survive LeRobot's dataset tools); episodes without a source tag get `default_source`.
 """
 
 from __future__ import annotations
@@ -16,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from dexroam_train import layout
+from dexroam_train.dataset_meta import DexroamDatasetMetadata
 
 
 @dataclass
@@ -30,14 +30,6 @@ class EpisodeData:
     @property
     def name(self) -> str:
         return f"{self.dataset}#episode {self.index}"
-
-
-def _sidecar(root: Path) -> dict[int, dict]:
-    from dexroam_train.data_adapters.lerobot_writer import EPISODES_SIDECAR, read_episode_metadata
-
-    if not (root / EPISODES_SIDECAR).exists():
-        return {}
-    return {int(r["episode_index"]): r for r in read_episode_metadata(root)}
 
 
 def load_episodes(
@@ -66,17 +58,11 @@ def load_episodes(
                           (layout.ACTION_KEY, action, layout.ACTION_DIM)):
         if arr.ndim != 2 or arr.shape[1] != dim:
             raise ValueError(f"{root}: feature {key!r} has shape {arr.shape[1:]}, expected ({dim},)")
-    sidecar = _sidecar(root)
-    lerobot_tasks = {}
-    for row in ds.meta.episodes:
-        t = row.get("tasks")
-        lerobot_tasks[int(row["episode_index"])] = t[0] if isinstance(t, (list, tuple)) and t else str(t or "")
+    info = {e.index: e for e in DexroamDatasetMetadata(root, default_source=default_source).episodes}
     out = []
     for ep in np.unique(episode_index):
         rows = np.flatnonzero(episode_index == ep)
-        meta = sidecar.get(int(ep), {})
-        source = str(meta.get("source", default_source))
-        task = str(meta.get("task") or lerobot_tasks.get(int(ep), ""))
+        source, task = info[int(ep)].source, info[int(ep)].task
         if sources is not None and source not in sources:
             continue
         if tasks is not None and task not in tasks:

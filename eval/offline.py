@@ -199,23 +199,20 @@ def evaluate_checkpoint(
     from tqdm.auto import tqdm
 
     from dexroam_train.deploy.runtime import load_policy
-    from dexroam_train.eval.dataset_io import _sidecar
+    from dexroam_train.dataset_meta import DexroamDatasetMetadata
 
     deployed = load_policy(pretrained_dir(checkpoint), device=device, action_mode=action_mode)
     action_mode = deployed.action_mode or "relative"
     horizon = int(horizon or deployed.horizon or 32)
     root = Path(dataset)
-    tags = _sidecar(root)
     if isinstance(episodes, str):
         if episodes != "val":
             raise ValueError(f"episodes must be a list of indices, 'val' or None, got {episodes!r}")
         episodes = held_out_episodes(checkpoint, root)
+    # untagged datasets (not converted by this project) are robot data, as the public release
+    source_of = {e.index: e.source for e in DexroamDatasetMetadata(root, default_source="robot").episodes}
     if episodes is None:
-        from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
-
-        meta = LeRobotDatasetMetadata("local/" + root.name, root=root)
-        all_eps = list(range(meta.total_episodes))
-        episodes = [e for e in all_eps if tags.get(e, {}).get("source", "robot") in sources]
+        episodes = [index for index, source in source_of.items() if source in sources]
     if not episodes:
         raise ValueError(f"{root}: no episodes of sources {list(sources)} to evaluate")
     fps = LeRobotDataset("local/" + root.name, root=root, episodes=list(episodes),
@@ -232,7 +229,7 @@ def evaluate_checkpoint(
         items = [ds[int(i)] for i in picks[start : start + batch_size]]
         batch = torch.utils.data.default_collate(items)
         batch[layout.SOURCE_ID_KEY] = torch.tensor(
-            [layout.source_id(tags.get(int(e), {}).get("source", "robot")) for e in batch["episode_index"]],
+            [layout.source_id(source_of[int(e)]) for e in batch["episode_index"]],
             dtype=torch.long,
         )
         target = batch.pop(layout.ACTION_KEY)

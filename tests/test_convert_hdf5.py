@@ -21,9 +21,9 @@ from test_convert_common import (
 )
 
 from dexroam_train import layout
+from dexroam_train.dataset_meta import DexroamDatasetMetadata
 from dexroam_train.data_adapters.dexroam_hdf5 import DexRoamHDF5Reader
 from dexroam_train.data_adapters.lerobot_writer import (
-    episodes_by_source,
     read_episode_metadata,
     write_lerobot_dataset,
 )
@@ -194,7 +194,7 @@ def test_human_tag_absolute_actions_and_resize(tmp_path):
     assert summary.sources == {"robot": 1, "human": 1}
     rows = read_episode_metadata(out)
     assert [r["source"] for r in rows] == ["robot", "human"]
-    assert episodes_by_source(out) == {"robot": [0], "human": [1]}
+    assert DexroamDatasetMetadata(out).episodes_by_source() == {"robot": [0], "human": [1]}
     assert rows[1]["demonstrator_id"] == "p07"
     assert rows[1]["alignment"]["embodiment"] == "pre-aligned"
 

@@ -20,7 +20,6 @@ Pieces, each small:
 from __future__ import annotations
 
 import hashlib
-import json
 import logging
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -32,11 +31,10 @@ import torch
 from torch.utils.data import Dataset, Sampler
 
 from dexroam_train import layout
+from dexroam_train.dataset_meta import DexroamDatasetMetadata
 from dexroam_train.stats import features_stats, read_frames
 
 logger = logging.getLogger(__name__)
-
-SIDECAR = "meta/dexroam_episodes.jsonl"
 
 
 # ----------------------------------------------------------------------------------------------
@@ -58,36 +56,6 @@ class EpisodeRef:
     @property
     def key(self) -> str:
         return f"{self.dataset}:{self.episode_index}"
-
-
-def read_source_tags(root: Path) -> dict[int, dict[str, Any]]:
-    """Per-episode metadata (`source`, `task`, ...) from the writer's sidecar, {} if absent."""
-    try:  # the writer owns the sidecar format; use its reader when it is installed
-        from dexroam_train.data_adapters.lerobot_writer import read_episode_metadata
-
-        rows = read_episode_metadata(root)
-    except (ImportError, AttributeError):
-        rows = None
-    except FileNotFoundError:
-        return {}
-    if rows is None:
-        path = Path(root) / SIDECAR
-        if not path.exists():
-            return {}
-        rows = []
-        for line_no, line in enumerate(path.read_text().splitlines(), start=1):
-            if line.strip():
-                try:
-                    rows.append(json.loads(line))
-                except json.JSONDecodeError as e:
-                    raise ValueError(f"{path}: line {line_no}: invalid JSON ({e})") from e
-    if isinstance(rows, Mapping):
-        rows = [dict(v, episode_index=int(k)) if "episode_index" not in v else v for k, v in rows.items()]
-    out = {}
-    for row in rows:
-        row = dict(row)
-        out[int(row["episode_index"])] = row
-    return out
 
 
 @dataclass
@@ -125,9 +93,10 @@ def build_catalog(
     horizon: int = 32,
     video_backend: str = "pyav",
 ) -> EpisodeCatalog:
-    """Open every root once. A root listed under a source contributes that source's episodes (all
-    of them without a sidecar; with one, those tagged with that source), so one dataset holding
-    both sources may be listed under both, or once in `mixed_roots`."""
+    """Open every root once. A root listed under a source contributes that source's episodes (their
+    source read by `DexroamDatasetMetadata` from LeRobot's own columns; a dataset without source
+    tags counts as the one source it is listed under), so one dataset holding both sources may be
+    listed under both, or once in `mixed_roots`."""
     wanted: dict[Path, set[str]] = {}
     order: list[Path] = []
     for source, roots in roots_by_source.items():
@@ -147,29 +116,15 @@ def build_catalog(
 
     cat = EpisodeCatalog(datasets=[], roots=[], episodes={s: [] for s in layout.SOURCES})
     for d, root in enumerate(order):
-        ds = open_dataset(root, horizon, video_backend)
-        tags = read_source_tags(root)
         sources = wanted[root]
-        if not tags and len(sources) > 1:
-            raise ValueError(
-                f"{root}: listed as a mixed dataset but has no {SIDECAR} with per-episode `source`"
-            )
-        cat.datasets.append(ds)
+        # a dataset listed under one source only says what its untagged episodes are
+        meta = DexroamDatasetMetadata(root, default_source=next(iter(sources)) if len(sources) == 1 else None)
+        episodes = meta.episodes  # every episode's source, or an error naming the episode
+        cat.datasets.append(open_dataset(root, horizon, video_backend))
         cat.roots.append(root)
-        eps = ds.meta.episodes
-        for i in range(len(eps)):
-            ep = eps[i]
-            idx = int(ep["episode_index"])
-            tag = tags.get(idx, {})
-            source = tag.get("source") or next(iter(sources))
-            if source not in layout.SOURCES:
-                raise ValueError(f"{root}/{SIDECAR}: episode {idx}: unknown source {source!r}")
-            if source not in sources:
-                continue
-            task = tag.get("task") or (ep["tasks"][0] if ep.get("tasks") else "")
-            cat.episodes[source].append(
-                EpisodeRef(d, idx, source, int(ep["dataset_from_index"]), int(ep["dataset_to_index"]), task)
-            )
+        for ep in episodes:
+            if ep.source in sources:
+                cat.episodes[ep.source].append(EpisodeRef(d, ep.index, ep.source, ep.start, ep.stop, ep.task))
     return cat
 
 

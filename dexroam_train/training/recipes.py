@@ -31,7 +31,8 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from dexroam_train.training import mixture
+from dexroam_train.dataset_meta import DexroamDatasetMetadata
+from dexroam_train.training import mixture, preflight
 from dexroam_train.training.loop import Shared, StageSpec, train_stage, warmup_steps_for
 
 logger = logging.getLogger(__name__)
@@ -133,9 +134,8 @@ def datasets_action_mode(roots: Sequence[Path]) -> str:
     record (not written by our converter) count as relative, the converters' default."""
     modes: dict[str, list[str]] = {}
     for root in roots:
-        meta = Path(root) / "meta" / "dexroam.json"
-        mode = json.loads(meta.read_text()).get("action_mode", "relative") if meta.is_file() else "relative"
-        modes.setdefault(str(mode), []).append(str(root))
+        mode = DexroamDatasetMetadata(root).action_mode or "relative"
+        modes.setdefault(mode, []).append(str(root))
     if len(modes) > 1:
         detail = "; ".join(f"{m}: {r}" for m, r in modes.items())
         raise ValueError(f"datasets disagree on action_mode ({detail}): relative and absolute actions "
@@ -144,16 +144,7 @@ def datasets_action_mode(roots: Sequence[Path]) -> str:
 
 
 def dataset_fingerprint(root: Path) -> list:
-    """What identifies a dataset's content cheaply: its counts, a hash of its (small) meta/ files
-    (per-episode stats change with any frame's state or action) and the sizes of its data files."""
-    root = Path(root)
-    info = json.loads((root / "meta" / "info.json").read_text())
-    meta = hashlib.sha256()
-    for p in sorted(q for q in (root / "meta").rglob("*") if q.is_file()):
-        meta.update(str(p.relative_to(root)).encode())
-        meta.update(p.read_bytes())
-    data = sorted((str(p.relative_to(root)), p.stat().st_size) for p in (root / "data").rglob("*.parquet"))
-    return [info.get("total_episodes"), info.get("total_frames"), info.get("fps"), meta.hexdigest(), data]
+    return DexroamDatasetMetadata(root).fingerprint()
 
 
 def stage1_key(cfg: DictConfig, spec: StageSpec, catalog: mixture.EpisodeCatalog, split: mixture.Split,
@@ -263,6 +254,8 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     if not (list(cfg.data.robot.roots) or list(cfg.data.human.roots) or list(cfg.data.mixed_roots)):
         raise ValueError("no datasets given: set data.robot.roots=[...], data.human.roots=[...] "
                          "and/or data.mixed_roots=[...] (local LeRobot v3.0 roots)")
+    # every setting and every dataset checked before anything is built: all problems in one error
+    preflight.check_run(cfg)
     accelerator = make_accelerator(cfg)
     horizon = cfg.data.horizon
     factory = policy_config_factory(cfg, horizon)
