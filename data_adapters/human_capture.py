@@ -606,9 +606,12 @@ class HumanCaptureReader:
         explicit = {Path(p).resolve() for p in inputs if Path(p).is_file()}
         self.skipped = []
         found = []
+        for p in inputs:
+            if not Path(p).expanduser().exists():
+                raise EpisodeReadError(p, "input does not exist")
         try:
             candidates = discover_files(inputs, SUFFIXES)
-        except EpisodeReadError:
+        except EpisodeReadError:  # nothing with a capture suffix: reported below
             candidates = []
         for p in candidates:
             reason = None if p.resolve() in explicit else skip_reason(p)
