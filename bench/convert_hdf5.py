@@ -47,7 +47,7 @@ TASK = "pick up the cup and place it on the tray"
 
 def cpu_seconds() -> float:
     """CPU time of this process (all threads) and its finished children (LeRobot encodes in
-    worker processes): on a shared machine wall-clock rates depend on others' load, CPU time
+    worker processes): on a busy machine wall-clock rates depend on the load, CPU time
     per frame does not."""
     me = resource.getrusage(resource.RUSAGE_SELF)
     kids = resource.getrusage(resource.RUSAGE_CHILDREN)

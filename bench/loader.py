@@ -35,7 +35,7 @@ def _make_data(root: Path, episodes: int, length: int) -> Path:
 
 def _time(loader_iter, batches: int) -> tuple[float, float]:
     """(samples per wall second, samples per CPU second of this process). The CPU figure is the
-    robust one on a shared machine with workers=0 (decoding runs in this process)."""
+    robust one on a busy machine with workers=0 (decoding runs in this process)."""
     next(loader_iter)  # warm-up (opens the video files)
     t, c = time.perf_counter(), time.process_time()
     n = 0
@@ -89,7 +89,7 @@ def main(argv: list[str] | None = None) -> None:
         best_s = best_m = 0.0
         ratios, cpu_s, cpu_m = [], [], []
         for r in range(a.rounds):
-            # alternate which loader goes first, so that load drifting on a shared machine hits both
+            # alternate which loader goes first, so that load drifting on a busy machine hits both
             if r % 2 == 0:
                 (s, cs), (m, cm) = _time(s_it, a.batches), _time(m_it, a.batches)
             else:
@@ -101,7 +101,7 @@ def main(argv: list[str] | None = None) -> None:
             print(f"round {r}: stock {s:8.1f} samples/s ({cs:6.1f}/CPU-s)   mixture {m:8.1f} samples/s "
                   f"({cm:6.1f}/CPU-s)   ratio {m / s:.3f}")
         # The same indices through both datasets: the mixture's own overhead, independent of the
-        # sampling order and of the batch-level noise of a shared machine.
+        # sampling order and of the batch-level noise of a busy machine.
         idx = list(itertools.islice(iter(mixture.MixtureSampler(frames, {"robot": 0.5, "human": 0.5}, seed=1)),
                                     a.batches * a.batch_size))
         per_item_s, per_item_m = [], []

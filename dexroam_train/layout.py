@@ -1,4 +1,4 @@
-"""The unified 53-D state and 56-D action spaces (DESIGN section 2).
+"""The unified 53-D state and 56-D action spaces (the public DexRoam release's layout).
 
 This module is the single owner of the layout: component names, slices, units, and whether a
 component is absolute or relative. Everything else (writers, policies, metrics, the action
@@ -65,7 +65,7 @@ XHAND_JOINTS = (
     "pinky_joint1",
     "pinky_joint2",
 )
-"""XHand1 joints in SDK order (DESIGN section 8)."""
+"""XHand1 joints in SDK order (the real XHand URDF's joint order and limits)."""
 
 XHAND_LIMITS = np.array(
     [

@@ -23,7 +23,7 @@ zero-padded to 2^(ceil(log2 N) + 4) points, restricted to [0, f_c] with f_c = 10
 adaptively to the band where the normalized magnitude is >= 0.05 (amplitude threshold); the
 frequency axis is normalized by the width of that band.
 
-The paper's protocol (appendix "Motion Smoothness Analysis", DESIGN section 7): per scalar
+The paper's protocol (appendix "Motion Smoothness Analysis"): per scalar
 channel of the torso, left arm, right arm and head state (9 + 9 + 9 + 2 = 29 channels, pose9 and
 yaw/pitch), average per episode, then over episodes. A channel that does not move (zero
 amplitude or zero spectrum) has no defined smoothness and is left out of its episode's mean.

@@ -18,7 +18,7 @@ def test_urdf_matches_the_design_numbers():
     robot = H.robot()
     m = robot.model
     assert m.nq == 3 + 4 + 2 + 14
-    # torso limits and link lengths (DESIGN section 8)
+    # torso limits and link lengths of the S1-like model
     lim = {n: (robot.lower[m.joints[m.getJointId(n)].idx_q], robot.upper[m.joints[m.getJointId(n)].idx_q])
            for n in ("torso_joint1", "torso_joint2", "torso_joint3", "torso_joint4", "head_yaw_joint",
                      "head_pitch_joint")}

@@ -1,5 +1,5 @@
 <?xml version="1.0"?>
-<!-- S1-like kinematic model written by dexroam-train from public numbers (DESIGN section 8):
+<!-- S1-like kinematic model written by dexroam-train from public numbers:
      planar base (x, y, yaw); torso of three pitch joints ([0,1.4], [-2.3,0], [0,2.3]; links 0.38, 0.39)
      and a yaw joint (+-1.5); head yaw +-1.57, pitch +-1.22; two 7-DoF arms (upper arm 0.309, forearm
      0.277, EE offset 0.15). No meshes, no inertias: kinematics only. Frames used by replay:
