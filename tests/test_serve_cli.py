@@ -74,6 +74,22 @@ def test_serve_cli_serves_and_stops_on_sigterm():
     assert "stopped: " in out and "0 errors" in out and "Traceback" not in out
 
 
+def test_sigterm_while_loading_exits_cleanly():
+    proc = _serve(
+        str(fx.bundle("dexroam_pi05")), "--host", "127.0.0.1", "--port", str(_free_port())
+    )
+    try:
+        assert proc.stdout.readline().startswith("loading ")  # torch and the policy come next
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, out[-3000:]
+    assert "stopped by SIGTERM before serving" in out and "Traceback" not in out
+
+
 @pytest.mark.parametrize(
     "make_args, fragment",
     [

@@ -143,8 +143,16 @@ def build_parser() -> OneLineParser:
     return p
 
 
+def _stop_while_loading(signum: int, _frame: object) -> None:
+    # before the server runs there is nothing to close: leave at once, without a traceback
+    print(f"stopped by {signal.Signals(signum).name} before serving", flush=True)
+    raise SystemExit(0)
+
+
 def main(argv: list[str] | None = None) -> None:
     args = build_parser().parse_args(argv)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _stop_while_loading)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     from dexroam_train.deploy.manifest import BundleError, read_bundle_meta
 
@@ -172,6 +180,7 @@ def main(argv: list[str] | None = None) -> None:
     port = DEFAULT_PORTS[args.transport] if args.port is None else args.port
     check_port_free(args.host, port)
 
+    print(f"loading {args.bundle} ...", flush=True)
     from dexroam_train.deploy.runtime import load_policy  # heavy (torch)
 
     try:
@@ -197,6 +206,9 @@ def main(argv: list[str] | None = None) -> None:
         log.info(
             "warm-up inference on %s: %.1f ms", policy.device, (time.perf_counter() - t0) * 1e3
         )
+    stop = threading.Event()  # from here on a signal stops the server, which closes connections
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
     server = make_server(policy, args.transport, args.host, port, **options)
     try:
         server.start()
@@ -209,9 +221,6 @@ def main(argv: list[str] | None = None) -> None:
         f"({'openpi' if args.transport == 'websocket' else 'Isaac-GR00T'} protocol); Ctrl-C to stop",
         flush=True,
     )
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
     while not stop.wait(0.2) and not server.stopped.is_set():
         pass
     server.stop()
