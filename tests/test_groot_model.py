@@ -315,3 +315,24 @@ def test_paper_experiment_uses_dexroam_n1d7_finetune_settings() -> None:
         132,
         40,
     )
+
+
+def test_normalized_state_and_action_are_clipped_as_n1d7() -> None:
+    """GR00T's clip_outliers: min-max / quantile-normalized inputs and predictions stay in [-1, 1]."""
+    policy, pre, post = make()
+    raw = raw_batch()
+    raw[layout.STATE_KEY][0, :3] = 1e4  # far outside the stats' range
+    raw[layout.ACTION_KEY][1, 0, :3] = -1e4
+    batch = pre(raw)
+    assert (
+        batch[layout.STATE_KEY].abs().max() <= 1.0 and batch[layout.STATE_KEY][0, :3].eq(1.0).all()
+    )
+    assert batch[layout.ACTION_KEY][1, 0, :3].eq(-1.0).all()
+    big = torch.full((1, H, layout.ACTION_DIM), 5.0)
+    torch.testing.assert_close(
+        post(big), post(torch.ones_like(big))
+    )  # clamped before unnormalizing
+    _, pre2, _ = make(clip_normalized=False)
+    raw = raw_batch()
+    raw[layout.STATE_KEY][0, :3] = 1e4
+    assert pre2(raw)[layout.STATE_KEY][0, :3].gt(1.0).all()  # clip_normalized=false keeps them

@@ -163,6 +163,9 @@ class DexroamGrootConfig(ChunkPolicyConfigMixin, PreTrainedConfig):
         }
     )
     per_source_stats: bool = False  # per-source (robot/human) stats selected by source_id
+    # GR00T N1.7's clip_outliers: min-max / quantile-normalized state and action clamped to
+    # [-1, 1] (inputs and predicted actions before unnormalizing)
+    clip_normalized: bool = True
     # source_id (layout.SOURCES index: 0 robot, 1 human) -> embodiment id; [0, 0] shares weights
     embodiment_of_source: list[int] = field(default_factory=lambda: [0, 1])
 

@@ -23,10 +23,13 @@ from lerobot.processor import (
     AddBatchDimensionProcessorStep,
     DeviceProcessorStep,
     EnvTransition,
+    ProcessorStep,
     ProcessorStepRegistry,
+    TransitionKey,
     RenameObservationsProcessorStep,
 )
 
+from dexroam_train import layout
 from dexroam_train.policies.common.processing import (
     PromptTokensStep,
     make_pipelines,
@@ -139,6 +142,61 @@ class GrootPromptTokenizerStep(PromptTokensStep):
         return self.with_tokens(transition, ids, mask)
 
 
+@ProcessorStepRegistry.register(name="dexroam_groot_clip_normalized")
+@dataclass
+class ClipNormalizedStep(ProcessorStep):
+    """GR00T N1.7's `clip_outliers`: normalized state and action clamped to [-bound, bound]
+    (min-max and quantile normalization map the stats' range onto [-1, 1]; values beyond it, e.g.
+    past the q01/q99 quantiles, are clipped as the release's processor clips them). In the
+    postprocessor it clamps the predicted action before unnormalizing (the release's decode)."""
+
+    bound: float = 1.0
+    state_key: str | None = layout.STATE_KEY
+    clip_action: bool = True
+
+    def __call__(self, transition: EnvTransition) -> EnvTransition:
+        transition = transition.copy()
+        obs = transition.get(TransitionKey.OBSERVATION)
+        if (
+            self.state_key
+            and isinstance(obs, dict)
+            and isinstance(obs.get(self.state_key), torch.Tensor)
+        ):
+            obs = dict(obs)
+            obs[self.state_key] = obs[self.state_key].clamp(-self.bound, self.bound)
+            transition[TransitionKey.OBSERVATION] = obs
+        action = transition.get(TransitionKey.ACTION)
+        if self.clip_action and isinstance(action, torch.Tensor):
+            transition[TransitionKey.ACTION] = action.clamp(-self.bound, self.bound)
+        return transition
+
+    def get_config(self) -> dict[str, Any]:
+        return {"bound": self.bound, "state_key": self.state_key, "clip_action": self.clip_action}
+
+    def transform_features(self, features):
+        return features
+
+
+_CLIPPED_MODES = ("MIN_MAX", "QUANTILES", "QUANTILE10")
+
+
+def _clip_steps(config: DexroamGrootConfig) -> tuple[list, list]:
+    """([input clip step], [output clip step]) where clip_normalized is on and a range-mapping
+    normalization is used for state / action."""
+    if not config.clip_normalized:
+        return [], []
+    mode = {k: str(getattr(v, "value", v)) for k, v in config.normalization_mapping.items()}
+    clip_state = mode.get("STATE") in _CLIPPED_MODES
+    clip_action = mode.get("ACTION") in _CLIPPED_MODES
+    if not (clip_state or clip_action):
+        return [], []
+    pre = ClipNormalizedStep(
+        state_key=layout.STATE_KEY if clip_state else None, clip_action=clip_action
+    )
+    post = [ClipNormalizedStep(state_key=None)] if clip_action else []
+    return [pre], post
+
+
 def make_dexroam_groot_pre_post_processors(
     config: DexroamGrootConfig, dataset_stats: dict[str, Any] | None = None
 ) -> tuple[Any, Any]:
@@ -151,12 +209,14 @@ def make_dexroam_groot_pre_post_processors(
         vision_start_token_id=config.vision_start_token_id,
         vision_end_token_id=config.vision_end_token_id,
     )
+    clip_in, clip_out = _clip_steps(config)
     input_steps = [
         RenameObservationsProcessorStep(rename_map={}),
         AddBatchDimensionProcessorStep(),
         normalize,
+        *clip_in,
         prompt,
         DeviceProcessorStep(device=config.device or "cpu"),
     ]
-    output_steps = [unnormalize, DeviceProcessorStep(device="cpu")]
+    output_steps = [*clip_out, unnormalize, DeviceProcessorStep(device="cpu")]
     return make_pipelines(input_steps, output_steps)
