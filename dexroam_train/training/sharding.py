@@ -79,6 +79,13 @@ def shard(
     if mixed_precision == "bf16":  # bf16 compute, float32 master weights and gradient reduction
         policy = MixedPrecisionPolicy(param_dtype=torch.bfloat16, reduce_dtype=torch.float32)
     total = sum(p.numel() for p in model.parameters())
+    dtypes = {p.dtype for p in model.parameters()}
+    if len(dtypes) > 1:  # FSDP2 all-gathers one flat buffer per unit: one dtype
+        raise ValueError(
+            f"train.fsdp: the policy holds parameters of several dtypes ({sorted(map(str, dtypes))}; "
+            "policy.dtype=bfloat16 keeps norms and heads float32). Shard float32 weights and "
+            "compute in bfloat16 instead: policy.dtype=float32 train.mixed_precision=bf16"
+        )
     units = wrap_units(model, class_names)
     for unit in units:
         fully_shard(unit, mesh=mesh, mp_policy=policy)
