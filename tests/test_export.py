@@ -1,9 +1,6 @@
 """Export: a real tiny policy checkpoint (as training writes it) -> bundle -> the deployment runtime
 gives the same actions as the original policy; bundle contents, the model card template,
-atomicity, integrity, no Hydra/training imports on the load path, one-line CLI errors.
-
-GR00T-style bundles are not exercised here while the tiny GR00T policy fails its forward pass on
-transformers 5.22 (`mm_token_type_ids` missing); the pi0.5-style policy covers the runtime."""
+atomicity, integrity, no Hydra/training imports on the load path, one-line CLI errors."""
 
 from __future__ import annotations
 
@@ -21,7 +18,7 @@ from dexroam_train import layout
 from dexroam_train.action_decoder import ActionDecoder
 from dexroam_train.export import BundleError, export_bundle, find_pretrained_dir, load_bundle, main
 
-POLICY_TYPES = ["dexroam_pi05"]
+POLICY_TYPES = ["dexroam_pi05", "dexroam_groot"]
 
 
 @pytest.mark.parametrize("policy_type", POLICY_TYPES)

@@ -8,6 +8,7 @@ client leaving mid-request, a stalled TCP peer, oversize and malformed messages.
 
 from __future__ import annotations
 
+import functools
 import socket
 import threading
 from dataclasses import dataclass
@@ -140,9 +141,23 @@ def test_gr00t_protocol_endpoints_and_actions_equal_direct_inference(policy, ser
     client.close()
 
 
+def test_a_groot_bundle_over_its_own_protocol():
+    """The GR00T-style policy (what Isaac-GR00T's server serves) through the same endpoint."""
+    groot = load_policy(fx.bundle("dexroam_groot"), device="cpu")
+    obs = fx.observation(34)
+    with ZmqPolicyServer(groot, "127.0.0.1", 0) as srv:
+        client = Gr00tWireClient(srv.port)
+        action, info = client.get_action(fx.gr00t_observation([obs]), {"seed": 8})
+        client.close()
+    np.testing.assert_array_equal(
+        fx.gr00t_action_to_chunks(action)[0], groot.infer(obs, seed=8)["actions"]
+    )
+    assert info["action_mode"] == "absolute"
+
+
 def _bad(obs: dict) -> dict[str, tuple[bytes, str]]:
     good = fx.gr00t_observation([obs])
-    pack = lambda o: msgpack.packb(o, default=msgpack_numpy.encode)
+    pack = functools.partial(msgpack.packb, default=msgpack_numpy.encode)
     no_state = {**good, "state": {k: v for k, v in good["state"].items() if k != "torso"}}
     short = {**good, "state": {**good["state"], "head_joint": np.zeros((1, 1, 3), np.float32)}}
     no_lang = {k: v for k, v in good.items() if k != "language"}
