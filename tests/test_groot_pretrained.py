@@ -367,3 +367,48 @@ def test_vlm_only_init_is_explicit_and_layers_above_select_layer_are_dropped(tmp
         policy.model.vlm.language_model.layers[1].mlp.up_proj.weight,
         vlm["model.language_model.layers.1.mlp.up_proj.weight"],
     )
+
+
+def test_load_with_key_map_strict_api() -> None:
+    """The shared loader's strict mode (used by both policies): groups listed, patterns relax."""
+    from torch import nn
+
+    from dexroam_train.policies.common.pretrained import load_with_key_map
+
+    model = nn.Sequential(nn.Linear(4, 3), nn.Linear(3, 2))
+    src = {
+        "a.0.weight": torch.randn(3, 4),
+        "a.0.bias": torch.randn(3),
+        "a.1.weight": torch.randn(5, 3),
+        "a.1.bias": torch.randn(5),
+        "head.weight": torch.randn(2, 2),
+        "tie.weight": torch.randn(3, 4),
+    }
+    rules = [
+        (r"a\.(\d)\.(weight|bias)", r"\1.\2"),
+        (r"tie\.weight", "0.weight"),
+        (r"head\..*", None),
+    ]
+    src["tie.weight"] = src["a.0.weight"].clone()
+    with pytest.raises(PretrainedLoadError) as err:
+        load_with_key_map(model, src, rules, tied=[r"tie\..*"], strict=True)
+    text = str(err.value)
+    assert "2 model tensors re-initialized (shape differs) that the config does not declare" in text
+    assert (
+        "1.weight: checkpoint [5, 3] vs model [2, 3]" in text and "left unused" not in text
+    )  # head: dropped
+    before = model[0].weight.detach().clone()
+    rep = load_with_key_map(
+        model, src, rules, tied=[r"tie\..*"], strict=True, expected_reinit=[r"1\..*"]
+    )
+    assert (
+        rep.tied == [("tie.weight", "0.weight")]
+        and rep.dropped == ["head.weight"]
+        and rep.missing == []
+    )
+    assert not torch.equal(before, model[0].weight) and torch.equal(
+        model[0].weight, src["a.0.weight"]
+    )
+    src["tie.weight"] = torch.randn(3, 4)  # an untied pair is not silently taken as a tie
+    with pytest.raises(ValueError, match="holds other values"):
+        load_with_key_map(model, src, rules, tied=[r"tie\..*"])
