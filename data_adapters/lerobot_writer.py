@@ -158,33 +158,45 @@ def dataset_features(image_hw: tuple[int, int]) -> dict[str, dict]:
 
 
 def modality_json(action_mode: str = "relative") -> dict:
-    """GR00T-style meta/modality.json: per-component [start, end) slices of state and action, the
-    video keys and the language annotation, all derived from `layout`.
+    """GR00T-style meta/modality.json: [start, end) slices of state and action, the video keys
+    and the language annotation, all derived from `layout`.
 
     The fields are those of Isaac-GR00T's `LeRobotStateActionMetadata` (start, end, original_key,
-    absolute, rotation_type, dtype). `rotation_type` must be one of GR00T's `RotationType` values
-    and describes a field that is a rotation only; the 9-D pose components mix xyz and rot6d, so
-    they carry `rotation_type: null` (as in the public DexRoam release) and the rot6d convention
-    is recorded in meta/dexroam.json."""
+    absolute, rotation_type, dtype). As in GR00T's own datasets, a rotation is a field of its own
+    marked with its `rotation_type`: each 9-D pose component (xyz + rot6d) is written as two
+    fields, `<component>_pos` (3, `rotation_type` null) and `<component>_rot6d` (6,
+    `rotation_6d`); joints and the planar base are one field each. (Our rot6d is the first two
+    ROWS of the rotation matrix, recorded in meta/dexroam.json.)"""
 
-    def entry(c: layout.Component, key: str, absolute: bool) -> dict:
+    def entry(start: int, stop: int, key: str, absolute: bool, rotation_type: str | None = None) -> dict:
         return {
-            "start": c.start,
-            "end": c.stop,
+            "start": start,
+            "end": stop,
             "original_key": key,
             "absolute": absolute,
-            "rotation_type": None,
+            "rotation_type": rotation_type,
             "dtype": "float32",
         }
 
-    action = {}
+    def fields(c: layout.Component, key: str, absolute: bool) -> dict[str, dict]:
+        if c.kind != "pose9":
+            return {c.name: entry(c.start, c.stop, key, absolute)}
+        return {
+            f"{c.name}_pos": entry(c.start, c.start + 3, key, absolute),
+            f"{c.name}_rot6d": entry(c.start + 3, c.stop, key, absolute, "rotation_6d"),
+        }
+
+    action: dict[str, dict] = {}
     for c in layout.ACTION_COMPONENTS:
         absolute = c.semantics == "absolute" or (
             action_mode == "absolute" and c.name in layout.POSE_COMPONENTS
         )
-        action[c.name] = entry(c, layout.ACTION_KEY, absolute)
+        action.update(fields(c, layout.ACTION_KEY, absolute))
+    state: dict[str, dict] = {}
+    for c in layout.STATE_COMPONENTS:
+        state.update(fields(c, layout.STATE_KEY, True))
     return {
-        "state": {c.name: entry(c, layout.STATE_KEY, True) for c in layout.STATE_COMPONENTS},
+        "state": state,
         "action": action,
         "video": {k.rsplit(".", 1)[-1]: {"original_key": k} for k in layout.IMAGE_KEYS},
         "annotation": {"human.task_description": {"original_key": "task_index"}},

@@ -143,17 +143,24 @@ def test_metadata_files(cli_dataset):
     assert "q99" in stats[layout.IMAGE_KEYS[0]]
 
     modality = json.loads((root / "meta/modality.json").read_text())
-    assert modality["state"]["arm_left"]["start"] == 0 and modality["state"]["arm_left"]["end"] == 9
+    # a pose component is two GR00T fields: xyz and the rot6d rotation (rotation_type rotation_6d)
+    assert modality["state"]["arm_left_pos"] == {**modality["state"]["arm_left_pos"], "start": 0, "end": 3,
+                                                 "rotation_type": None}
+    assert modality["state"]["arm_left_rot6d"] == {**modality["state"]["arm_left_rot6d"], "start": 3, "end": 9,
+                                                   "rotation_type": "rotation_6d"}
+    assert [k for k, v in modality["action"].items() if v["rotation_type"] == "rotation_6d"] == [
+        "arm_left_rot6d", "arm_right_rot6d", "torso_rot6d"]
     assert modality["state"]["head"] == {**modality["state"]["head"], "start": 51, "end": 53}
     assert modality["action"]["hand_left"]["start"] == 0
     assert (modality["action"]["base"]["start"], modality["action"]["base"]["end"]) == (53, 56)
-    assert modality["action"]["arm_left"]["absolute"] is False
+    assert modality["action"]["arm_left_pos"]["absolute"] is False
+    assert modality["action"]["arm_left_rot6d"]["absolute"] is False
     assert modality["video"]["head_stereo_left"]["original_key"] == layout.IMAGE_KEYS[0]
     assert modality["annotation"]["human.task_description"]["original_key"] == "task_index"
     for part, comps in (("state", layout.STATE_COMPONENTS), ("action", layout.ACTION_COMPONENTS)):
-        assert [(v["start"], v["end"]) for v in modality[part].values()] == [
-            (c.start, c.stop) for c in comps
-        ]
+        slices = [(v["start"], v["end"]) for v in modality[part].values()]
+        assert slices == sorted(slices) and slices[0][0] == 0 and slices[-1][1] == comps[-1].stop
+        assert all(a[1] == b[0] for a, b in zip(slices, slices[1:]))  # contiguous, no overlap
         for v in modality[part].values():  # Isaac-GR00T's LeRobotStateActionMetadata fields
             assert set(v) <= {"start", "end", "original_key", "absolute", "rotation_type",
                               "dtype", "range"}
@@ -211,7 +218,8 @@ def test_human_tag_absolute_actions_and_resize(tmp_path):
     got = np.stack(hf["action"][20:45])
     np.testing.assert_allclose(got, exp_action, atol=1e-6)
     modality = json.loads((out / "meta/modality.json").read_text())
-    assert modality["action"]["arm_left"]["absolute"] is True
+    assert modality["action"]["arm_left_pos"]["absolute"] is True
+    assert modality["action"]["arm_left_rot6d"]["absolute"] is True
     assert json.loads((out / "meta/dexroam.json").read_text())["action_mode"] == "absolute"
 
 
