@@ -80,6 +80,8 @@ def _safe(name: str) -> str:
 
 # --------------------------------------------------------------------------- distribution
 def run_distribution(cfg: DictConfig) -> dict:
+    from tqdm.auto import tqdm
+
     from dexroam_train.eval import distribution as dist
     from dexroam_train.eval.dataset_io import group_by_task, load_episodes
 
@@ -139,7 +141,7 @@ def run_distribution(cfg: DictConfig) -> dict:
               num_directions=cfg.num_directions, max_pca_samples=cfg.max_pca_samples)
     out = _out_dir(cfg)
     rows, figures = [], []
-    for task, tasks in groups:
+    for task, tasks in tqdm(groups, desc="distribution (MMD, SWD, PCA)", unit="task"):
         row: dict[str, Any] = {"task": task, "stage0": None}
         if stage0 is not None:
             h0 = pick(stage0[0], tasks, stage0_column[0])
@@ -208,6 +210,8 @@ def run_distribution(cfg: DictConfig) -> dict:
 
 # --------------------------------------------------------------------------- smoothness
 def run_smoothness(cfg: DictConfig) -> dict:
+    from tqdm.auto import tqdm
+
     from dexroam_train.eval import smoothness as sm
     from dexroam_train.eval.dataset_io import group_by_task, load_episodes
 
@@ -222,7 +226,9 @@ def run_smoothness(cfg: DictConfig) -> dict:
         if not eps:
             raise UsageError(f"{root}: no {source} episodes")
         fs = float(cfg.fps or fps)
-        for task, task_eps in group_by_task(eps).items():
+        by_task = group_by_task(eps)
+        for task, task_eps in tqdm(by_task.items(), total=len(by_task), desc=f"smoothness ({source})",
+                                   unit="task"):
             results.setdefault(task, {})[source] = sm.dataset_smoothness(
                 [e.state for e in task_eps], fs, list(cfg.components),
                 cutoff_hz=cfg.cutoff_hz, amplitude_threshold=cfg.amplitude_threshold,
@@ -239,6 +245,25 @@ def run_smoothness(cfg: DictConfig) -> dict:
 
 
 # --------------------------------------------------------------------------- replay
+def _no_replay_episodes(cfg: DictConfig) -> str:
+    """What to pass when the dataset has no episode of the requested sources (the default,
+    sources=[human], on a robot dataset): the sources it does have."""
+    from dexroam_train.eval.dataset_io import load_episodes
+
+    every, _ = load_episodes(cfg.dataset, sources=None, default_source=cfg.default_source)
+    counts: dict[str, int] = {}
+    for e in every:
+        counts[e.source] = counts.get(e.source, 0) + 1
+    wanted = list(cfg.sources)
+    msg = f"{cfg.dataset}: no episodes of sources={wanted}"
+    if not counts:
+        return msg + " (the dataset has no episodes at all)"
+    have = ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
+    return (f"{msg}; the dataset has {have} episode(s): pass sources=[{','.join(sorted(counts))}] "
+            f"(e.g. python -m dexroam_train.evaluate replay dataset={cfg.dataset} "
+            f"sources=[{sorted(counts)[0]}])")
+
+
 def run_replay(cfg: DictConfig) -> dict:
     from tqdm.auto import tqdm
 
@@ -248,7 +273,7 @@ def run_replay(cfg: DictConfig) -> dict:
     _require(cfg, "dataset")
     eps, _ = load_episodes(cfg.dataset, sources=list(cfg.sources), default_source=cfg.default_source)
     if not eps:
-        raise UsageError(f"{cfg.dataset}: no episodes of sources {list(cfg.sources)}")
+        raise UsageError(_no_replay_episodes(cfg))
     ik = OmegaConf.to_container(cfg.ik, resolve=True)
     settings = rp.IKSettings(**ik)
     robot = rp.S1Like(cfg.urdf)

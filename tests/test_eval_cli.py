@@ -101,3 +101,21 @@ def test_module_entry_point_help():
     out = subprocess.run([sys.executable, "-m", "dexroam_train.evaluate", "--help"],
                          capture_output=True, text=True, check=True).stdout
     assert "distribution human=<root> robot=<root>" in out
+
+
+def test_replay_names_the_sources_to_pass_and_evaluations_show_progress(datasets, tmp_path, capsys):
+    """The replay default (sources=[human]) on a robot-only dataset says which sources to pass;
+    the longer evaluations draw a progress bar (on stderr)."""
+    rng = np.random.default_rng(1)
+    robot_only = H.write_dataset(tmp_path / "robot_only",
+                                 [H.make_episode(rng, 20, "robot", "pour_water") for _ in range(2)])
+    assert evaluate.main(["replay", f"dataset={robot_only}", f"out_dir={tmp_path}/rp"]) == 2
+    err = capsys.readouterr().err
+    assert "no episodes of sources=['human']" in err
+    assert "the dataset has 2 robot episode(s): pass sources=[robot]" in err
+    root = str(datasets["mixed"])
+    assert evaluate.main(["smoothness", f"robot={root}", f"out_dir={tmp_path}/sm"]) == 0
+    assert "smoothness (robot)" in capsys.readouterr().err
+    assert evaluate.main(["distribution", f"human={root}", f"robot={root}", "per_task=false",
+                          f"out_dir={tmp_path}/dist"]) == 0
+    assert "distribution (MMD, SWD, PCA)" in capsys.readouterr().err
