@@ -21,7 +21,13 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-from dexroam_train.training.validation import METRIC_UNITS, METRICS
+
+def _metric_units() -> dict[str, str]:
+    """Validation metric name -> unit, in report order. Imported when needed: the metrics'
+    module brings torch, which `--help` should not wait for."""
+    from dexroam_train.training.validation import METRIC_UNITS
+
+    return METRIC_UNITS
 
 RECIPE_ORDER = ("robot_only", "cotrain", "pretrain_ft", "pretrain_cotrain_ft")
 RECIPE_LABELS = {
@@ -78,7 +84,7 @@ def build_rows(results: list[tuple[Path, dict[str, Any]]]) -> list[dict[str, Any
             "status": "ok" if ok else (runs[0][1].get("status") or "failed"),
             "run_dirs": ";".join(str(d) for d, _ in runs),
         }
-        for m in METRICS:
+        for m in _metric_units():
             vals = [float(r["val"][m]) for r in ok if m in r["val"]]
             row[m] = sum(vals) / len(vals) if vals else None
         rows.append(row)
@@ -93,17 +99,19 @@ def _cell(row: dict[str, Any], metric: str) -> str:
 
 
 def write_csv(rows: list[dict[str, Any]], path: Path) -> None:
-    fields = ["policy", "recipe", "robot_episodes", "human_episodes", "runs", "status", *METRICS, "run_dirs"]
+    metrics = tuple(_metric_units())
+    fields = ["policy", "recipe", "robot_episodes", "human_episodes", "runs", "status", *metrics, "run_dirs"]
     with open(path, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=fields)
         w.writeheader()
         for row in rows:
-            w.writerow({k: (NOT_APPLICABLE if row["status"] == "not_applicable" and k in METRICS else
+            w.writerow({k: (NOT_APPLICABLE if row["status"] == "not_applicable" and k in metrics else
                             ("" if row.get(k) is None else row.get(k))) for k in fields})
 
 
 def write_markdown(rows: list[dict[str, Any]], path: Path) -> str:
-    header = ["Policy", "Recipe", "Robot eps", "Human eps"] + list(METRICS)
+    metrics = tuple(_metric_units())
+    header = ["Policy", "Recipe", "Robot eps", "Human eps"] + list(metrics)
     lines = [
         "# Data-budget study: validation action error on held-out robot episodes",
         "",
@@ -114,7 +122,7 @@ def write_markdown(rows: list[dict[str, Any]], path: Path) -> str:
     ]
     for row in rows:
         cells = [row["policy"], RECIPE_LABELS.get(row["recipe"], row["recipe"]), str(row["robot_episodes"]),
-                 str(row["human_episodes"])] + [_cell(row, m) for m in METRICS]
+                 str(row["human_episodes"])] + [_cell(row, m) for m in metrics]
         lines.append("| " + " | ".join(cells) + " |")
     text = "\n".join(lines) + "\n"
     path.write_text(text)
@@ -127,7 +135,7 @@ QUANTITY = {"pos_mm": "position error", "rot_deg": "rotation error", "joint_rad"
 def metric_title(metric: str) -> str:
     """'arm_left.pos_mm' -> 'arm left: position error (mm)'."""
     component, quantity = metric.split(".", 1)
-    return f"{component.replace('_', ' ')}: {QUANTITY.get(quantity, quantity)} ({METRIC_UNITS[metric]})"
+    return f"{component.replace('_', ' ')}: {QUANTITY.get(quantity, quantity)} ({_metric_units()[metric]})"
 
 
 def _line_label(policy: str, recipe: str, several_policies: bool) -> str:
@@ -143,8 +151,9 @@ def write_plot(rows: list[dict[str, Any]], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    units = _metric_units()
     ncols = 4
-    nrows = math.ceil((len(METRICS) + 1) / ncols)  # +1: a panel for the legend and notes
+    nrows = math.ceil((len(units) + 1) / ncols)  # +1: a panel for the legend and notes
     fig, axes = plt.subplots(nrows, ncols, figsize=(4.4 * ncols, 3.3 * nrows), squeeze=False)
     by_line: dict[tuple[str, str], list[dict]] = defaultdict(list)
     for row in rows:
@@ -155,7 +164,7 @@ def write_plot(rows: list[dict[str, Any]], path: Path) -> None:
     colors = {key: palette[(order.get(key[1], len(order) + i)) % len(palette)] for i, key in enumerate(by_line)}
     budgets = sorted({r["robot_episodes"] for r in rows})
     handles: dict[str, Any] = {}
-    for ax, metric in zip(axes.flat, METRICS):
+    for ax, metric in zip(axes.flat, units):
         for key, line in by_line.items():
             label = _line_label(*key, several)
             pts = sorted((r["robot_episodes"], r[metric]) for r in line if r["status"] == "ok" and r.get(metric) is not None)
@@ -168,11 +177,12 @@ def write_plot(rows: list[dict[str, Any]], path: Path) -> None:
                             markeredgecolor=colors[key], linestyle="none", clip_on=False,
                             transform=ax.get_xaxis_transform(), zorder=5)
         ax.set_title(metric_title(metric), fontsize=10)
-        ax.set_xlabel("robot episodes", fontsize=9)
+        ax.set_xlabel("robot episodes (training budget)", fontsize=9)
+        ax.set_ylabel(f"{QUANTITY.get(metric.split('.', 1)[1], 'error')} ({units[metric]})", fontsize=9)
         ax.set_xticks(budgets)
         ax.tick_params(labelsize=8)
         ax.grid(alpha=0.3)
-    spare = list(axes.flat)[len(METRICS):]
+    spare = list(axes.flat)[len(units):]
     for ax in spare:
         ax.axis("off")
     legend_ax = spare[0]
