@@ -15,7 +15,9 @@ encoded and cycled so that generating hours of capture stays cheap):
    (LeRobot v3.0 dataset written; not resampled unless --speed-factor, as the public alignment's
    default), single process (workers=1) and with episodes in parallel (workers=N), frames/s of
    captured frames; ratio = parallel / single process.
-Target: >= 60 captured frames/s end to end with 2 workers on 2 cores.
+Target: >= 60 captured frames/s end to end with 2 workers on 2 cores. The machine may be shared:
+the load average is printed, and each end-to-end run also reports its CPU time per frame and the
+rate that CPU cost gives on 2 cores of its own.
 """
 
 from __future__ import annotations
@@ -146,12 +148,29 @@ def convert_dir(
                 *([f"source.reader.temporal.speed_factor={speed_factor}"] if speed_factor else []),
             ],
         )
+    cpu0 = _cpu_seconds()
     tic = time.perf_counter()
     summary = run(cfg)
     seconds = time.perf_counter() - tic
+    cpu = _cpu_seconds() - cpu0
     frames = sum(int(r["original_length"]) for r in _rows(out))
     print(f"    {summary}".replace("\n", "\n    "))
+    print(
+        f"    CPU time {cpu:.1f} s (all threads and worker processes): {1000 * cpu / frames:.1f} "
+        f"ms per captured frame -> {2 * frames / cpu:.1f} frames/s if 2 cores were all ours"
+    )
     return frames, seconds
+
+
+def _cpu_seconds() -> float:
+    """User + system CPU time of this process (all threads) and its finished children."""
+    import resource
+
+    own, kids = (
+        resource.getrusage(resource.RUSAGE_SELF),
+        resource.getrusage(resource.RUSAGE_CHILDREN),
+    )
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
 def _rows(root: Path) -> list[dict]:
