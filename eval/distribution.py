@@ -403,8 +403,9 @@ def _scatter_with_marginals(fig, spec, result: StageResult, title: str) -> None:
         right.hist(pts[:, 1], bins=bins_y, density=True, alpha=0.5, color=color,
                    orientation="horizontal", histtype="stepfilled")
     evr = result.pca.explained_variance_ratio
-    ax.set_xlabel(f"PC1 ({100 * evr[0]:.1f}%)")
-    ax.set_ylabel(f"PC2 ({100 * evr[1]:.1f}%)")
+    # the PCA runs on the robustly normalized actions: axes in robust-sigma units
+    ax.set_xlabel(f"PC1 (robust σ; {100 * evr[0]:.1f}% of variance)", fontsize=9)
+    ax.set_ylabel(f"PC2 (robust σ; {100 * evr[1]:.1f}% of variance)", fontsize=9)
     ax.legend(loc="best", markerscale=4, fontsize=8)
     top.set_title(f"{title}\nMMD {result.mmd:.4f}  SWD {result.swd:.4f}", fontsize=9)
     top.axis("off")
@@ -478,6 +479,9 @@ def plot_metric_bars(rows: Sequence[dict], path: str | Path) -> Path:
         ax.bar(x - 0.2, before, 0.4, label="retargeted absolute", color="tab:gray")
         ax.bar(x + 0.2, after, 0.4, label="fully aligned", color="tab:green")
         ax.set_xticks(x, tasks, rotation=15, fontsize=8)
+        ax.set_xlabel("task")
+        # MMD of an RBF kernel is unitless; SWD is a distance in the robustly normalized space
+        ax.set_ylabel("MMD (unitless)" if metric == "mmd" else "SWD (robust σ units)")
         ax.set_title(metric.upper())
         ax.legend(fontsize=8)
     fig.tight_layout()

@@ -287,7 +287,8 @@ def plot_bars(rows: Sequence[dict], path: str | Path, specs: dict[str, TaskSpec]
     width = 0.8 / max(len(strategies), 1)
     x = np.arange(len(tasks))
     for pi, policy in enumerate(policies):
-        for ci, (metric, label) in enumerate((("sr", "Success rate"), ("tcs", "Task completion score"))):
+        for ci, (metric, label, unit) in enumerate((("sr", "Success rate", "fraction of trials"),
+                                                     ("tcs", "Task completion score", "0-1"))):
             ax = axes[pi, ci]
             for si, strategy in enumerate(strategies):
                 vals, errs = [], []
@@ -300,7 +301,8 @@ def plot_bars(rows: Sequence[dict], path: str | Path, specs: dict[str, TaskSpec]
                        capsize=2, label=strategy)
             ax.set_xticks(x, [specs[t].name for t in tasks], rotation=15, fontsize=8)
             ax.set_ylim(0, 1.05)
-            ax.set_ylabel(label)
+            ax.set_ylabel(f"{label} ({unit})")
+            ax.set_xlabel("task")
             ax.set_title(f"{label}{' - ' + policy if policy else ''}", fontsize=10)
             if pi == 0 and ci == 0:
                 ax.legend(fontsize=8)
