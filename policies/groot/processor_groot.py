@@ -44,8 +44,9 @@ from dexroam_train.policies.common.tokenizer import (
     load_tokenizer,
 )
 
-DEFAULT_TASK = "Perform the task."  # N1.7's prompt for an empty task
 from dexroam_train.policies.groot.configuration_groot import DexroamGrootConfig
+
+DEFAULT_TASK = "Perform the task."  # N1.7's prompt for an empty task
 
 
 def formalize_language(text: str) -> str:
