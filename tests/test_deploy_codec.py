@@ -84,3 +84,23 @@ def test_refusals():
         unpackb(b"\xc1")
     with pytest.raises(ValueError, match="layout must be one of"):
         packb({}, layout="pickle")
+
+
+def test_npy_layout_of_gr00t_n15():
+    """Isaac-GR00T N1.5's service: arrays as .npy file bytes; pickled .npy content is refused."""
+    import io
+
+    seen: set[str] = set()
+    raw = packb({"a": OBJ["f32"], "s": np.float32(1.5)}, layout="npy")
+    plain = msgpack.unpackb(raw)
+    assert plain["a"]["__ndarray_class__"] is True and plain["s"] == 1.5
+    np.testing.assert_array_equal(
+        np.load(io.BytesIO(plain["a"]["as_npy"]), allow_pickle=False), OBJ["f32"]
+    )
+    back = unpackb(raw, seen)
+    np.testing.assert_array_equal(back["a"], OBJ["f32"])
+    assert seen == {"npy"}
+    buffer = io.BytesIO()
+    np.save(buffer, np.array([object()], dtype=object), allow_pickle=True)
+    with pytest.raises(CodecError, match="not a plain .npy array"):
+        unpackb(msgpack.packb({"x": {"__ndarray_class__": True, "as_npy": buffer.getvalue()}}))

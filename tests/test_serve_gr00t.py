@@ -9,6 +9,8 @@ client leaving mid-request, a stalled TCP peer, oversize and malformed messages.
 from __future__ import annotations
 
 import functools
+import io
+import json
 import socket
 import threading
 from dataclasses import dataclass
@@ -317,3 +319,61 @@ def test_stop_ends_the_server(policy):
     with pytest.raises(zmq.error.Again):
         client.call("ping", requires_input=False)
     client.close()
+
+
+# ---------------------------------------------------------------------------- Isaac-GR00T N1.5
+@dataclass
+class N15ModalityConfig:  # the fields of N1.5's gr00t.data.dataset.ModalityConfig
+    delta_indices: list[int]
+    modality_keys: list[str]
+
+
+def _n15_default(obj):
+    if isinstance(obj, np.ndarray):
+        buffer = io.BytesIO()
+        np.save(buffer, obj, allow_pickle=False)
+        return {"__ndarray_class__": True, "as_npy": buffer.getvalue()}
+    return obj
+
+
+def _n15_hook(obj):
+    if "__ModalityConfig_class__" in obj:
+        return N15ModalityConfig(**json.loads(obj["as_json"]))
+    if "__ndarray_class__" in obj:
+        obj = np.load(io.BytesIO(obj["as_npy"]), allow_pickle=False)
+    return obj
+
+
+def test_gr00t_n15_service_protocol(policy, server):
+    """N1.5's `ExternalRobotInferenceClient` (gr00t/eval/service.py): arrays as .npy bytes, the
+    data of get_action is the flat observation itself (unbatched, (T, ...)), the reply the flat
+    action map ((H, D)); the server answers in that layout."""
+    import torch
+
+    obs = fx.observation(35)
+    flat = fx.gr00t_observation([obs], flat=True)
+    unbatched = {k: (v[0] if isinstance(v, np.ndarray) else v) for k, v in flat.items()}
+    assert unbatched["video.head_stereo_left"].shape == (1, fx.IMAGE_H, fx.IMAGE_W, 3)
+    sock = zmq.Context.instance().socket(zmq.REQ)
+    sock.setsockopt(zmq.RCVTIMEO, 120_000)
+    sock.setsockopt(zmq.LINGER, 0)
+    sock.connect(f"tcp://127.0.0.1:{server.port}")
+
+    def call(endpoint, data=None, requires_input=True):
+        request = {"endpoint": endpoint, **({"data": data} if requires_input else {})}
+        sock.send(msgpack.packb(request, default=_n15_default))
+        return msgpack.unpackb(sock.recv(), object_hook=_n15_hook)
+
+    assert call("ping", requires_input=False)["status"] == "ok"
+    torch.manual_seed(8)  # N1.5 has no options: the server samples from torch's global RNG
+    action = call("get_action", unbatched)
+    assert set(action) == {f"action.{k}" for k, _ in fx.GR00T_ACTION}
+    assert action["action.left_arm"].shape == (fx.HORIZON, 9)
+    chunk = np.concatenate([action[f"action.{k}"] for k, _ in fx.GR00T_ACTION], axis=-1)
+    np.testing.assert_array_equal(chunk, policy.infer(obs, seed=8)["actions"])
+    config = call("get_modality_config", requires_input=False)  # this peer speaks N1.5
+    assert isinstance(config["action"], N15ModalityConfig)
+    assert config["state"].modality_keys == [f"state.{k}" for k, _ in fx.GR00T_STATE]
+    bad = call("get_action", {k: v for k, v in unbatched.items() if k != "state.torso"})
+    assert "'state.torso'" in bad["error"]
+    sock.close(0)

@@ -9,8 +9,11 @@ from their published formats:
 - ``"msgpack_numpy"`` (the `msgpack-numpy` package, which Isaac-GR00T's ZMQ service uses): an
   array is ``{b"nd": True, b"type": dtype.str, b"kind": b"", b"shape": [...], b"data": bytes}``,
   a scalar ``{b"nd": False, b"type": dtype.str, b"kind": b"", b"data": bytes}``.
+- ``"npy"`` (the inference service of Isaac-GR00T N1.5, ``gr00t/eval/service.py``): an array is
+  ``{"__ndarray_class__": True, "as_npy": <the .npy file bytes, np.save(allow_pickle=False)>}``;
+  numpy scalars go as plain msgpack values.
 
-`unpackb` reads both. Object, structured and complex dtypes are refused in both directions: the
+`unpackb` reads all three (`seen` collects which ones a message used). Object, structured and complex dtypes are refused in both directions: the
 msgpack-numpy package would pickle object arrays, and nothing read from a network may be
 unpickled. Decoded arrays are writable copies (a policy may normalize them in place).
 
@@ -19,13 +22,14 @@ Only numpy and msgpack: this module is shared by the light client and the server
 
 from __future__ import annotations
 
+import io
 from typing import Any, Literal
 
 import msgpack
 import numpy as np
 
-ArrayLayout = Literal["openpi", "msgpack_numpy"]
-ARRAY_LAYOUTS = ("openpi", "msgpack_numpy")
+ArrayLayout = Literal["openpi", "msgpack_numpy", "npy"]
+ARRAY_LAYOUTS = ("openpi", "msgpack_numpy", "npy")
 _REFUSED_KINDS = ("O", "V", "c")  # object, structured/void, complex
 
 
@@ -86,7 +90,19 @@ def _encode_msgpack_numpy(obj: Any) -> Any:
     raise TypeError(f"cannot serialize object of type {type(obj).__name__}")
 
 
-_ENCODERS = {"openpi": _encode_openpi, "msgpack_numpy": _encode_msgpack_numpy}
+def _encode_npy(obj: Any) -> Any:
+    if isinstance(obj, np.ndarray):
+        _check_dtype(obj.dtype)
+        buffer = io.BytesIO()
+        np.save(buffer, obj, allow_pickle=False)
+        return {"__ndarray_class__": True, "as_npy": buffer.getvalue()}
+    if isinstance(obj, np.generic):
+        _check_dtype(obj.dtype)
+        return obj.item()
+    raise TypeError(f"cannot serialize object of type {type(obj).__name__}")
+
+
+_ENCODERS = {"openpi": _encode_openpi, "msgpack_numpy": _encode_msgpack_numpy, "npy": _encode_npy}
 
 
 def _text(value: Any) -> str:
@@ -103,14 +119,31 @@ def _array(data: Any, dtype_str: Any, shape: Any) -> np.ndarray:
     return np.frombuffer(data, dtype=dtype).reshape(shape).copy()
 
 
-def _decode(obj: dict) -> Any:
+def _npy(data: Any) -> np.ndarray:
+    if not isinstance(data, (bytes, bytearray)):
+        raise CodecError(f"'as_npy' must be bytes, got {type(data).__name__}")
+    try:  # allow_pickle=False: an object array in the .npy bytes is refused, never unpickled
+        arr = np.load(io.BytesIO(data), allow_pickle=False)
+    except (ValueError, OSError, EOFError) as e:
+        raise CodecError(f"refusing numpy payload: not a plain .npy array ({e})") from e
+    _check_dtype(arr.dtype)
+    return arr
+
+
+def _decode(obj: dict, seen: set[str] | None = None) -> Any:
     try:
         if b"__ndarray__" in obj:
+            _note(seen, "openpi")
             return _array(obj[b"data"], obj[b"dtype"], obj[b"shape"])
         if b"__npgeneric__" in obj:
+            _note(seen, "openpi")
             dtype = _check_dtype(np.dtype(_text(obj[b"dtype"])))
             return dtype.type(obj[b"data"])
+        if "__ndarray_class__" in obj or b"__ndarray_class__" in obj:
+            _note(seen, "npy")
+            return _npy(obj.get("as_npy", obj.get(b"as_npy")))
         if b"nd" in obj:
+            _note(seen, "msgpack_numpy")
             kind = obj.get(b"kind", b"")
             if kind not in (b"", ""):
                 raise CodecError(f"refusing numpy payload of kind {kind!r} (pickled object data)")
@@ -125,17 +158,24 @@ def _decode(obj: dict) -> Any:
     return obj
 
 
+def _note(seen: set[str] | None, layout: str) -> None:
+    if seen is not None:
+        seen.add(layout)
+
+
 def packb(obj: Any, layout: ArrayLayout = "openpi") -> bytes:
-    """msgpack bytes; numpy arrays/scalars in `layout` ("openpi" or "msgpack_numpy")."""
+    """msgpack bytes; numpy arrays/scalars in `layout` ("openpi", "msgpack_numpy" or "npy")."""
     if layout not in _ENCODERS:
         raise ValueError(f"layout must be one of {ARRAY_LAYOUTS}, got {layout!r}")
     return msgpack.packb(obj, default=_ENCODERS[layout], use_bin_type=True)
 
 
-def unpackb(data: bytes) -> Any:
-    """Inverse of `packb` for either layout; str keys stay str. Raises `CodecError`."""
+def unpackb(data: bytes, seen: set[str] | None = None) -> Any:
+    """Inverse of `packb` for any layout; str keys stay str. Raises `CodecError`. The array
+    layouts the message used are added to `seen` (a server answers in the client's layout)."""
+    hook = _decode if seen is None else (lambda obj: _decode(obj, seen))
     try:
-        return msgpack.unpackb(data, object_hook=_decode, raw=False)
+        return msgpack.unpackb(data, object_hook=hook, raw=False)
     except CodecError:
         raise
     except Exception as e:  # msgpack's own errors (ExtraData, FormatError, ...) and bad UTF-8

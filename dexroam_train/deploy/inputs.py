@@ -219,15 +219,21 @@ def _gr00t_parts(obs: dict) -> tuple[dict, dict, Any, bool]:
     return video, state, obs[wire_keys.GR00T_LANGUAGE_KEY], True
 
 
-def _current_frames(value: Any, key: str, image: bool) -> np.ndarray:
-    """(B, ...) current-step values from (B, T, ...) (or one unbatched (..) value)."""
+def _current_frames(value: Any, key: str, image: bool, flat: bool) -> tuple[np.ndarray, bool]:
+    """((B, ...) current-step values, whether the client batched them) from (B, T, ...). Flat
+    requests may also be unbatched (T, ...) (Isaac-GR00T N1.5's service); one value (...) is a
+    batch of one."""
     arr = np.asarray(value)
     full, single = (5, 3) if image else (3, 1)
     if arr.ndim == full:
-        return arr[:, -1]
+        return arr[:, -1], True
+    if arr.ndim == full - 1 and flat:
+        return arr[-1][None], False
     if arr.ndim == single:
-        return arr[None]
+        return arr[None], not flat
     want = "(B, T, H, W, 3)" if image else "(B, T, D)"
+    if flat:
+        want += " or (T, H, W, 3)" if image else " or (T, D)"
     raise InputError(f"{key!r}: expected {want}, got shape {arr.shape}")
 
 
@@ -250,17 +256,19 @@ def _texts(value: Any, batch: int, key: str) -> list[str]:
     return out
 
 
-def gr00t_observations(obs: Any) -> tuple[list[dict], bool]:
-    """(canonical observations, one per batch item; whether the request used flat keys)."""
+def gr00t_observations(obs: Any) -> tuple[list[dict], bool, bool]:
+    """(canonical observations, one per batch item; whether the request used flat keys; whether
+    it was batched)."""
     if not isinstance(obs, dict):
         raise InputError(f"'observation' must be a map, got {type(obs).__name__}")
     video, state, language, flat = _gr00t_parts(obs)
     prefix = ("video.", "state.") if flat else ("video/", "state/")
-    images = {}
+    images, batched_keys = {}, []
     for vkey, policy_key in _GR00T_VIDEO_TO_POLICY.items():
         if vkey not in video:
             raise InputError(f"observation is missing video key {prefix[0] + vkey!r}")
-        frames = _current_frames(video[vkey], prefix[0] + vkey, image=True)
+        frames, batched = _current_frames(video[vkey], prefix[0] + vkey, True, flat)
+        batched_keys.append(batched)
         images[policy_key] = [to_hwc_uint8(f, prefix[0] + vkey) for f in frames]
     parts = []
     for skey, dim in zip(wire_keys.GR00T_STATE_KEYS, wire_keys.GR00T_STATE_DIMS, strict=True):
@@ -268,7 +276,8 @@ def gr00t_observations(obs: Any) -> tuple[list[dict], bool]:
             raise InputError(
                 f"observation is missing state key {prefix[1] + skey!r} ({dim} values)"
             )
-        part = _current_frames(state[skey], prefix[1] + skey, image=False)
+        part, batched = _current_frames(state[skey], prefix[1] + skey, False, flat)
+        batched_keys.append(batched)
         if part.shape[-1] != dim:
             raise InputError(
                 f"{prefix[1] + skey!r}: expected {dim} values per step, got {part.shape[-1]}"
@@ -277,22 +286,32 @@ def gr00t_observations(obs: Any) -> tuple[list[dict], bool]:
     batch = len(parts[0])
     if any(len(p) != batch for p in parts) or any(len(v) != batch for v in images.values()):
         raise InputError("video and state keys disagree on the batch size")
+    if len(set(batched_keys)) > 1:
+        raise InputError("some video/state values have a batch dimension and others do not")
     states = np.concatenate(parts, axis=-1)
     tasks = _texts(language, batch, wire_keys.GR00T_LANGUAGE_KEY)
-    return [
-        {**{k: v[b] for k, v in images.items()}, layout.STATE_KEY: states[b], TASK_KEY: tasks[b]}
-        for b in range(batch)
-    ], flat
+    return (
+        [
+            {
+                **{k: v[b] for k, v in images.items()},
+                layout.STATE_KEY: states[b],
+                TASK_KEY: tasks[b],
+            }
+            for b in range(batch)
+        ],
+        flat,
+        batched_keys[0],
+    )
 
 
-def gr00t_actions(actions: np.ndarray, flat: bool) -> dict[str, np.ndarray]:
-    """(B, H, 56) chunks -> {action key: (B, H, D) float32} ("action.<key>" for flat requests)."""
+def gr00t_actions(actions: np.ndarray, flat: bool, batched: bool = True) -> dict[str, np.ndarray]:
+    """(B, H, 56) chunks -> {action key: (B, H, D) float32} ("action.<key>" for flat requests;
+    (H, D) for an unbatched request)."""
     out = {}
     for akey in wire_keys.GR00T_ACTION_KEYS:
         sl = layout.action_slice(GR00T_COMPONENTS[akey])
-        out[f"action.{akey}" if flat else akey] = np.ascontiguousarray(
-            actions[..., sl], dtype=np.float32
-        )
+        part = actions[..., sl] if batched else actions[0, ..., sl]
+        out[f"action.{akey}" if flat else akey] = np.ascontiguousarray(part, dtype=np.float32)
     return out
 
 
@@ -309,6 +328,24 @@ def _modality(
             "mean_std_embedding_keys": None,
             "action_configs": action_configs,
         },
+    }
+
+
+def gr00t_modality_config_n15(horizon: int) -> dict:
+    """The same config as Isaac-GR00T N1.5's service sends it (`ModalityConfig` as JSON text,
+    prefixed modality keys)."""
+
+    def config(delta_indices: list[int], keys: list[str]) -> dict:
+        as_json = json.dumps({"delta_indices": delta_indices, "modality_keys": keys})
+        return {"__ModalityConfig_class__": True, "as_json": as_json}
+
+    return {
+        "video": config([0], [f"video.{k}" for k in wire_keys.GR00T_VIDEO_KEYS]),
+        "state": config([0], [f"state.{k}" for k in wire_keys.GR00T_STATE_KEYS]),
+        "action": config(
+            list(range(horizon)), [f"action.{k}" for k in wire_keys.GR00T_ACTION_KEYS]
+        ),
+        "language": config([0], [wire_keys.GR00T_LANGUAGE_KEY]),
     }
 
 

@@ -14,6 +14,10 @@ in msgpack with msgpack-numpy's array layout and gets one reply, the endpoint's 
   config as ``{"__ModalityConfig__": True, "as_json": {...}}`` maps per modality;
 - ``kill`` -> ``None``, then the server stops (``allow_kill=False`` refuses it).
 
+Isaac-GR00T N1.5's service (``gr00t/eval/service.py``) is answered too: its requests carry arrays as
+``.npy`` maps (`codec` layout "npy"), its ``get_action`` data is the flat observation itself and
+its reply the flat ``action.<key>`` map; every reply uses the array layout the peer sent.
+
 Unlike GR00T's REP loop, the socket is a ROUTER (REQ clients cannot tell): requests are handled
 on worker threads, so a ping is answered while another client's chunk is being sampled
 (inference itself stays serialized), and a message above ``max_message_bytes`` makes ZMQ drop
@@ -36,6 +40,7 @@ from dexroam_train.deploy.inputs import (
     InputError,
     gr00t_actions,
     gr00t_modality_config,
+    gr00t_modality_config_n15,
     gr00t_observations,
     to_seed,
 )
@@ -47,6 +52,7 @@ from dexroam_train.deploy.server_base import (
 )
 
 ENDPOINTS = ("ping", "kill", "get_action", "reset", "get_modality_config")
+MAX_REMEMBERED_PEERS = 1024
 _IDS = itertools.count()
 
 
@@ -68,29 +74,48 @@ class ZmqPolicyServer(BackgroundServer):
         self.allow_kill = allow_kill
         self.workers = int(workers)
         self._wake_address = f"inproc://dexroam-zmq-replies-{next(_IDS)}"
+        self._layouts: dict[bytes, str] = {}  # peer id -> array layout it speaks
+        self._layouts_lock = threading.Lock()
 
     # -- one request
-    def answer(self, payload: bytes) -> tuple[bytes, bool]:
-        """(reply bytes, stop after sending it). Never raises: errors are GR00T's error map."""
+    def answer(self, payload: bytes, peer: bytes | None = None) -> tuple[bytes, bool]:
+        """(reply bytes, stop after sending it). Never raises: errors are GR00T's error map.
+
+        The reply uses the array layout of the request (msgpack-numpy for the current Isaac-GR00T
+        client, .npy maps for N1.5's); a request without arrays gets the layout that peer used
+        last (the current release's by default)."""
         self.gate.count()
+        seen: set[str] = set()
+        array_layout = self._layouts.get(peer, "msgpack_numpy")
         try:
-            request = unpackb(payload)
+            request = unpackb(payload, seen)
+            if seen & {"npy", "msgpack_numpy"}:
+                array_layout = "npy" if "npy" in seen else "msgpack_numpy"
+                self._remember(peer, array_layout)
             if not isinstance(request, dict):
                 raise InputError(f"a request must be a map, got {type(request).__name__}")
             if self.api_token is not None and not hmac.compare_digest(
                 str(request.get("api_token", "")).encode(), self.api_token.encode()
             ):
                 self.gate.count(error=True)
-                return packb({"error": "Unauthorized: Invalid API token"}, "msgpack_numpy"), False
+                return packb({"error": "Unauthorized: Invalid API token"}, array_layout), False
             endpoint = request.get("endpoint", "get_action")
-            result = self._dispatch(endpoint, request.get("data") or {})
-            return packb(result, layout="msgpack_numpy"), endpoint == "kill"
+            result = self._dispatch(endpoint, request.get("data") or {}, array_layout == "npy")
+            return packb(result, layout=array_layout), endpoint == "kill"
         except Exception as e:  # noqa: BLE001  (GR00T's protocol answers every failure with its error map)
             self.gate.count(error=True)
             log.warning("bad request: %s: %s", type(e).__name__, e)
-            return packb({"error": f"{type(e).__name__}: {e}"}, layout="msgpack_numpy"), False
+            return packb({"error": f"{type(e).__name__}: {e}"}, layout=array_layout), False
 
-    def _dispatch(self, endpoint: Any, data: Any) -> Any:
+    def _remember(self, peer: bytes | None, array_layout: str) -> None:
+        if peer is None:
+            return
+        with self._layouts_lock:
+            self._layouts[peer] = array_layout
+            while len(self._layouts) > MAX_REMEMBERED_PEERS:  # oldest first (dicts keep order)
+                self._layouts.pop(next(iter(self._layouts)))
+
+    def _dispatch(self, endpoint: Any, data: Any, n15: bool = False) -> Any:
         if endpoint not in ENDPOINTS:
             raise InputError(f"Unknown endpoint: {endpoint!r} (expected one of {list(ENDPOINTS)})")
         if endpoint == "ping":
@@ -100,9 +125,15 @@ class ZmqPolicyServer(BackgroundServer):
                 raise InputError("this server refuses 'kill' (started without allowing it)")
             return None
         if endpoint == "get_modality_config":
-            return gr00t_modality_config(int(self.policy.horizon or 1), self.policy.action_mode)
+            horizon = int(self.policy.horizon or 1)
+            if n15:
+                return gr00t_modality_config_n15(horizon)
+            return gr00t_modality_config(horizon, self.policy.action_mode)
         if not isinstance(data, dict):
             raise InputError(f"'data' must be a map, got {type(data).__name__}")
+        if endpoint == "get_action" and "observation" not in data:
+            # Isaac-GR00T N1.5's service: the data is the observation itself, the reply the actions
+            return self._get_action(data, None)[0]
         unknown = sorted(set(data) - {"observation", "options"})
         if unknown:
             raise InputError(f"{endpoint}: unexpected argument(s) {unknown}")
@@ -117,7 +148,7 @@ class ZmqPolicyServer(BackgroundServer):
         )
 
     def _get_action(self, observation: Any, seed: int | None) -> list:
-        observations, flat = gr00t_observations(observation)
+        observations, flat, batched = gr00t_observations(observation)
         chunks, commands, total_ms = [], [], 0.0
         for i, obs in enumerate(observations):
             result, ms = self.gate.infer(obs, None if seed is None else seed + i)
@@ -126,13 +157,13 @@ class ZmqPolicyServer(BackgroundServer):
             total_ms += ms
         actions = np.stack(chunks).astype(np.float32)
         info = {
-            "actions": actions,
-            "commands": commands,
+            "actions": actions if batched else actions[0],
+            "commands": commands if batched else commands[0],
             "action_mode": self.policy.action_mode,
             "action_dim": layout.ACTION_DIM,
             "server_timing": {"infer_ms": total_ms},
         }
-        return [gr00t_actions(actions, flat), info]
+        return [gr00t_actions(actions, flat, batched), info]
 
     # -- lifecycle
     def _serve(self) -> None:
@@ -151,7 +182,7 @@ class ZmqPolicyServer(BackgroundServer):
         closed = False
 
         def work(envelope: list[bytes], payload: bytes) -> None:
-            reply, kill = self.answer(payload)
+            reply, kill = self.answer(payload, peer=envelope[0])
             with push_lock:
                 if not closed:
                     push.send_multipart([b"kill" if kill else b"", *envelope, reply])
