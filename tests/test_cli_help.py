@@ -1,0 +1,39 @@
+"""`--help` of every entry point answers without importing torch, LeRobot or transformers
+(the heavy libraries are imported after the arguments are parsed). Timings: bench/cli_help.py."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+ENTRY_POINTS = (
+    "dexroam_train",
+    "dexroam_train.convert",
+    "dexroam_train.evaluate",
+    "dexroam_train.report",
+    "dexroam_train.export",
+    "dexroam_train.serve",
+    "dexroam_train.stats",
+)
+HEAVY = ("torch", "lerobot", "transformers")
+
+
+@pytest.mark.parametrize("module", ENTRY_POINTS)
+def test_help_does_not_import_heavy_libraries(module):
+    proc = subprocess.run(
+        [sys.executable, "-X", "importtime", "-m", module, "--help"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "usage" in proc.stdout.lower() or "python -m" in proc.stdout, proc.stdout[:500]
+    imported = {
+        line.rsplit("|", 1)[-1].strip()
+        for line in proc.stderr.splitlines()
+        if line.startswith("import time:")
+    }
+    assert "dexroam_train" in imported  # -X importtime did report the imports
+    assert not [h for h in HEAVY if h in imported], sorted(h for h in HEAVY if h in imported)
