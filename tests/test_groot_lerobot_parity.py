@@ -442,3 +442,36 @@ def test_same_seed_same_training_loss_in_training_mode(setup) -> None:
         policy.config.state_dropout_prob = 0.0
         net.eval()
         policy.eval()
+
+
+def test_same_normalized_state_and_action_as_lerobots_pack_step(setup) -> None:
+    """Min-max with N1.7's clip_outliers: LeRobot's pack step (normalize_min_max, its default
+    clipping) on raw state / action, against our preprocessor, values beyond the stats included."""
+    stats = _policy_util.stats(loc=0.3, scale=2.0)
+    cfg = ours_config(setup["tmp"])
+    _, pre, _ = make_policy_and_processors(cfg, stats)
+    raw = _policy_util.raw_batch(batch_size=2, horizon=H, hw=(48, 64), seed=4)
+    raw[layout.STATE_KEY][0, :4] = torch.tensor([50.0, -50.0, 1e3, -7.0])  # beyond min/max: clipped
+    raw[layout.ACTION_KEY][1, 2, :3] = 40.0
+    ours = pre(dict(raw))
+    pack = GrootN17PackInputsStep(
+        action_horizon=H,
+        valid_action_horizon=H,
+        max_state_dim=WIDTH,
+        max_action_dim=WIDTH,
+        normalize_min_max=True,
+        stats=stats,
+    )
+    lr = PolicyProcessorPipeline(steps=[pack])(
+        {k: raw[k] for k in (layout.STATE_KEY, "action", "task")}
+    )
+    _close(
+        "normalized state", ours[layout.STATE_KEY], lr["state"][:, 0, : layout.STATE_DIM], atol=1e-6
+    )
+    _close(
+        "normalized action",
+        ours[layout.ACTION_KEY],
+        lr["action"][..., : layout.ACTION_DIM],
+        atol=1e-6,
+    )
+    assert ours[layout.STATE_KEY][0, :3].abs().eq(1.0).all()
