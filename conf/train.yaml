@@ -85,6 +85,7 @@ hydra:
         python -m dexroam_train.export        checkpoint -> deployment bundle
         python -m dexroam_train.serve         serve a bundle over websocket / ZMQ
         python -m dexroam_train.evaluate      distribution / smoothness / replay / TCS / offline metrics
+        python -m dexroam_train.stats         recompute a dataset's meta/stats.json after it was edited
         accelerate launch -m dexroam_train    multi-GPU / multi-node DDP
     footer: |
       Examples:

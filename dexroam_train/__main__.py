@@ -24,6 +24,7 @@ ENTRY_POINTS = {
     "python -m dexroam_train.export": "checkpoint -> deployment bundle",
     "python -m dexroam_train.serve": "serve a bundle over websocket / ZMQ (msgpack-numpy)",
     "python -m dexroam_train.evaluate": "distribution / smoothness / replay / TCS / offline metrics",
+    "python -m dexroam_train.stats": "recompute a dataset's meta/stats.json after it was edited",
     "accelerate launch -m dexroam_train": "multi-GPU / multi-node DDP training",
 }
 
