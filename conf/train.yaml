@@ -2,6 +2,8 @@
 # Override anything on the command line, e.g.
 #   python -m dexroam_train policy=groot recipe=pretrain_cotrain_ft \
 #     data.human.roots=[/data/human] data.robot.roots=[/data/robot] data.robot.num_episodes=25
+# Every value below (and of the data/recipe groups) is checked before training starts
+# (dexroam_train/training/preflight.py): one out of range exits with code 2 naming its key.
 defaults:
   - policy: groot_tiny
   - recipe: cotrain

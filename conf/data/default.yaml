@@ -1,5 +1,7 @@
 # Datasets: lists of local LeRobot v3.0 roots per source. A root holding both sources (one dataset
-# split by the per-episode `source` tag of meta/dexroam_episodes.jsonl) may go in `mixed_roots`.
+# split by its episodes' source) goes once in `mixed_roots`; a root in two lists is refused.
+# Every dataset is checked before training (widths, cameras, image sizes, fps, action mode,
+# tasks, episodes for the validation hold-out and the budgets): all problems in one error.
 horizon: null                   # action-chunk length (delta_timestamps); null: the policy's chunk_size
 video_backend: pyav
 normalization: per_source       # per_source | pooled
