@@ -210,3 +210,44 @@ def test_settings_checked_together(roots):
         "data.normalization",
         "recipe.stage2.robot",
     ]
+
+
+def test_action_mode_and_budgets_per_task(roots, tmp_path):
+    """Datasets converted with other action modes are refused; per-task hold-out and budgets
+    count within each task (no CLI: the checks on their own)."""
+    import json
+    import shutil
+
+    from dexroam_train.training.preflight import check_datasets
+
+    absolute = tmp_path / "absolute"
+    shutil.copytree(roots["robot"], absolute)
+    info = json.loads((absolute / "meta" / "dexroam.json").read_text())
+    (absolute / "meta" / "dexroam.json").write_text(json.dumps({**info, "action_mode": "absolute"}))
+    problems = check_datasets(
+        {"robot": [roots["robot"], absolute]},
+        num_val_episodes=1,
+        weights={"stage2": {"robot": 1.0}},
+    )
+    assert [(p.where, p.feature, p.found) for p in problems] == [
+        (str(absolute), "meta/dexroam.json action_mode", "'absolute'")
+    ]
+    # 3 robot episodes of one task: 1 held out per task leaves 2, a budget of 3 per task is too many
+    problems = check_datasets(
+        {"robot": [roots["robot"]]},
+        budgets={"robot": 3},
+        num_val_episodes=1,
+        per_task=True,
+        weights={"stage2": {"robot": 1.0}},
+    )
+    assert [p.feature for p in problems] == ["data.robot.num_episodes (task 'pick the can')"]
+    assert (
+        check_datasets(
+            {"robot": [roots["robot"]]},
+            budgets={"robot": 2},
+            num_val_episodes=1,
+            per_task=True,
+            weights={"stage2": {"robot": 1.0}},
+        )
+        == []
+    )
