@@ -400,7 +400,9 @@ def _count_problems(
             out[task if per_task else ""] = out.get(task if per_task else "", 0) + 1
         return out or {"": 0}
 
-    suffix = lambda task: f" (task {task!r})" if per_task else ""  # noqa: E731
+    def suffix(task: str) -> str:
+        return f" (task {task!r})" if per_task else ""
+
     uses = {
         s: [stage for stage, w in weights.items() if w and float(w.get(s, 0) or 0) > 0]
         for s in layout.SOURCES
