@@ -54,15 +54,20 @@ class DexroamDatasetMetadata:
     """A converted LeRobot v3.0 dataset's metadata; `lerobot` is LeRobot's own reader."""
 
     def __init__(self, root: str | Path, default_source: str | None = None):
-        from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
-
         self.root = Path(root).expanduser().resolve()
-        if not (self.root / "meta" / "info.json").is_file():
-            raise FileNotFoundError(f"{self.root}: not a LeRobot dataset (missing meta/info.json)")
         if default_source is not None:
             layout.source_id(default_source)  # validates the name
         self.default_source = default_source
-        self.lerobot = LeRobotDatasetMetadata(repo_id=f"local/{self.root.name}", root=self.root)
+
+    @cached_property
+    def lerobot(self):
+        """LeRobot's own `LeRobotDatasetMetadata` (read on first use: the converter's record,
+        e.g. `action_mode`, needs none of it)."""
+        from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
+
+        if not (self.root / "meta" / "info.json").is_file():
+            raise FileNotFoundError(f"{self.root}: not a LeRobot dataset (missing meta/info.json)")
+        return LeRobotDatasetMetadata(repo_id=f"local/{self.root.name}", root=self.root)
 
     # ---- LeRobot's own fields --------------------------------------------------------------
     @property

@@ -95,8 +95,8 @@ def build_catalog(
 ) -> EpisodeCatalog:
     """Open every root once. A root listed under a source contributes that source's episodes (their
     source read by `DexroamDatasetMetadata` from LeRobot's own columns; a dataset without source
-    tags counts as the one source it is listed under), so one dataset holding both sources may be
-    listed under both, or once in `mixed_roots`."""
+    tags counts as the one source it is listed under); a dataset holding both sources is listed
+    once in `mixed_roots` (the trainer's preflight refuses one listed under both)."""
     wanted: dict[Path, set[str]] = {}
     order: list[Path] = []
     for source, roots in roots_by_source.items():
