@@ -29,6 +29,7 @@ import numpy as np
 
 from dexroam_train import geometry as geo
 from dexroam_train import layout
+from dexroam_train.action_space import ActionSpace
 from dexroam_train.data_adapters.alignment.embodiment import EmbodimentConfig
 from dexroam_train.data_adapters.alignment.pipeline import STAGE_LISTS, build_pipeline
 from dexroam_train.data_adapters.alignment.temporal import TemporalConfig
@@ -529,12 +530,11 @@ class HumanCaptureReader:
             if stage not in STAGE_LISTS:
                 raise ValueError(f"stage must be one of {sorted(STAGE_LISTS)}, got {stage!r}")
             stages = list(STAGE_LISTS[stage])
-        if action_mode not in (None, "relative", "absolute"):
-            raise ValueError(f"action_mode must be 'relative' or 'absolute', got {action_mode!r}")
         # the retargeted-absolute stage has absolute actions by definition
-        self.action_mode = (
-            "absolute" if stage == "retargeted_absolute" else (action_mode or "relative")
-        )
+        self.action_mode = ActionSpace.parse(
+            "absolute" if stage == "retargeted_absolute" else (action_mode or "relative"),
+            where="human_capture reader action_mode",
+        ).mode
         self.stage = stage
         self.embodiment = EmbodimentConfig.resolve(embodiment)
         tc = (

@@ -42,6 +42,7 @@ import av
 import numpy as np
 
 from dexroam_train import __version__, layout
+from dexroam_train.action_space import ActionSpace
 from dexroam_train.dataset_meta import SOURCE_FEATURE
 from dexroam_train.data_adapters.alignment.action_semantic import episode_to_arrays
 from dexroam_train.data_adapters.episode import Episode
@@ -89,8 +90,13 @@ class VideoSettings:
         from lerobot.configs.video import RGBEncoderConfig
 
         return RGBEncoderConfig(
-            vcodec=self.vcodec, pix_fmt=self.pix_fmt, g=self.gop, crf=self.crf,
-            preset=self.preset if self.vcodec != "libsvtav1" or isinstance(self.preset, int) else None,
+            vcodec=self.vcodec,
+            pix_fmt=self.pix_fmt,
+            g=self.gop,
+            crf=self.crf,
+            preset=self.preset
+            if self.vcodec != "libsvtav1" or isinstance(self.preset, int)
+            else None,
         )
 
     def encoder_threads(self) -> int:
@@ -146,10 +152,14 @@ def dataset_features(image_hw: tuple[int, int]) -> dict[str, dict]:
         for key in layout.IMAGE_KEYS
     }
     feats[layout.STATE_KEY] = {
-        "dtype": "float32", "shape": (layout.STATE_DIM,), "names": layout.state_names()
+        "dtype": "float32",
+        "shape": (layout.STATE_DIM,),
+        "names": layout.state_names(),
     }
     feats[layout.ACTION_KEY] = {
-        "dtype": "float32", "shape": (layout.ACTION_DIM,), "names": layout.action_names()
+        "dtype": "float32",
+        "shape": (layout.ACTION_DIM,),
+        "names": layout.action_names(),
     }
     # the episode's source on every frame: unlike per-episode columns, data columns survive all
     # of LeRobot's dataset tools (delete and split rebuild meta/episodes); dataset_meta reads it
@@ -168,7 +178,9 @@ def modality_json(action_mode: str = "relative") -> dict:
     `rotation_6d`); joints and the planar base are one field each. (Our rot6d is the first two
     ROWS of the rotation matrix, recorded in meta/dexroam.json.)"""
 
-    def entry(start: int, stop: int, key: str, absolute: bool, rotation_type: str | None = None) -> dict:
+    def entry(
+        start: int, stop: int, key: str, absolute: bool, rotation_type: str | None = None
+    ) -> dict:
         return {
             "start": start,
             "end": stop,
@@ -186,12 +198,10 @@ def modality_json(action_mode: str = "relative") -> dict:
             f"{c.name}_rot6d": entry(c.start + 3, c.stop, key, absolute, "rotation_6d"),
         }
 
+    space = ActionSpace.parse(action_mode, where="modality_json(action_mode)")
     action: dict[str, dict] = {}
     for c in layout.ACTION_COMPONENTS:
-        absolute = c.semantics == "absolute" or (
-            action_mode == "absolute" and c.name in layout.POSE_COMPONENTS
-        )
-        action.update(fields(c, layout.ACTION_KEY, absolute))
+        action.update(fields(c, layout.ACTION_KEY, not space.is_relative(c.name)))
     state: dict[str, dict] = {}
     for c in layout.STATE_COMPONENTS:
         state.update(fields(c, layout.STATE_KEY, True))
@@ -249,7 +259,9 @@ def read_episode_metadata(root: str | Path) -> list[dict]:
     columns, which survive LeRobot's dataset tools, unlike this file)."""
     path = Path(root) / EPISODES_SIDECAR
     if not path.exists():
-        raise FileNotFoundError(f"{path}: no DexRoam episode metadata (not converted by dexroam-train?)")
+        raise FileNotFoundError(
+            f"{path}: no DexRoam episode metadata (not converted by dexroam-train?)"
+        )
     rows = []
     with path.open() as f:
         for line_no, line in enumerate(f, 1):
@@ -288,8 +300,16 @@ def _fast_embed_images():
 class _DatasetBuilder:
     """Owns the LeRobotDataset under construction in the temporary directory."""
 
-    def __init__(self, root: Path, repo_id: str, fps: int, image_hw: tuple[int, int],
-                 robot_type: str, video: VideoSettings, encode_workers: int = 2):
+    def __init__(
+        self,
+        root: Path,
+        repo_id: str,
+        fps: int,
+        image_hw: tuple[int, int],
+        robot_type: str,
+        video: VideoSettings,
+        encode_workers: int = 2,
+    ):
         import datasets
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
@@ -301,11 +321,17 @@ class _DatasetBuilder:
         self.video = video
         if video.pix_fmt == "yuv420p" and (self.image_hw[0] % 2 or self.image_hw[1] % 2):
             raise ConversionError(
-                f"image size {self.image_hw} must be even for yuv420p video; set resize=[H,W]")
+                f"image size {self.image_hw} must be even for yuv420p video; set resize=[H,W]"
+            )
         self.features = dataset_features(self.image_hw)
         self.ds = LeRobotDataset.create(
-            repo_id=repo_id, fps=self.fps, features=self.features, root=root,
-            robot_type=robot_type, use_videos=True, rgb_encoder=video.lerobot_encoder(),
+            repo_id=repo_id,
+            fps=self.fps,
+            features=self.features,
+            root=root,
+            robot_type=robot_type,
+            use_videos=True,
+            rgb_encoder=video.lerobot_encoder(),
         )
         self.records: list[dict] = []
         self.pool = ThreadPoolExecutor(max_workers=max(1, encode_workers))
@@ -321,20 +347,36 @@ class _DatasetBuilder:
         if all(isinstance(v, EncodedView) for v in views):
             for key, v in zip(layout.IMAGE_KEYS, views):
                 if tuple(v.hw) != self.image_hw:
-                    raise EpisodeReadError(episode.name, f"encoded view is {tuple(v.hw)}, the "
-                                           f"dataset's frames are {self.image_hw}", key)
+                    raise EpisodeReadError(
+                        episode.name,
+                        f"encoded view is {tuple(v.hw)}, the dataset's frames are {self.image_hw}",
+                        key,
+                    )
             if progress is not None:
                 progress.update(len(episode))
             return {k: (v.path, v.stats) for k, v in zip(layout.IMAGE_KEYS, views)}
-        tmp_dirs = {k: Path(tempfile.mkdtemp(dir=self.root, prefix="encode-")) for k in layout.IMAGE_KEYS}
+        tmp_dirs = {
+            k: Path(tempfile.mkdtemp(dir=self.root, prefix="encode-")) for k in layout.IMAGE_KEYS
+        }
         futures = {}
         try:
             for i, key in enumerate(layout.IMAGE_KEYS):
                 path = tmp_dirs[key] / f"{key}.mp4"
-                futures[key] = (path, self.pool.submit(
-                    encode_view, episode.images[key], path, self.fps, self.image_hw, self.video,
-                    resize, episode.name, key, progress if i == 0 else None,
-                ))
+                futures[key] = (
+                    path,
+                    self.pool.submit(
+                        encode_view,
+                        episode.images[key],
+                        path,
+                        self.fps,
+                        self.image_hw,
+                        self.video,
+                        resize,
+                        episode.name,
+                        key,
+                        progress if i == 0 else None,
+                    ),
+                )
             return {key: (path, fut.result()) for key, (path, fut) in futures.items()}
         except BaseException:
             for _, fut in futures.values():
@@ -348,8 +390,14 @@ class _DatasetBuilder:
                 shutil.rmtree(d, ignore_errors=True)
             raise
 
-    def commit(self, episode: Episode, state: np.ndarray, action: np.ndarray, task: str,
-               videos: dict[str, tuple[Path, dict]]) -> None:
+    def commit(
+        self,
+        episode: Episode,
+        state: np.ndarray,
+        action: np.ndarray,
+        task: str,
+        videos: dict[str, tuple[Path, dict]],
+    ) -> None:
         """Write the episode through LeRobot: frame parquet, video files + from/to timestamps,
         episodes table (with dexroam/* columns), tasks, info and stats."""
         from lerobot.datasets.compute_stats import compute_episode_stats
@@ -410,8 +458,9 @@ class _DatasetBuilder:
 
 
 # ---------------------------------------------------------------------------------- entry point
-def _episode_units(source: EpisodeReader | Iterable[Episode],
-                   inputs: Sequence[str | Path] | None) -> Iterator[tuple[str, Any]]:
+def _episode_units(
+    source: EpisodeReader | Iterable[Episode], inputs: Sequence[str | Path] | None
+) -> Iterator[tuple[str, Any]]:
     """Yield (name, thunk) units; calling thunk() gives that unit's episodes or raises, so that
     `on_error=skip` can skip a whole file."""
     if isinstance(source, EpisodeReader):
@@ -478,8 +527,10 @@ def write_lerobot_dataset(
 
     if on_error not in ("raise", "skip"):
         raise ConversionError(f"on_error must be 'raise' or 'skip', got {on_error!r}")
-    if action_mode not in ("relative", "absolute"):
-        raise ConversionError(f"action_mode must be 'relative' or 'absolute', got {action_mode!r}")
+    try:
+        space = ActionSpace.parse(action_mode, where="convert action_mode")
+    except ValueError as exc:
+        raise ConversionError(str(exc)) from None
     if int(fps) != fps or fps <= 0:
         raise ConversionError(f"fps must be a positive integer, got {fps!r}")
     video = video or VideoSettings()
@@ -496,10 +547,12 @@ def write_lerobot_dataset(
     skipped: list[tuple[str, str]] = []
     frames_total, sources = 0, {}
     units = list(_episode_units(source, inputs))
-    ep_bar = tqdm(total=len(units), desc="episodes", unit="file", disable=not show_progress,
-                  position=0)
-    frame_bar = tqdm(desc="frames", unit="frame", disable=not show_progress, position=1,
-                     leave=False)
+    ep_bar = tqdm(
+        total=len(units), desc="episodes", unit="file", disable=not show_progress, position=0
+    )
+    frame_bar = tqdm(
+        desc="frames", unit="frame", disable=not show_progress, position=1, leave=False
+    )
     try:
         for name, read in units:
             episodes: list[Episode] = []
@@ -513,13 +566,15 @@ def write_lerobot_dataset(
                     ep_task = episode.task or task
                     if not ep_task:
                         raise ConversionError(
-                            f"{episode.name or name}: no task text; pass task=\"...\"")
-                    state, action = episode_to_arrays(episode, action_mode)  # type: ignore[arg-type]
+                            f'{episode.name or name}: no task text; pass task="..."'
+                        )
+                    state, action = episode_to_arrays(episode, space)
                     _warn_if_rate_differs(episode, int(fps))
                     if builder is None:
                         hw = target_hw or _first_frame_hw(episode)
-                        builder = _DatasetBuilder(tmp, repo_id, int(fps), hw, robot_type, video,
-                                                  encode_workers)
+                        builder = _DatasetBuilder(
+                            tmp, repo_id, int(fps), hw, robot_type, video, encode_workers
+                        )
                     frame_bar.reset(total=len(episode))
                     videos = builder.encode(episode, resize, frame_bar)
                     _commit(builder, episode, state, action, ep_task, videos, name)
@@ -539,8 +594,9 @@ def write_lerobot_dataset(
         if builder is None or not sources:  # also when the first episode failed mid-encode
             detail = "; ".join(f"{f}: {r}" for f, r in skipped)
             raise ConversionError(f"no episode could be converted ({detail or 'no input'})")
-        builder.finish(action_mode, {"task": task, "repo_id": repo_id, "skipped": skipped,
-                                     "sources": sources})
+        builder.finish(
+            space.mode, {"task": task, "repo_id": repo_id, "skipped": skipped, "sources": sources}
+        )
         _move_into_place(tmp, output_dir)
     except BaseException:
         if builder is not None:
@@ -554,14 +610,25 @@ def write_lerobot_dataset(
         frame_bar.close()
         ep_bar.close()
     return ConversionSummary(
-        output_dir=str(output_dir), repo_id=repo_id, episodes=len(builder.records),
-        frames=frames_total, seconds=time.perf_counter() - start, skipped=skipped,
+        output_dir=str(output_dir),
+        repo_id=repo_id,
+        episodes=len(builder.records),
+        frames=frames_total,
+        seconds=time.perf_counter() - start,
+        skipped=skipped,
         sources=sources,
     )
 
 
-def _commit(builder: _DatasetBuilder, episode: Episode, state: np.ndarray, action: np.ndarray,
-            task: str, videos: dict[str, tuple[Path, dict]], name: str) -> None:
+def _commit(
+    builder: _DatasetBuilder,
+    episode: Episode,
+    state: np.ndarray,
+    action: np.ndarray,
+    task: str,
+    videos: dict[str, tuple[Path, dict]],
+    name: str,
+) -> None:
     """Commit one encoded episode. A failure here (disk full, ...) is never skippable: LeRobot
     may have written part of the episode already, so the whole conversion stops (and its
     temporary directory is removed) instead of carrying on with an inconsistent dataset."""
@@ -570,7 +637,8 @@ def _commit(builder: _DatasetBuilder, episode: Episode, state: np.ndarray, actio
     except Exception as exc:
         raise ConversionError(
             f"{episode.name or name}: writing the episode into the dataset failed "
-            f"({type(exc).__name__}: {exc}); nothing was written") from exc
+            f"({type(exc).__name__}: {exc}); nothing was written"
+        ) from exc
 
 
 def _warn_if_rate_differs(episode: Episode, fps: int) -> None:
@@ -581,8 +649,12 @@ def _warn_if_rate_differs(episode: Episode, fps: int) -> None:
     recorded = episode.fps
     episode.metadata.setdefault("recorded_fps", round(recorded, 3))
     if abs(recorded - fps) > 0.05 * fps:
-        logger.warning("%s: recorded at %.2f Hz but written at fps=%d; set fps to match",
-                       episode.name, recorded, fps)
+        logger.warning(
+            "%s: recorded at %.2f Hz but written at fps=%d; set fps to match",
+            episode.name,
+            recorded,
+            fps,
+        )
 
 
 def _error_location(exc: BaseException) -> str:

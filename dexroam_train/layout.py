@@ -95,7 +95,9 @@ _HEAD = ("yaw", "pitch")
 _PLANAR = ("dx", "dy", "dtheta")
 
 
-def _build(spec: list[tuple[str, Kind, Semantics, str, tuple[str, ...], str]]) -> tuple[Component, ...]:
+def _build(
+    spec: list[tuple[str, Kind, Semantics, str, tuple[str, ...], str]],
+) -> tuple[Component, ...]:
     out, start = [], 0
     for name, kind, sem, units, dims, group in spec:
         out.append(Component(name, start, start + len(dims), kind, sem, units, dims, group))
@@ -195,14 +197,16 @@ def join_action(parts: dict[str, np.ndarray]) -> np.ndarray:
 def describe(action_mode: str = "relative") -> dict:
     """A JSON-serializable description of both spaces (saved with datasets and export bundles).
     action_mode="absolute" (the paper's ablation): the arm/torso action slots hold the next
-    absolute root-frame pose instead of the relative transform."""
-    if action_mode not in ("relative", "absolute"):
-        raise ValueError(f"action_mode must be 'relative' or 'absolute', got {action_mode!r}")
+    absolute root-frame pose instead of the relative transform (`action_space.ActionSpace`
+    says which components are relative)."""
+    from dexroam_train.action_space import ActionSpace  # imports this module
 
-    def comp(c: Component) -> dict:
+    space = ActionSpace.parse(action_mode, where="layout.describe(action_mode)")
+
+    def comp(c: Component, is_action: bool) -> dict:
         semantics = c.semantics
-        if action_mode == "absolute" and c in ACTION_COMPONENTS and c.kind == "pose9":
-            semantics = "absolute"
+        if is_action:
+            semantics = "relative" if space.is_relative(c.name) else "absolute"
         return {
             "start": c.start,
             "end": c.stop,
@@ -214,11 +218,17 @@ def describe(action_mode: str = "relative") -> dict:
 
     return {
         "rot6d": "first two rows of the rotation matrix, row-major (r00 r01 r02 r10 r11 r12)",
-        "action_mode": action_mode,
+        "action_mode": space.mode,
         "relative_pose": "dT_t = T_t^-1 T_{t+1}, targets compose as T_t @ dT_t",
         "planar": "(dx, dy, dtheta) of the next base pose in the current base frame",
-        "state": {"dim": STATE_DIM, "components": {c.name: comp(c) for c in STATE_COMPONENTS}},
-        "action": {"dim": ACTION_DIM, "components": {c.name: comp(c) for c in ACTION_COMPONENTS}},
+        "state": {
+            "dim": STATE_DIM,
+            "components": {c.name: comp(c, False) for c in STATE_COMPONENTS},
+        },
+        "action": {
+            "dim": ACTION_DIM,
+            "components": {c.name: comp(c, True) for c in ACTION_COMPONENTS},
+        },
     }
 
 

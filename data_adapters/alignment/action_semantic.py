@@ -8,19 +8,16 @@ The last frame has no successor: it holds (identity motion, current joints, zero
 
 from __future__ import annotations
 
-from typing import Literal
-
 import numpy as np
 
 from dexroam_train import geometry as geo
 from dexroam_train import layout
+from dexroam_train.action_space import ActionMode, ActionSpace
 from dexroam_train.data_adapters.episode import Episode
 
-ActionMode = Literal["relative", "absolute"]
 
-
-def build_state(episode: Episode) -> np.ndarray:
-    """(T, 53) float32 state from the episode's absolute trajectories."""
+def build_state(episode: Episode, dtype: type = np.float32) -> np.ndarray:
+    """(T, 53) state (float32, as datasets store it) from the episode's absolute trajectories."""
     parts = {
         "arm_left": geo.matrix_to_pose9(episode.arm_left),
         "arm_right": geo.matrix_to_pose9(episode.arm_right),
@@ -29,7 +26,7 @@ def build_state(episode: Episode) -> np.ndarray:
         "hand_right": episode.hand_right,
         "head": episode.head,
     }
-    return layout.join_state(parts).astype(np.float32)
+    return layout.join_state(parts).astype(dtype)
 
 
 def next_step(values: np.ndarray) -> np.ndarray:
@@ -58,11 +55,13 @@ def base_actions(episode: Episode) -> np.ndarray:
     return np.zeros((T, 3))
 
 
-def build_action(episode: Episode, action_mode: ActionMode = "relative") -> np.ndarray:
-    """(T, 56) float32 actions. `absolute` puts the next absolute root-frame pose in the
-    arm/torso slots instead of the relative transform (the paper's ablation)."""
-    if action_mode not in ("relative", "absolute"):
-        raise ValueError(f"action_mode must be 'relative' or 'absolute', got {action_mode!r}")
+def build_action(
+    episode: Episode, action_mode: ActionMode | ActionSpace = "relative", dtype: type = np.float32
+) -> np.ndarray:
+    """(T, 56) actions (float32, as datasets store them). An absolute-mode `ActionSpace` puts the
+    next absolute root-frame pose in the arm/torso slots instead of the relative transform (the
+    paper's ablation). `ActionSpace.encode` is this with float64."""
+    space = ActionSpace.parse(action_mode, where="build_action(action_mode)")
     parts: dict[str, np.ndarray] = {
         "hand_left": next_step(episode.hand_left),
         "hand_right": next_step(episode.hand_right),
@@ -71,17 +70,17 @@ def build_action(episode: Episode, action_mode: ActionMode = "relative") -> np.n
     }
     for name in layout.POSE_COMPONENTS:
         poses = getattr(episode, name)
-        if action_mode == "absolute":
+        if not space.is_relative(name):
             parts[name] = geo.matrix_to_pose9(next_step(poses))
         elif episode.recorded_relative is not None and name in episode.recorded_relative:
             parts[name] = geo.matrix_to_pose9(episode.recorded_relative[name])
         else:
             parts[name] = geo.matrix_to_pose9(relative_actions(poses))
-    return layout.join_action(parts).astype(np.float32)
+    return layout.join_action(parts).astype(dtype)
 
 
 def episode_to_arrays(
-    episode: Episode, action_mode: ActionMode = "relative"
+    episode: Episode, action_mode: ActionMode | ActionSpace = "relative"
 ) -> tuple[np.ndarray, np.ndarray]:
     """(state (T, 53), action (T, 56)) for the writer."""
     return build_state(episode), build_action(episode, action_mode)

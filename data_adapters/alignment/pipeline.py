@@ -22,6 +22,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from dexroam_train.action_space import ActionSpace
 from dexroam_train.data_adapters.alignment.embodiment import EmbodimentConfig, align_body
 from dexroam_train.data_adapters.alignment.temporal import (
     TargetLength,
@@ -175,9 +176,7 @@ class ActionSemanticStage:
     name = "action_semantic"
 
     def __init__(self, action_mode: str = "relative"):
-        if action_mode not in ("relative", "absolute"):
-            raise ValueError(f"action_mode must be 'relative' or 'absolute', got {action_mode!r}")
-        self.action_mode = action_mode
+        self.action_mode = ActionSpace.parse(action_mode, where="action_semantic stage").mode
 
     def __call__(self, capture: Any, episode: Episode | None) -> Episode:
         assert episode is not None, "the action-semantic stage needs an episode"
