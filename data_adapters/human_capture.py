@@ -497,7 +497,8 @@ class HumanCaptureReader:
         resize_interpolation: "linear" (fast; default) or "area" when shrinking.
     workers: > 1 reads, aligns and encodes that many episodes in parallel processes (the
         converter sets the output settings through `configure_output`); start_method: how they
-        start ("fork" inherits the imported libraries; "spawn" starts clean but slowly).
+        start ("forkserver": forked from a server that imports the libraries once; "spawn":
+        each imports them; "fork": inherits this process, only safe before any thread pool ran).
     """
 
     source = "human"
@@ -520,7 +521,7 @@ class HumanCaptureReader:
         image_size: tuple[int, int] | None = (layout.IMAGE_WIDTH, layout.IMAGE_HEIGHT),
         resize_interpolation: str = "linear",
         workers: int = 1,
-        start_method: str = "fork",
+        start_method: str = "forkserver",
         hand_factory: Any = None,
     ):
         self._init_kwargs = {
@@ -588,8 +589,9 @@ class HumanCaptureReader:
                 f"start_method {start_method!r} is not available here "
                 f"({mp.get_all_start_methods()})"
             )
-        # fork: workers inherit the imported modules (torch, dex-retargeting, LeRobot take many
-        # seconds to import); the pool is started before the writer starts any thread
+        # forkserver: workers forked from a clean server that imported the libraries once
+        # (torch, dex-retargeting and LeRobot take many seconds to import); plain fork of a
+        # process that already ran OpenMP/OpenCV thread pools can hang its children
         self.start_method = start_method
         self.skipped: list[tuple[str, str]] = []
         self.output: OutputSettings | None = None
@@ -718,15 +720,15 @@ class HumanCaptureReader:
         import multiprocessing as mp
 
         if self._pool is None:
-            if self.start_method == "fork":  # import once here, every worker inherits it
-                import lerobot.datasets.compute_stats  # noqa: F401
-
-                if any(s.name == "hands" for s in self.pipeline.stages):
-                    import dexroam_train.data_adapters.alignment.hands  # noqa: F401
+            context = mp.get_context(self.start_method)
+            if self.start_method == "forkserver":
+                # the fork server imports the heavy libraries once (a clean process, no threads
+                # yet) and forks every worker from there; it lives on for later conversions
+                context.set_forkserver_preload(WORKER_PRELOAD)
             self._encode_dir = Path(tempfile.mkdtemp(prefix="dexroam-encode-"))
             self._pool = cf.ProcessPoolExecutor(
                 self.workers,
-                mp_context=mp.get_context(self.start_method),
+                mp_context=context,
                 initializer=_worker_init,
                 initargs=(self._init_kwargs, self.output, str(self._encode_dir)),
             )
@@ -763,6 +765,14 @@ class HumanCaptureReader:
 
 
 _WORKER: HumanCaptureReader | None = None
+
+
+WORKER_PRELOAD = [
+    "dexroam_train.data_adapters.human_capture",
+    "dexroam_train.data_adapters.alignment.hands",
+    "lerobot.datasets.compute_stats",
+]
+"""Modules the fork server imports before forking the workers."""
 
 
 def _worker_init(kwargs: dict[str, Any], output: OutputSettings, encode_dir: str) -> None:
