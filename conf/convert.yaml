@@ -46,7 +46,9 @@ hydra:
         python -m dexroam_train.convert source=dexroam_hdf5 input=<dir or files> output=<dir> task="..."
       Common overrides: fps=30 repo_id=local/dexroam resize=[480,640] action_mode=relative|absolute
         on_error=raise|skip overwrite=true encode_workers=2 video.vcodec=h264|libsvtav1
-        source.reader.source_tag=robot|human   (tag already-aligned human episodes)
+        source.reader.source_tag=auto|robot|human   (dexroam_hdf5: public alignment outputs are human)
+        stage=aligned|retargeted_absolute workers=2 source.reader.temporal.robot_dir=<robot HDF5 folder>
+        source.reader.task_map=<tasks.yaml>   (human_capture)
       Show the composed config: python -m dexroam_train.convert --cfg job input=... output=...
     footer: |
       Sources (group `source`, conf/convert/source/*.yaml) build an EpisodeReader via `reader._target_`.

@@ -4,7 +4,9 @@
         task="pick up the cup" [fps=30 resize=[480,640] action_mode=relative on_error=skip ...]
 
 `source` picks conf/convert/source/<name>.yaml, whose `reader` (an `EpisodeReader`) is built with
-hydra.utils.instantiate; `source.reader.source_tag=human` tags already-aligned human episodes.
+hydra.utils.instantiate. `source=human_capture` reads DexRoam recorder captures (`stage=`,
+`workers=`); `source=dexroam_hdf5` tags the public alignment's outputs `source=human`
+(`source.reader.source_tag`).
 """
 
 from __future__ import annotations
