@@ -16,8 +16,8 @@ encoded and cycled so that generating hours of capture stays cheap):
    default), single process (workers=1) and with episodes in parallel (workers=N), frames/s of
    captured frames; ratio = parallel / single process.
 Target: >= 60 captured frames/s end to end with 2 workers on 2 cores. The machine may be shared:
-the load average is printed, and each end-to-end run also reports its CPU time per frame and the
-rate that CPU cost gives on 2 cores of its own.
+the load average is printed, and the single-process run also reports its CPU time per frame and
+the rate that CPU cost gives on 2 cores of its own.
 """
 
 from __future__ import annotations
@@ -155,10 +155,11 @@ def convert_dir(
     cpu = _cpu_seconds() - cpu0
     frames = sum(int(r["original_length"]) for r in _rows(out))
     print(f"    {summary}".replace("\n", "\n    "))
-    print(
-        f"    CPU time {cpu:.1f} s (all threads and worker processes): {1000 * cpu / frames:.1f} "
-        f"ms per captured frame -> {2 * frames / cpu:.1f} frames/s if 2 cores were all ours"
-    )
+    if workers == 1:  # workers are children of the fork server: not in this process's rusage
+        print(
+            f"    CPU time {cpu:.1f} s (all threads): {1000 * cpu / frames:.1f} ms per captured "
+            f"frame -> {2 * frames / cpu:.1f} frames/s if 2 cores were all ours"
+        )
     return frames, seconds
 
 
