@@ -25,11 +25,11 @@ from pathlib import Path
 from typing import Any
 
 from dexroam_train import layout
+from dexroam_train.action_space import DEFAULT_ACTION_MODE, ActionSpace
 
 DEXROAM_INFO = "meta/dexroam.json"
 SOURCE_COLUMN = "dexroam/source"  # in LeRobot's meta/episodes table
 SOURCE_FEATURE = "dexroam.source_id"  # per frame, int64 index into layout.SOURCES
-ACTION_MODES = ("relative", "absolute")
 
 
 class DatasetMetadataError(ValueError):
@@ -103,11 +103,18 @@ class DexroamDatasetMetadata:
     def action_mode(self) -> str | None:
         """relative | absolute, as converted; None when the dataset does not say."""
         mode = self.info.get("action_mode")
-        if mode is not None and mode not in ACTION_MODES:
-            raise DatasetMetadataError(
-                f"{self.root / DEXROAM_INFO}: action_mode {mode!r} is not one of {ACTION_MODES}"
-            )
+        if mode is not None:
+            try:
+                ActionSpace.parse(mode, where=str(self.root / DEXROAM_INFO))
+            except ValueError as exc:
+                raise DatasetMetadataError(str(exc)) from None
         return mode
+
+    @property
+    def action_space(self) -> ActionSpace:
+        """The dataset's action space; a dataset that does not record its mode (not written by
+        our converters) has the converters' default, relative."""
+        return ActionSpace(self.action_mode or DEFAULT_ACTION_MODE)
 
     # ---- episodes -------------------------------------------------------------------------------
     @cached_property
@@ -137,8 +144,16 @@ class DexroamDatasetMetadata:
                     f"expected one of {layout.SOURCES}"
                 )
             tasks = row.get("tasks") or []
-            out.append(EpisodeInfo(index, str(source), str(tasks[0]) if len(tasks) else "",
-                                   int(row["dataset_from_index"]), int(row["dataset_to_index"]), origin))
+            out.append(
+                EpisodeInfo(
+                    index,
+                    str(source),
+                    str(tasks[0]) if len(tasks) else "",
+                    int(row["dataset_from_index"]),
+                    int(row["dataset_to_index"]),
+                    origin,
+                )
+            )
         return out
 
     def _frame_sources(self) -> dict[int, str]:
@@ -177,6 +192,13 @@ class DexroamDatasetMetadata:
             digest.update(str(p.relative_to(self.root)).encode())
             digest.update(p.read_bytes())
         data = sorted(
-            (str(p.relative_to(self.root)), p.stat().st_size) for p in (self.root / "data").rglob("*.parquet")
+            (str(p.relative_to(self.root)), p.stat().st_size)
+            for p in (self.root / "data").rglob("*.parquet")
         )
-        return [info.get("total_episodes"), info.get("total_frames"), info.get("fps"), digest.hexdigest(), data]
+        return [
+            info.get("total_episodes"),
+            info.get("total_frames"),
+            info.get("fps"),
+            digest.hexdigest(),
+            data,
+        ]

@@ -49,8 +49,11 @@ def load_config(command: str, overrides: list[str]) -> DictConfig:
     bad = [o for o in overrides if "=" not in o]
     if bad:
         raise UsageError(f"arguments must be key=value, got {bad}")
-    unknown = [o.split("=", 1)[0].lstrip("+") for o in overrides
-               if o.split("=", 1)[0].lstrip("+").split(".")[0] not in cfg]
+    unknown = [
+        o.split("=", 1)[0].lstrip("+")
+        for o in overrides
+        if o.split("=", 1)[0].lstrip("+").split(".")[0] not in cfg
+    ]
     if unknown:
         raise UsageError(f"{command}: unknown keys {unknown}; known: {sorted(cfg.keys())}")
     return OmegaConf.merge(cfg, OmegaConf.from_dotlist([o.lstrip("+") for o in overrides]))
@@ -59,7 +62,9 @@ def load_config(command: str, overrides: list[str]) -> DictConfig:
 def _require(cfg: DictConfig, *keys: str) -> None:
     missing = [k for k in keys if cfg.get(k) in (None, "")]
     if missing:
-        raise UsageError(f"missing required argument(s): {', '.join(k + '=<...>' for k in missing)}")
+        raise UsageError(
+            f"missing required argument(s): {', '.join(k + '=<...>' for k in missing)}"
+        )
 
 
 def _out_dir(cfg: DictConfig) -> Path:
@@ -87,7 +92,9 @@ def run_distribution(cfg: DictConfig) -> dict:
 
     _require(cfg, "human", "robot")
     if cfg.robot_stage0 and not cfg.human_stage0:
-        raise UsageError("robot_stage0 needs human_stage0 (the human retargeted-absolute dataset) too")
+        raise UsageError(
+            "robot_stage0 needs human_stage0 (the human retargeted-absolute dataset) too"
+        )
     human, _ = load_episodes(cfg.human, sources=["human"], default_source="human")
     robot, _ = load_episodes(cfg.robot, sources=["robot"], default_source="robot")
     if not human:
@@ -107,11 +114,16 @@ def run_distribution(cfg: DictConfig) -> dict:
             stage0 = (h0, r0)
         else:  # the robot's absolute representation from its own states
             stage0 = (h0, robot)
-        stage0_column = (column, column if cfg.robot_stage0 else
-                         (lambda e: dist.absolute_actions_from_states(e.state, e.action)))
+        stage0_column = (
+            column,
+            column
+            if cfg.robot_stage0
+            else (lambda e: dist.absolute_actions_from_states(e.state, e.action)),
+        )
     elif cfg.derive_stage0 and key == "action":
         stage0_origin = "derived"
         stage0 = (human, robot)
+
         def derived(e):
             return dist.absolute_actions_from_states(e.state, e.action)
 
@@ -119,7 +131,9 @@ def run_distribution(cfg: DictConfig) -> dict:
 
     raw_relative = None
     if cfg.human_raw_relative:
-        raw_relative, _ = load_episodes(cfg.human_raw_relative, sources=["human"], default_source="human")
+        raw_relative, _ = load_episodes(
+            cfg.human_raw_relative, sources=["human"], default_source="human"
+        )
 
     groups: list[tuple[str, set[str] | None]] = []
     all_tasks: set[str] | None = None
@@ -129,16 +143,23 @@ def run_distribution(cfg: DictConfig) -> dict:
         if common:  # pool the tasks both sources have, as the per-task rows do
             all_tasks = set(common)
         else:
-            print("warning: no task name is shared by the human and robot datasets; "
-                  "'all tasks' compares every episode of each source", file=sys.stderr)
+            print(
+                "warning: no task name is shared by the human and robot datasets; "
+                "'all tasks' compares every episode of each source",
+                file=sys.stderr,
+            )
     if len(groups) != 1:
         groups.append(("all tasks", all_tasks))
 
     def pick(eps, tasks, col):
         return [col(e) for e in eps if tasks is None or e.task in tasks]
 
-    kw = dict(max_per_episode=cfg.max_frames_per_episode, max_per_source=cfg.max_frames_per_source,
-              num_directions=cfg.num_directions, max_pca_samples=cfg.max_pca_samples)
+    kw = dict(
+        max_per_episode=cfg.max_frames_per_episode,
+        max_per_source=cfg.max_frames_per_source,
+        num_directions=cfg.num_directions,
+        max_pca_samples=cfg.max_pca_samples,
+    )
     out = _out_dir(cfg)
     rows, figures = [], []
     for task, tasks in tqdm(groups, desc="distribution (MMD, SWD, PCA)", unit="task"):
@@ -147,57 +168,96 @@ def run_distribution(cfg: DictConfig) -> dict:
             h0 = pick(stage0[0], tasks, stage0_column[0])
             r0 = pick(stage0[1], tasks, stage0_column[1])
             if h0 and r0:
-                row["stage0"] = dist.compare_sources(h0, r0, "retargeted absolute", seed=cfg.seed, **kw)
+                row["stage0"] = dist.compare_sources(
+                    h0, r0, "retargeted absolute", seed=cfg.seed, **kw
+                )
         row["aligned"] = dist.compare_sources(
-            pick(human, tasks, column), pick(robot, tasks, column), "fully aligned",
-            seed=cfg.seed + 1, **kw,
+            pick(human, tasks, column),
+            pick(robot, tasks, column),
+            "fully aligned",
+            seed=cfg.seed + 1,
+            **kw,
         )
         row["raw_relative"] = None
         if raw_relative is not None:  # relative actions before resampling: in the aligned
             h1 = pick(raw_relative, tasks, column)  # stage's normalized space, same bandwidth
             if h1:
                 row["raw_relative"] = dist.compare_sources(
-                    h1, pick(robot, tasks, column), "raw relative", seed=cfg.seed + 2,
-                    bandwidth=row["aligned"].bandwidth, stats=row["aligned"].stats, **kw,
+                    h1,
+                    pick(robot, tasks, column),
+                    "raw relative",
+                    seed=cfg.seed + 2,
+                    bandwidth=row["aligned"].bandwidth,
+                    stats=row["aligned"].stats,
+                    **kw,
                 )
         stages = [r for r in (row["stage0"], row["raw_relative"], row["aligned"]) if r is not None]
-        figures.append(str(dist.plot_pca(
-            stages, out / f"pca_{_safe(task)}.png",
-            [f"{task}: {s.name}" for s in stages],
-        )))
+        figures.append(
+            str(
+                dist.plot_pca(
+                    stages,
+                    out / f"pca_{_safe(task)}.png",
+                    [f"{task}: {s.name}" for s in stages],
+                )
+            )
+        )
         rows.append(row)
     per_task = [r for r in rows if r["task"] != "all tasks"] or rows
-    stage_keys = [k for k in ("stage0", "raw_relative", "aligned") if any(r[k] is not None for r in per_task)]
-    titles = {"stage0": "retargeted absolute", "raw_relative": "raw relative", "aligned": "fully aligned"}
-    figures.append(str(dist.plot_pca_grid(
-        [[r[k] for r in per_task] for k in stage_keys], out / "pca_tasks.png",
-        [titles[k] for k in stage_keys], [r["task"] for r in per_task],
-    )))
+    stage_keys = [
+        k for k in ("stage0", "raw_relative", "aligned") if any(r[k] is not None for r in per_task)
+    ]
+    titles = {
+        "stage0": "retargeted absolute",
+        "raw_relative": "raw relative",
+        "aligned": "fully aligned",
+    }
+    figures.append(
+        str(
+            dist.plot_pca_grid(
+                [[r[k] for r in per_task] for k in stage_keys],
+                out / "pca_tasks.png",
+                [titles[k] for k in stage_keys],
+                [r["task"] for r in per_task],
+            )
+        )
+    )
     figures.append(str(dist.plot_metric_bars(rows, out / "mmd_swd_bars.png")))
     table = dist.format_table(rows)
     if stage0_origin == "derived":
-        table += ("\n\nretargeted-abs was DERIVED from the aligned datasets (absolute actions rebuilt "
-                  "from their resampled states): the reductions show the relative-action change only, "
-                  "not temporal alignment. Give human_stage0=<dataset converted with "
-                  "source.reader.stage=retargeted_absolute> for the paper's stage.")
+        table += (
+            "\n\nretargeted-abs was DERIVED from the aligned datasets (absolute actions rebuilt "
+            "from their resampled states): the reductions show the relative-action change only, "
+            "not temporal alignment. Give human_stage0=<dataset converted with "
+            "source.reader.stage=retargeted_absolute> for the paper's stage."
+        )
     with_reduction = [r for r in rows if r["stage0"] is not None and r["task"] != "all tasks"]
     if with_reduction:
-        mmd_red = np.mean([dist.reduction_percent(r["stage0"].mmd, r["aligned"].mmd) for r in with_reduction])
-        swd_red = np.mean([dist.reduction_percent(r["stage0"].swd, r["aligned"].swd) for r in with_reduction])
+        mmd_red = np.mean(
+            [dist.reduction_percent(r["stage0"].mmd, r["aligned"].mmd) for r in with_reduction]
+        )
+        swd_red = np.mean(
+            [dist.reduction_percent(r["stage0"].swd, r["aligned"].swd) for r in with_reduction]
+        )
         table += f"\n\nAverage reduction over tasks: MMD {mmd_red:.1f}%, SWD {swd_red:.1f}%"
     raw_rows = [r for r in rows if r["raw_relative"] is not None]
     if raw_rows:
         table += "\n\nRaw relative (no temporal resampling; the aligned stage's bandwidth):\n"
         table += "| task | MMD raw relative | MMD aligned | SWD raw relative | SWD aligned |\n|---|---|---|---|---|"
         for r in raw_rows:
-            table += (f"\n| {r['task']} | {r['raw_relative'].mmd:.4f} | {r['aligned'].mmd:.4f} | "
-                      f"{r['raw_relative'].swd:.4f} | {r['aligned'].swd:.4f} |")
+            table += (
+                f"\n| {r['task']} | {r['raw_relative'].mmd:.4f} | {r['aligned'].mmd:.4f} | "
+                f"{r['raw_relative'].swd:.4f} | {r['aligned'].swd:.4f} |"
+            )
     results = {
-        "rows": [{"task": r["task"],
-                  "stage0": None if r["stage0"] is None else r["stage0"].summary(),
-                  "aligned": r["aligned"].summary(),
-                  "raw_relative": None if r["raw_relative"] is None else r["raw_relative"].summary()}
-                 for r in rows],
+        "rows": [
+            {
+                "task": r["task"],
+                "stage0": None if r["stage0"] is None else r["stage0"].summary(),
+                "aligned": r["aligned"].summary(),
+                "raw_relative": None if r["raw_relative"] is None else r["raw_relative"].summary(),
+            }
+            for r in rows
+        ],
         "stage0_origin": stage0_origin,
         "figures": figures,
     }
@@ -227,21 +287,30 @@ def run_smoothness(cfg: DictConfig) -> dict:
             raise UsageError(f"{root}: no {source} episodes")
         fs = float(cfg.fps or fps)
         by_task = group_by_task(eps)
-        for task, task_eps in tqdm(by_task.items(), total=len(by_task), desc=f"smoothness ({source})",
-                                   unit="task"):
+        for task, task_eps in tqdm(
+            by_task.items(), total=len(by_task), desc=f"smoothness ({source})", unit="task"
+        ):
             results.setdefault(task, {})[source] = sm.dataset_smoothness(
-                [e.state for e in task_eps], fs, list(cfg.components),
-                cutoff_hz=cfg.cutoff_hz, amplitude_threshold=cfg.amplitude_threshold,
+                [e.state for e in task_eps],
+                fs,
+                list(cfg.components),
+                cutoff_hz=cfg.cutoff_hz,
+                amplitude_threshold=cfg.amplitude_threshold,
                 ldlj_kind=cfg.ldlj_kind,
             )
     table = sm.format_table(results)
     print(table)
     out = _out_dir(cfg)
-    summary = {t: {s: {k: v for k, v in r.items() if k != "per_episode"} for s, r in by.items()}
-               for t, by in results.items()}
+    summary = {
+        t: {s: {k: v for k, v in r.items() if k != "per_episode"} for s, r in by.items()}
+        for t, by in results.items()
+    }
     _write(out, "smoothness.md", table)
     _write(out, "smoothness.json", json.dumps(to_jsonable(summary), indent=2))
-    return {"results": summary, "written": [str(out / "smoothness.md"), str(out / "smoothness.json")]}
+    return {
+        "results": summary,
+        "written": [str(out / "smoothness.md"), str(out / "smoothness.json")],
+    }
 
 
 # --------------------------------------------------------------------------- replay
@@ -259,9 +328,22 @@ def _no_replay_episodes(cfg: DictConfig) -> str:
     if not counts:
         return msg + " (the dataset has no episodes at all)"
     have = ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
-    return (f"{msg}; the dataset has {have} episode(s): pass sources=[{','.join(sorted(counts))}] "
-            f"(e.g. python -m dexroam_train.evaluate replay dataset={cfg.dataset} "
-            f"sources=[{sorted(counts)[0]}])")
+    return (
+        f"{msg}; the dataset has {have} episode(s): pass sources=[{','.join(sorted(counts))}] "
+        f"(e.g. python -m dexroam_train.evaluate replay dataset={cfg.dataset} "
+        f"sources=[{sorted(counts)[0]}])"
+    )
+
+
+def _replay_action_space(cfg: DictConfig):
+    """The dataset's recorded action space (meta/dexroam.json; unrecorded: relative, the
+    converters' default), unless `action_mode` is given."""
+    from dexroam_train.action_space import ActionSpace
+    from dexroam_train.dataset_meta import DexroamDatasetMetadata
+
+    if cfg.get("action_mode") is not None:
+        return ActionSpace.parse(cfg.action_mode, where="action_mode=")
+    return DexroamDatasetMetadata(cfg.dataset).action_space
 
 
 def run_replay(cfg: DictConfig) -> dict:
@@ -271,7 +353,9 @@ def run_replay(cfg: DictConfig) -> dict:
     from dexroam_train.eval.dataset_io import group_by_task, load_episodes
 
     _require(cfg, "dataset")
-    eps, _ = load_episodes(cfg.dataset, sources=list(cfg.sources), default_source=cfg.default_source)
+    eps, _ = load_episodes(
+        cfg.dataset, sources=list(cfg.sources), default_source=cfg.default_source
+    )
     if not eps:
         raise UsageError(_no_replay_episodes(cfg))
     ik = OmegaConf.to_container(cfg.ik, resolve=True)
@@ -281,14 +365,23 @@ def run_replay(cfg: DictConfig) -> dict:
     selected = []
     for task, task_eps in group_by_task(eps).items():
         selected += task_eps[: cfg.max_episodes] if cfg.max_episodes else task_eps
+    space = _replay_action_space(cfg)
     for e in tqdm(selected, desc="replay", unit="episode"):
         if cfg.targets == "states":
             tg = rp.targets_from_states(e.state, e.name, e.task)
         elif cfg.targets in ("actions_closed_loop", "actions_open_loop"):
-            tg = rp.targets_from_actions(e.state, e.action, mode=cfg.targets.replace("actions_", ""),
-                                         semantics=cfg.action_mode, name=e.name, task=e.task)
+            tg = rp.targets_from_actions(
+                e.state,
+                e.action,
+                mode=cfg.targets.replace("actions_", ""),
+                semantics=space,
+                name=e.name,
+                task=e.task,
+            )
         else:
-            raise UsageError(f"targets must be states|actions_closed_loop|actions_open_loop, got {cfg.targets!r}")
+            raise UsageError(
+                f"targets must be states|actions_closed_loop|actions_open_loop, got {cfg.targets!r}"
+            )
         by_task.setdefault(e.task, []).append(rp.replay(tg, robot, settings))
     table = rp.format_table(by_task)
     print(table)
@@ -314,8 +407,11 @@ def run_tcs(cfg: DictConfig) -> dict:
     table = tc.format_table(rows, specs)
     print(table)
     out = _out_dir(cfg)
-    written = [str(_write(out, "tcs.md", table)), str(tc.write_csv(rows, out / "tcs.csv")),
-               str(tc.plot_bars(rows, out / "tcs.png", specs))]
+    written = [
+        str(_write(out, "tcs.md", table)),
+        str(tc.write_csv(rows, out / "tcs.csv")),
+        str(tc.plot_bars(rows, out / "tcs.png", specs)),
+    ]
     return {"rows": rows, "trials": len(trials), "written": written}
 
 
@@ -326,20 +422,34 @@ def run_offline(cfg: DictConfig) -> dict:
     _require(cfg, "checkpoint", "dataset")
     out = _out_dir(cfg)
     res = off.evaluate_checkpoint(
-        cfg.checkpoint, cfg.dataset,
-        episodes=(cfg.episodes if cfg.episodes is None or isinstance(cfg.episodes, str)
-                  else list(cfg.episodes)),
-        sources=list(cfg.sources), horizon=cfg.horizon, stride=cfg.stride,
-        batch_size=cfg.batch_size, compose=cfg.compose, action_mode=cfg.action_mode,
-        seed=cfg.seed, device=cfg.device, plot_dir=out, max_plots=cfg.max_plots,
+        cfg.checkpoint,
+        cfg.dataset,
+        episodes=(
+            cfg.episodes
+            if cfg.episodes is None or isinstance(cfg.episodes, str)
+            else list(cfg.episodes)
+        ),
+        sources=list(cfg.sources),
+        horizon=cfg.horizon,
+        stride=cfg.stride,
+        batch_size=cfg.batch_size,
+        compose=cfg.compose,
+        action_mode=cfg.action_mode,
+        seed=cfg.seed,
+        device=cfg.device,
+        plot_dir=out,
+        max_plots=cfg.max_plots,
     )
     table = off.format_table(res["per_step"])
     print(table)
     _write(out, "offline.md", table)
     arrays = ("pred", "target", "is_pad", "episode_of_chunk")
     np.savez_compressed(out / "offline_chunks.npz", **{k: res[k] for k in arrays})
-    _write(out, "offline.json", json.dumps(to_jsonable({k: v for k, v in res.items() if k not in arrays}),
-                                           indent=2))
+    _write(
+        out,
+        "offline.json",
+        json.dumps(to_jsonable({k: v for k, v in res.items() if k not in arrays}), indent=2),
+    )
     res["written"] = [str(out / f) for f in ("offline.md", "offline.json", "offline_chunks.npz")]
     res["written"] += res["plots"]
     return res
@@ -382,7 +492,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     written = result.get("written", [])
-    print(f"\n{command}: done in {time.perf_counter() - start:.1f} s; wrote {len(written)} file(s):")
+    print(
+        f"\n{command}: done in {time.perf_counter() - start:.1f} s; wrote {len(written)} file(s):"
+    )
     for w in written:
         print(f"  {w}")
     return 0

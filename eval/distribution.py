@@ -383,7 +383,12 @@ def _scatter_with_marginals(fig, spec, result: StageResult, title: str) -> None:
     from matplotlib.gridspec import GridSpecFromSubplotSpec
 
     gs = GridSpecFromSubplotSpec(
-        2, 2, subplot_spec=spec, width_ratios=(4, 1), height_ratios=(1, 4), wspace=0.05,
+        2,
+        2,
+        subplot_spec=spec,
+        width_ratios=(4, 1),
+        height_ratios=(1, 4),
+        wspace=0.05,
         hspace=0.05,
     )
     ax = fig.add_subplot(gs[1, 0])
@@ -398,10 +403,18 @@ def _scatter_with_marginals(fig, spec, result: StageResult, title: str) -> None:
     ):
         ax.scatter(pts[:, 0], pts[:, 1], s=3, alpha=0.35, color=color, label=label, linewidths=0)
         # one filled outline per marginal instead of 49 bar patches (10x faster to draw)
-        top.hist(pts[:, 0], bins=bins_x, density=True, alpha=0.5, color=color,
-                 histtype="stepfilled")
-        right.hist(pts[:, 1], bins=bins_y, density=True, alpha=0.5, color=color,
-                   orientation="horizontal", histtype="stepfilled")
+        top.hist(
+            pts[:, 0], bins=bins_x, density=True, alpha=0.5, color=color, histtype="stepfilled"
+        )
+        right.hist(
+            pts[:, 1],
+            bins=bins_y,
+            density=True,
+            alpha=0.5,
+            color=color,
+            orientation="horizontal",
+            histtype="stepfilled",
+        )
     evr = result.pca.explained_variance_ratio
     # the PCA runs on the robustly normalized actions: axes in robust-sigma units
     ax.set_xlabel(f"PC1 (robust σ; {100 * evr[0]:.1f}% of variance)", fontsize=9)
@@ -412,7 +425,9 @@ def _scatter_with_marginals(fig, spec, result: StageResult, title: str) -> None:
     right.axis("off")
 
 
-def plot_pca(results: Sequence[StageResult], path: str | Path, titles: Sequence[str] | None = None) -> Path:
+def plot_pca(
+    results: Sequence[StageResult], path: str | Path, titles: Sequence[str] | None = None
+) -> Path:
     """One column per stage (e.g. retargeted absolute | fully aligned): PCA scatter of human and
     robot normalized actions with marginal histograms along both axes, as in the paper's figure."""
     from matplotlib.gridspec import GridSpec
@@ -435,13 +450,15 @@ def absolute_actions_from_states(state: np.ndarray, action: np.ndarray) -> np.nd
     keeps its planar motion. Equals `action_semantic.build_action(..., "absolute")` of the
     episode the state came from (used when no stage-0 dataset was written)."""
     from dexroam_train import layout
+    from dexroam_train.action_space import ActionSpace
 
+    space = ActionSpace("absolute")
     state = np.asarray(state, dtype=np.float64)
     action = np.asarray(action, dtype=np.float64)
     nxt = np.concatenate([state[1:], state[-1:]], axis=0)
     s = layout.split_state(nxt)
-    parts = {c: s[c] for c in ("hand_left", "hand_right", "arm_left", "arm_right", "torso", "head")}
-    parts["base"] = action[:, layout.action_slice("base")]
+    parts = {c: s[c] for c in space.absolute_components}  # all of them state components
+    parts |= {c: action[:, layout.action_slice(c)] for c in space.relative_components}  # base
     return layout.join_action(parts)
 
 
@@ -474,7 +491,9 @@ def plot_metric_bars(rows: Sequence[dict], path: str | Path) -> Path:
     x = np.arange(len(tasks))
     fig, axes = plt.subplots(1, 2, figsize=(max(6, 1.6 * len(tasks)) * 2, 3.6))
     for ax, metric in zip(axes, ("mmd", "swd")):
-        before = [getattr(r["stage0"], metric) if r.get("stage0") is not None else np.nan for r in rows]
+        before = [
+            getattr(r["stage0"], metric) if r.get("stage0") is not None else np.nan for r in rows
+        ]
         after = [getattr(r["aligned"], metric) for r in rows]
         ax.bar(x - 0.2, before, 0.4, label="retargeted absolute", color="tab:gray")
         ax.bar(x + 0.2, after, 0.4, label="fully aligned", color="tab:green")

@@ -22,28 +22,18 @@ from pathlib import Path
 
 import numpy as np
 
-from dexroam_train import geometry as geo
 from dexroam_train import layout
-from dexroam_train.action_decoder import compose_relative_chunk, integrate_planar_chunk
+from dexroam_train.action_space import ActionSpace
 from dexroam_train.eval.plotting import pyplot, save_figure
 from dexroam_train.training.validation import METRIC_UNITS, component_errors
 
 
-def trajectory_view(chunks: np.ndarray, action_mode: str = "relative") -> np.ndarray:
-    """(N, H, 56) chunks -> (N, H, 56) with arm/torso slots = pose9 of the composed targets
-    relative to the chunk start, base slots = integrated planar pose (x, y, yaw) after each
-    step; hands/head unchanged. Absolute-mode arm/torso slots are already targets."""
-    chunks = np.asarray(chunks, dtype=np.float64)
-    out = chunks.copy()
-    if action_mode == "relative":
-        eye = np.broadcast_to(np.eye(4), chunks.shape[:-2] + (4, 4))
-        for name in layout.POSE_COMPONENTS:
-            sl = layout.action_slice(name)
-            targets = compose_relative_chunk(eye, geo.pose9_to_matrix(chunks[..., sl]))
-            out[..., sl] = geo.matrix_to_pose9(targets)
-    base = layout.action_slice("base")
-    out[..., base] = integrate_planar_chunk(chunks[..., base])[..., 1:, :]
-    return out
+def trajectory_view(chunks: np.ndarray, action_mode: ActionSpace | str = "relative") -> np.ndarray:
+    """(N, H, 56) chunks -> (N, H, 56) trajectories relative to the chunk start
+    (`ActionSpace.trajectory_view`)."""
+    return ActionSpace.parse(action_mode, where="trajectory_view(action_mode)").trajectory_view(
+        chunks
+    )
 
 
 def chunk_errors(
@@ -51,7 +41,7 @@ def chunk_errors(
     target: np.ndarray,
     is_pad: np.ndarray | None = None,
     compose: bool = True,
-    action_mode: str = "relative",
+    action_mode: ActionSpace | str = "relative",
 ) -> dict[str, np.ndarray]:
     """Per-component errors per horizon step: {metric: (H,)} means over the N chunks.
 
@@ -71,8 +61,12 @@ def chunk_errors(
 def summarize_errors(per_step: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
     """{metric: {"mean": over steps, "first": step 0, "last": step H-1, "unit": ...}}."""
     return {
-        k: {"mean": float(v.mean()), "first": float(v[0]), "last": float(v[-1]),
-            "unit": METRIC_UNITS.get(k, "")}
+        k: {
+            "mean": float(v.mean()),
+            "first": float(v[0]),
+            "last": float(v[-1]),
+            "unit": METRIC_UNITS.get(k, ""),
+        }
         for k, v in per_step.items()
     }
 
@@ -81,8 +75,10 @@ def format_table(per_step: dict[str, np.ndarray], steps: Sequence[int] | None = 
     """Markdown: one row per metric, columns = selected horizon steps (1-based) and the mean."""
     h = len(next(iter(per_step.values())))
     steps = list(steps) if steps is not None else sorted({1, min(4, h), min(8, h), min(16, h), h})
-    lines = ["| metric | unit | " + " | ".join(f"step {s}" for s in steps) + " | mean |",
-             "|---|---|" + "---|" * (len(steps) + 1)]
+    lines = [
+        "| metric | unit | " + " | ".join(f"step {s}" for s in steps) + " | mean |",
+        "|---|---|" + "---|" * (len(steps) + 1),
+    ]
     for k, v in per_step.items():
         vals = " | ".join(f"{v[s - 1]:.3f}" for s in steps)
         lines.append(f"| {k} | {METRIC_UNITS.get(k, '')} | {vals} | {v.mean():.3f} |")
@@ -104,9 +100,18 @@ def plot_trajectories(
     episode); recorded: (T, 56) actions of the episode."""
     plt = pyplot()
     names = layout.action_names()
-    dims = list(dims) if dims is not None else [
-        "arm_left.x", "arm_right.x", "torso.z", "hand_right.index_joint1", "head.yaw", "base.dx",
-    ]
+    dims = (
+        list(dims)
+        if dims is not None
+        else [
+            "arm_left.x",
+            "arm_right.x",
+            "torso.z",
+            "hand_right.index_joint1",
+            "head.yaw",
+            "base.dx",
+        ]
+    )
     idx = [names.index(d) for d in dims]
     pred = np.asarray(pred)
     recorded = np.asarray(recorded)
@@ -119,8 +124,14 @@ def plot_trajectories(
         ax.plot(np.arange(len(recorded)), recorded[:, d], color="k", lw=1.2, label="recorded")
         for i, s in enumerate(starts):
             steps = np.arange(s, s + pred.shape[1])
-            ax.plot(steps, pred[i, :, d], color="tab:red", lw=0.8, alpha=0.7,
-                    label="predicted" if i == 0 else None)
+            ax.plot(
+                steps,
+                pred[i, :, d],
+                color="tab:red",
+                lw=0.8,
+                alpha=0.7,
+                label="predicted" if i == 0 else None,
+            )
         ax.set_ylabel(name, fontsize=8)
     axes[0, 0].legend(fontsize=8, loc="upper right")
     axes[-1, 0].set_xlabel("frame")
@@ -150,13 +161,16 @@ def held_out_episodes(checkpoint: str | Path, dataset: str | Path) -> list[int]:
 
     path = pretrained_dir(checkpoint) / "train_config.yaml"
     if not path.is_file():
-        raise FileNotFoundError(f"{path}: no training config to rebuild the split; pass episodes=[...]")
+        raise FileNotFoundError(
+            f"{path}: no training config to rebuild the split; pass episodes=[...]"
+        )
     cfg = OmegaConf.load(path)
     try:
         data = cfg.data
         catalog = mixture.build_catalog(
             {"robot": list(data.robot.roots or []), "human": list(data.human.roots or [])},
-            mixed_roots=list(data.get("mixed_roots") or []), horizon=1,
+            mixed_roots=list(data.get("mixed_roots") or []),
+            horizon=1,
         )
         split = mixture.split_episodes(
             catalog, {}, int(data.robot.num_val_episodes), int(data.robot.val_seed), int(cfg.seed)
@@ -166,8 +180,10 @@ def held_out_episodes(checkpoint: str | Path, dataset: str | Path) -> list[int]:
     root = Path(dataset).expanduser().resolve()
     episodes = [e.episode_index for e in split.val if catalog.roots[e.dataset] == root]
     if not episodes:
-        raise ValueError(f"{path}: the run held out no episodes of {root} "
-                         f"(validation roots: {sorted({str(catalog.roots[e.dataset]) for e in split.val})})")
+        raise ValueError(
+            f"{path}: the run held out no episodes of {root} "
+            f"(validation roots: {sorted({str(catalog.roots[e.dataset]) for e in split.val})})"
+        )
     return episodes
 
 
@@ -191,7 +207,9 @@ def evaluate_checkpoint(
     `held_out_episodes`) or None (every episode of `sources`). The policy is loaded by the
     deployment runtime (`dexroam_train.deploy.load_policy`: an export bundle or a
     `pretrained_model/` checkpoint), so what is evaluated is what a robot runs. action_mode: None
-    takes the bundle's recorded mode ("relative" for a plain checkpoint); a bundle refuses another.
+    takes the policy's recorded mode (bundle.json, or the checkpoint's config.json `action_mode`
+    field); a value is needed only for a checkpoint saved before that field existed, and one
+    that contradicts a recorded mode is refused. The dataset must record the same mode.
     Returns {"per_step": {metric: (H,)}, "summary": ..., "frames": n,
     "episodes": [...], "plots": [...]}."""
     import torch
@@ -202,24 +220,43 @@ def evaluate_checkpoint(
     from dexroam_train.dataset_meta import DexroamDatasetMetadata
 
     deployed = load_policy(pretrained_dir(checkpoint), device=device, action_mode=action_mode)
-    action_mode = deployed.action_mode or "relative"
+    if deployed.action_mode is None:
+        raise ValueError(
+            f"{deployed.directory}: the checkpoint records no action_mode (saved before its "
+            "config.json had the field): pass action_mode=relative|absolute"
+        )
+    space = ActionSpace(deployed.action_mode)
+    action_mode = space.mode
     horizon = int(horizon or deployed.horizon or 32)
     root = Path(dataset)
+    recorded = DexroamDatasetMetadata(root).action_space
+    if recorded != space:
+        raise ValueError(
+            f"{root / 'meta/dexroam.json'}: the dataset's actions are {recorded.mode}, the "
+            f"policy's {space.mode}: its recorded chunks cannot be compared with the predictions"
+        )
     if isinstance(episodes, str):
         if episodes != "val":
             raise ValueError(f"episodes must be a list of indices, 'val' or None, got {episodes!r}")
         episodes = held_out_episodes(checkpoint, root)
     # untagged datasets (not converted by this project) are robot data, as the public release
-    source_of = {e.index: e.source for e in DexroamDatasetMetadata(root, default_source="robot").episodes}
+    source_of = {
+        e.index: e.source for e in DexroamDatasetMetadata(root, default_source="robot").episodes
+    }
     if episodes is None:
         episodes = [index for index, source in source_of.items() if source in sources]
     if not episodes:
         raise ValueError(f"{root}: no episodes of sources {list(sources)} to evaluate")
-    fps = LeRobotDataset("local/" + root.name, root=root, episodes=list(episodes),
-                         video_backend="pyav").fps
-    ds = LeRobotDataset("local/" + root.name, root=root, episodes=list(episodes),
-                        video_backend="pyav",
-                        delta_timestamps={layout.ACTION_KEY: [k / fps for k in range(horizon)]})
+    fps = LeRobotDataset(
+        "local/" + root.name, root=root, episodes=list(episodes), video_backend="pyav"
+    ).fps
+    ds = LeRobotDataset(
+        "local/" + root.name,
+        root=root,
+        episodes=list(episodes),
+        video_backend="pyav",
+        delta_timestamps={layout.ACTION_KEY: [k / fps for k in range(horizon)]},
+    )
     ep_col = np.asarray(ds.hf_dataset["episode_index"]).reshape(-1)
     frame_col = np.asarray(ds.hf_dataset["frame_index"]).reshape(-1)
     picks = np.flatnonzero(frame_col % stride == 0)
@@ -237,22 +274,43 @@ def evaluate_checkpoint(
         chunk = deployed.predict_batch(batch)[:, :horizon]
         preds.append(chunk)
         targets.append(target.numpy()[:, : chunk.shape[1]])
-        pads.append(np.zeros(chunk.shape[:2], bool) if is_pad is None else is_pad.numpy()[:, : chunk.shape[1]])
+        pads.append(
+            np.zeros(chunk.shape[:2], bool)
+            if is_pad is None
+            else is_pad.numpy()[:, : chunk.shape[1]]
+        )
         pick_eps.append(batch["episode_index"].numpy().reshape(-1))
     pred, target, pad = np.concatenate(preds), np.concatenate(targets), np.concatenate(pads)
     ep_of_pick = np.concatenate(pick_eps)
-    per_step = chunk_errors(pred, target, pad, compose=compose, action_mode=action_mode)
+    per_step = chunk_errors(pred, target, pad, compose=compose, action_mode=space)
     plots = []
     if plot_dir is not None:
         for e in list(dict.fromkeys(ep_of_pick.tolist()))[:max_plots]:
             sel = ep_of_pick == e
-            recorded = np.asarray(np.stack(ds.hf_dataset[np.flatnonzero(ep_col == e)][layout.ACTION_KEY]))
-            plots.append(str(plot_trajectories(
-                pred[sel], recorded, Path(plot_dir) / f"offline_episode_{e}.png",
-                title=f"{root.name} episode {e}: predicted chunks vs recorded actions",
-                starts=frame_col[picks][sel],
-            )))
-    return {"per_step": per_step, "summary": summarize_errors(per_step), "frames": len(pred),
-            "episodes": [int(e) for e in episodes], "horizon": horizon, "plots": plots,
-            "action_mode": action_mode,
-            "pred": pred, "target": target, "is_pad": pad, "episode_of_chunk": ep_of_pick}
+            recorded = np.asarray(
+                np.stack(ds.hf_dataset[np.flatnonzero(ep_col == e)][layout.ACTION_KEY])
+            )
+            plots.append(
+                str(
+                    plot_trajectories(
+                        pred[sel],
+                        recorded,
+                        Path(plot_dir) / f"offline_episode_{e}.png",
+                        title=f"{root.name} episode {e}: predicted chunks vs recorded actions",
+                        starts=frame_col[picks][sel],
+                    )
+                )
+            )
+    return {
+        "per_step": per_step,
+        "summary": summarize_errors(per_step),
+        "frames": len(pred),
+        "episodes": [int(e) for e in episodes],
+        "horizon": horizon,
+        "plots": plots,
+        "action_mode": action_mode,
+        "pred": pred,
+        "target": target,
+        "is_pad": pad,
+        "episode_of_chunk": ep_of_pick,
+    }

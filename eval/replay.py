@@ -9,8 +9,9 @@ exceeds a threshold) and how many episodes completed without any failure.
 Targets come from
 - an Episode (its absolute trajectories),
 - a dataset's states (the arm/torso pose9 slots, head yaw/pitch), or
-- relative actions composed onto the states the way an ActionDecoder does (T_t dT_t), or
-  integrated open loop from the first state (the full transferred trajectory).
+- actions decoded by the dataset's `ActionSpace` (relative: composed onto each state, T_t dT_t,
+  or integrated open loop from the first state, the full transferred trajectory; absolute: the
+  action's targets).
 
 Order per frame: the torso (4 joints) is solved first; each arm (7 joints) is then solved with
 the torso joints held at that solution, since arm targets are expressed in the base frame.
@@ -29,6 +30,7 @@ import pinocchio as pin
 
 from dexroam_train import geometry as geo
 from dexroam_train import layout
+from dexroam_train.action_space import ActionSpace
 
 URDF_NAME = "s1_like.urdf"
 POSE_TARGETS = ("torso", "arm_left", "arm_right")  # solved in this order
@@ -64,8 +66,9 @@ class Targets:
 def targets_from_episode(episode, name: str | None = None) -> Targets:
     """Targets of a `dexroam_train.data_adapters.episode.Episode` (its absolute trajectories)."""
     poses = {c: np.asarray(getattr(episode, c), dtype=np.float64) for c in POSE_TARGETS}
-    return Targets(poses, np.asarray(episode.head, dtype=np.float64), name or episode.name,
-                   episode.task)
+    return Targets(
+        poses, np.asarray(episode.head, dtype=np.float64), name or episode.name, episode.task
+    )
 
 
 def targets_from_states(state: np.ndarray, name: str = "", task: str = "") -> Targets:
@@ -82,40 +85,36 @@ def targets_from_actions(
     state: np.ndarray,
     action: np.ndarray,
     mode: Literal["closed_loop", "open_loop"] = "closed_loop",
-    semantics: Literal["relative", "absolute"] = "relative",
+    semantics: ActionSpace | str = "relative",
     name: str = "",
     task: str = "",
 ) -> Targets:
-    """Targets a controller receives from (T, 56) actions, ActionDecoder-style.
+    """Targets a controller receives from (T, 56) actions, decoded by `ActionSpace.decode`.
 
-    relative + closed_loop: target_t = T_t(state) @ dT_t (one step ahead of each state);
-    relative + open_loop: target_0 = T_0(state) @ dT_0, target_t = target_{t-1} @ dT_t (the
-    whole transferred trajectory integrated from the first state, errors accumulate);
-    absolute: the action's pose9 slots are the targets. Head targets are the action's head."""
+    closed_loop: each action is a one-step chunk decoded from its own state (relative:
+    target_t = T_t(state) @ dT_t, one step ahead of each state);
+    open_loop: the actions are one chunk decoded from the first state (relative:
+    target_t = T_0 dT_0 ... dT_t, the whole transferred trajectory, errors accumulate);
+    absolute: the action's pose9 slots are the targets either way. Head targets are the
+    action's head (not clipped: the replay measures what was recorded)."""
     state = np.asarray(state, dtype=np.float64)
     action = np.asarray(action, dtype=np.float64)
     if action.ndim != 2 or action.shape[1] != layout.ACTION_DIM or len(action) != len(state):
         raise ValueError(
             f"{name or 'action'}: expected ({len(state)}, {layout.ACTION_DIM}), got {action.shape}"
         )
-    s_parts, a_parts = layout.split_state(state), layout.split_action(action)
-    poses = {}
-    for c in POSE_TARGETS:
-        a = geo.pose9_to_matrix(a_parts[c])
-        if semantics == "absolute":
-            poses[c] = a
-        elif mode == "closed_loop":
-            poses[c] = geo.compose(geo.pose9_to_matrix(s_parts[c]), a)
-        elif mode == "open_loop":
-            out = np.empty_like(a)
-            current = geo.pose9_to_matrix(s_parts[c][0])
-            for t in range(len(a)):
-                current = current @ a[t]
-                out[t] = current
-            poses[c] = out
-        else:
-            raise ValueError(f"mode must be 'closed_loop' or 'open_loop', got {mode!r}")
-    return Targets(poses, a_parts["head"].copy(), name, task)
+    space = ActionSpace.parse(semantics, where=f"{name or 'replay'} action_mode")
+    if mode == "closed_loop":
+        cmd = space.decode(action[:, None], state, clip_hands=False, clip_head=False)
+        poses = {c: getattr(cmd, c)[:, 0] for c in POSE_TARGETS}
+        head = cmd.head[:, 0]
+    elif mode == "open_loop":
+        cmd = space.decode(action, state[0], clip_hands=False, clip_head=False)
+        poses = {c: getattr(cmd, c) for c in POSE_TARGETS}
+        head = cmd.head
+    else:
+        raise ValueError(f"mode must be 'closed_loop' or 'open_loop', got {mode!r}")
+    return Targets(poses, head, name, task)
 
 
 # --------------------------------------------------------------------------- robot + IK
@@ -186,7 +185,9 @@ class S1Like:
         """Smallest distance of a component's joints to a limit, as a fraction of the range."""
         cols = self.joint_idx[component]
         span = self.upper[cols] - self.lower[cols]
-        return float(np.min(np.minimum(q[cols] - self.lower[cols], self.upper[cols] - q[cols]) / span))
+        return float(
+            np.min(np.minimum(q[cols] - self.lower[cols], self.upper[cols] - q[cols]) / span)
+        )
 
     def fk(self, q: np.ndarray, component: str) -> np.ndarray:
         """(4, 4) pose of a component's frame in the base frame."""
@@ -194,7 +195,11 @@ class S1Like:
         return self.data.oMf[self.frame_ids[component]].homogeneous.copy()
 
     def solve(
-        self, q: np.ndarray, component: str, target: np.ndarray, settings: IKSettings,
+        self,
+        q: np.ndarray,
+        component: str,
+        target: np.ndarray,
+        settings: IKSettings,
         iterations: int,
     ) -> tuple[np.ndarray, float, float]:
         """DLS IK for one component's joints (others held), from q. Returns (q, position
@@ -211,7 +216,10 @@ class S1Like:
             rot_err = float(geo.rotation_angle(current.rotation.T @ target_se3.rotation))
             if pos_err + rot_err < best[1] + best[2]:
                 best = (q.copy(), pos_err, rot_err)
-            if pos_err < settings.tolerance_position_m and rot_err < settings.tolerance_rotation_rad:
+            if (
+                pos_err < settings.tolerance_position_m
+                and rot_err < settings.tolerance_rotation_rad
+            ):
                 break
             # Error twist in the local frame: log(current^-1 target); its Jacobian w.r.t. the
             # joints is Jlog6 * J_local (right-trivialized), the standard pinocchio IK form.
@@ -271,7 +279,9 @@ def _head_rotation(yaw_pitch: np.ndarray) -> np.ndarray:
     return geo.rot_z(yaw_pitch[..., 0]) @ geo.rot_y(yaw_pitch[..., 1])
 
 
-def replay(targets: Targets, robot: S1Like | None = None, settings: IKSettings | None = None) -> ReplayResult:
+def replay(
+    targets: Targets, robot: S1Like | None = None, settings: IKSettings | None = None
+) -> ReplayResult:
     """Track one trajectory's targets frame by frame (warm-started IK)."""
     robot = robot or S1Like()
     settings = settings or IKSettings()
@@ -300,9 +310,12 @@ def replay(targets: Targets, robot: S1Like | None = None, settings: IKSettings |
             # every `restart_every` frames, which keeps long unreachable stretches cheap.
             converged = _ok(e_p, e_r, c, settings, strict=True)
             if t == 0 or (not converged and (was_converged[c] or t % settings.restart_every == 0)):
-                iters_restart = settings.first_frame_iterations if t == 0 else 2 * settings.max_iterations
-                q_c, e_p, e_r = _restart(robot, q, (q_c, e_p, e_r), c, target, settings, rng,
-                                         iters_restart)
+                iters_restart = (
+                    settings.first_frame_iterations if t == 0 else 2 * settings.max_iterations
+                )
+                q_c, e_p, e_r = _restart(
+                    robot, q, (q_c, e_p, e_r), c, target, settings, rng, iters_restart
+                )
                 converged = _ok(e_p, e_r, c, settings, strict=True)
             was_converged[c] = converged
             q = q_c
@@ -316,15 +329,25 @@ def replay(targets: Targets, robot: S1Like | None = None, settings: IKSettings |
         # The head is commanded in joint space: clipping to the limits is its only error.
         head_cols = robot.joint_idx["head"]
         q[head_cols] = np.clip(targets.head[t], robot.lower[head_cols], robot.upper[head_cols])
-        rot["head"][t] = np.degrees(geo.rotation_angle(
-            _head_rotation(q[head_cols]).T @ _head_rotation(targets.head[t])
-        ))
+        rot["head"][t] = np.degrees(
+            geo.rotation_angle(_head_rotation(q[head_cols]).T @ _head_rotation(targets.head[t]))
+        )
         joints[t] = q
-    return ReplayResult(targets.name, targets.task, pos, rot, failures, joints, failed_frames, not_converged)
+    return ReplayResult(
+        targets.name, targets.task, pos, rot, failures, joints, failed_frames, not_converged
+    )
 
 
-def _restart(robot: S1Like, q: np.ndarray, first: tuple, c: str, target: np.ndarray,
-             settings: IKSettings, rng: np.random.Generator, iterations: int) -> tuple:
+def _restart(
+    robot: S1Like,
+    q: np.ndarray,
+    first: tuple,
+    c: str,
+    target: np.ndarray,
+    settings: IKSettings,
+    rng: np.random.Generator,
+    iterations: int,
+) -> tuple:
     """Best of the given solution and `settings.restarts` random starts of component c's joints;
     among the (near-)best residuals the solution farthest from the joint limits."""
     cols = robot.joint_idx[c]
@@ -353,7 +376,11 @@ def summarize(results: Sequence[ReplayResult]) -> dict:
     out: dict = {"episodes": len(results), "completed": sum(r.completed for r in results)}
     frames = sum(r.num_frames for r in results)
     failing = sum(len(r.failure_frames) for r in results)
-    out.update(frames=frames, ik_failure_frames=failing, ik_failure_rate=failing / frames if frames else 0.0)
+    out.update(
+        frames=frames,
+        ik_failure_frames=failing,
+        ik_failure_rate=failing / frames if frames else 0.0,
+    )
     for c in REPORT_COMPONENTS:
         if c in POSE_TARGETS:
             p = np.concatenate([r.position_mm[c] for r in results])
@@ -370,9 +397,13 @@ def summarize(results: Sequence[ReplayResult]) -> dict:
 
 def episode_report(result: ReplayResult) -> dict:
     """One episode: completed, IK failures with the frames they occur at, mean/max errors."""
-    return {"name": result.name, "task": result.task, "completed": result.completed,
-            "failed_frames": {c: list(v) for c, v in result.failed_frames.items() if v},
-            **summarize([result])}
+    return {
+        "name": result.name,
+        "task": result.task,
+        "completed": result.completed,
+        "failed_frames": {c: list(v) for c, v in result.failed_frames.items() if v},
+        **summarize([result]),
+    }
 
 
 _ROWS = [
@@ -397,15 +428,25 @@ def format_table(by_task: dict[str, Sequence[ReplayResult]]) -> str:
         vals = [f"{summaries[t][key]:.2f}" for t in tasks]
         avg = np.mean([summaries[t][key] for t in tasks])
         lines.append(f"| {comp} | {metric} | " + " | ".join(vals) + f" | {avg:.2f} |")
-    fails = [f"{summaries[t]['ik_failure_frames']} ({100 * summaries[t]['ik_failure_rate']:.1f}%)" for t in tasks]
-    lines.append("| IK failure frames (rate) | | " + " | ".join(fails)
-                 + f" | {everything['ik_failure_frames']} ({100 * everything['ik_failure_rate']:.1f}%) |")
+    fails = [
+        f"{summaries[t]['ik_failure_frames']} ({100 * summaries[t]['ik_failure_rate']:.1f}%)"
+        for t in tasks
+    ]
+    lines.append(
+        "| IK failure frames (rate) | | "
+        + " | ".join(fails)
+        + f" | {everything['ik_failure_frames']} ({100 * everything['ik_failure_rate']:.1f}%) |"
+    )
     nc = [str(sum(summaries[t][f"{c}.not_converged"] for c in POSE_TARGETS)) for t in tasks]
-    lines.append("| IK not converged (component-frames) | | " + " | ".join(nc)
-                 + f" | {sum(everything[f'{c}.not_converged'] for c in POSE_TARGETS)} |")
+    lines.append(
+        "| IK not converged (component-frames) | | "
+        + " | ".join(nc)
+        + f" | {sum(everything[f'{c}.not_converged'] for c in POSE_TARGETS)} |"
+    )
     done = [f"{summaries[t]['completed']}/{summaries[t]['episodes']}" for t in tasks]
     lines.append(
-        "| Completed | | " + " | ".join(done)
+        "| Completed | | "
+        + " | ".join(done)
         + f" | {everything['completed']}/{everything['episodes']} |"
     )
     return "\n".join(lines)

@@ -2,8 +2,9 @@
 
 A checkpoint is written exactly as training writes it (`training.checkpoints.save_checkpoint`:
 LeRobot layout, processors with per-source normalization state, `train_config.yaml`), from a
-tiny policy built by the policies' own factory. The "dataset" it names carries only the
-converter's `meta/dexroam.json` (where export reads `action_mode`).
+tiny policy built by the policies' own factory, its config's `action_mode` set as the trainer sets
+it from the datasets' recorded mode (where export and the runtime read it). The "dataset" it
+names carries only the converter's `meta/dexroam.json`.
 """
 
 from __future__ import annotations
@@ -164,7 +165,9 @@ def _checkpoint(policy_type: str, action_mode: str) -> dict:
     (ds / "meta" / "dexroam.json").write_text(
         json.dumps({"converter": "dexroam_train.convert", "action_mode": action_mode})
     )
-    policy, pre, post = make_policy_and_processors(tiny_config(policy_type), dataset_stats())
+    config = tiny_config(policy_type)
+    config.action_mode = action_mode  # as the trainer does (recipes.policy_config_factory)
+    policy, pre, post = make_policy_and_processors(config, dataset_stats())
     policy.eval()
     run = base / "run"
     save_checkpoint(

@@ -63,7 +63,9 @@ def test_trajectory_view_matches_action_decoder():
 
 @pytest.fixture(scope="module")
 def held_out(tmp_path_factory):
-    eps = [H.make_episode(np.random.default_rng(i), 14, "robot", "pick_chips_can") for i in range(2)]
+    eps = [
+        H.make_episode(np.random.default_rng(i), 14, "robot", "pick_chips_can") for i in range(2)
+    ]
     return eps, H.write_dataset(tmp_path_factory.mktemp("offline") / "held_out", eps)
 
 
@@ -90,7 +92,7 @@ def test_offline_evaluation_of_a_saved_checkpoint(tmp_path, held_out):
 
     rec = build_action(eps[0])
     first = np.flatnonzero(res["episode_of_chunk"] == 0)
-    assert np.allclose(res["target"][first[1]], rec[5:5 + F.HORIZON], atol=1e-6)
+    assert np.allclose(res["target"][first[1]], rec[5 : 5 + F.HORIZON], atol=1e-6)
     assert res["is_pad"][first[2]].tolist() == [False] * 4  # frames 10..13 exist
     expected = off.chunk_errors(res["pred"], res["target"], res["is_pad"])
     for k, v in res["per_step"].items():
@@ -100,8 +102,19 @@ def test_offline_evaluation_of_a_saved_checkpoint(tmp_path, held_out):
     from dexroam_train import evaluate
 
     out = tmp_path / "cli"
-    assert evaluate.main(["offline", f"checkpoint={model_dir}", f"dataset={root}", "stride=7",
-                          "episodes=[1]", f"out_dir={out}"]) == 0
+    assert (
+        evaluate.main(
+            [
+                "offline",
+                f"checkpoint={model_dir}",
+                f"dataset={root}",
+                "stride=7",
+                "episodes=[1]",
+                f"out_dir={out}",
+            ]
+        )
+        == 0
+    )
     res_cli = __import__("json").loads((out / "offline.json").read_text())
     assert res_cli["episodes"] == [1] and res_cli["frames"] == 2
     assert (out / "offline.md").read_text().startswith("| metric | unit | step 1 |")
@@ -127,3 +140,18 @@ def test_offline_evaluation_of_a_saved_checkpoint(tmp_path, held_out):
     assert off.held_out_episodes(copy, root) == expected and len(expected) == 1
     res_val = off.evaluate_checkpoint(copy, root, episodes="val", stride=5)
     assert set(res_val["episode_of_chunk"].tolist()) == set(expected)
+
+
+def test_offline_evaluation_takes_the_policys_recorded_mode(held_out):
+    """The mode is the checkpoint's config.json `action_mode`; a dataset of the other mode, or an
+    explicit mode contradicting the checkpoint's, is refused before any prediction."""
+    import _deploy_fixtures as F
+
+    from dexroam_train.deploy.manifest import BundleError
+
+    _, root = held_out  # relative actions
+    model_dir = next(F.checkpoint("dexroam_pi05", "absolute")["run_dir"].rglob("pretrained_model"))
+    with pytest.raises(ValueError, match="dataset's actions are relative, the policy's absolute"):
+        off.evaluate_checkpoint(model_dir, root, stride=7)
+    with pytest.raises(BundleError, match="records action_mode 'absolute', not 'relative'"):
+        off.evaluate_checkpoint(model_dir, root, stride=7, action_mode="relative")

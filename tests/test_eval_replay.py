@@ -19,9 +19,20 @@ def test_urdf_matches_the_design_numbers():
     m = robot.model
     assert m.nq == 3 + 4 + 2 + 14
     # torso limits and link lengths of the S1-like model
-    lim = {n: (robot.lower[m.joints[m.getJointId(n)].idx_q], robot.upper[m.joints[m.getJointId(n)].idx_q])
-           for n in ("torso_joint1", "torso_joint2", "torso_joint3", "torso_joint4", "head_yaw_joint",
-                     "head_pitch_joint")}
+    lim = {
+        n: (
+            robot.lower[m.joints[m.getJointId(n)].idx_q],
+            robot.upper[m.joints[m.getJointId(n)].idx_q],
+        )
+        for n in (
+            "torso_joint1",
+            "torso_joint2",
+            "torso_joint3",
+            "torso_joint4",
+            "head_yaw_joint",
+            "head_pitch_joint",
+        )
+    }
     assert lim["torso_joint1"] == pytest.approx((0.0, 1.4))
     assert lim["torso_joint2"] == pytest.approx((-2.3, 0.0))
     assert lim["torso_joint3"] == pytest.approx((0.0, 2.3))
@@ -63,10 +74,19 @@ def test_unreachable_targets_are_reported_as_ik_failures():
     assert summary["ik_failure_frames"] == 5 and summary["ik_failure_rate"] == pytest.approx(0.5)
     assert "| IK failure frames (rate) | | 5 (50.0%) |" in table
     # two components failing at the same frames count once per frame
-    both = rp.ReplayResult(res.name, res.task, res.position_mm, res.rotation_deg,
-                           {**res.ik_failures, "arm_left": 5}, res.joints,
-                           {**res.failed_frames, "arm_left": [5, 6, 7, 8, 9]}, res.not_converged)
-    assert rp.summarize([both])["ik_failure_frames"] == 5 and rp.summarize([both])["ik_failures"] == 10
+    both = rp.ReplayResult(
+        res.name,
+        res.task,
+        res.position_mm,
+        res.rotation_deg,
+        {**res.ik_failures, "arm_left": 5},
+        res.joints,
+        {**res.failed_frames, "arm_left": [5, 6, 7, 8, 9]},
+        res.not_converged,
+    )
+    assert (
+        rp.summarize([both])["ik_failure_frames"] == 5 and rp.summarize([both])["ik_failures"] == 10
+    )
 
 
 def test_targets_from_states_and_composed_actions_agree():
@@ -81,4 +101,29 @@ def test_targets_from_states_and_composed_actions_agree():
         assert np.allclose(opened.poses[c][:-1], from_states.poses[c][1:], atol=1e-4)
         assert np.allclose(from_states.poses[c], getattr(ep, c), atol=1e-6)
     absolute = rp.targets_from_actions(state, build_action(ep, "absolute"), semantics="absolute")
-    assert np.allclose(absolute.poses["torso"][:-1], geo.pose9_to_matrix(state[1:, 18:27]), atol=1e-5)
+    assert np.allclose(
+        absolute.poses["torso"][:-1], geo.pose9_to_matrix(state[1:, 18:27]), atol=1e-5
+    )
+
+
+def test_replay_decodes_actions_with_the_datasets_recorded_mode(tmp_path):
+    from _train_data import meta_only_dataset
+    from omegaconf import OmegaConf
+
+    from dexroam_train.action_space import ActionSpace
+    from dexroam_train.evaluate import _replay_action_space
+
+    ab, plain = (
+        meta_only_dataset(tmp_path / "ab", "absolute"),
+        meta_only_dataset(tmp_path / "p", None),
+    )
+    assert _replay_action_space(OmegaConf.create({"dataset": str(ab), "action_mode": None})) == (
+        ActionSpace("absolute")
+    )
+    assert _replay_action_space(OmegaConf.create({"dataset": str(plain), "action_mode": None})) == (
+        ActionSpace("relative")  # unrecorded: the converters' default
+    )
+    given = OmegaConf.create({"dataset": str(ab), "action_mode": "relative"})
+    assert _replay_action_space(given).mode == "relative"
+    with pytest.raises(ValueError, match="action_mode=: action_mode must be one of"):
+        _replay_action_space(OmegaConf.create({"dataset": str(ab), "action_mode": "delta"}))

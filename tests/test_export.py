@@ -101,7 +101,7 @@ def test_bundle_contents_and_model_card():
         act_layout["action"] == layout.describe("absolute")["action"]
     )  # the fixture trained absolute actions
     assert act_layout["action_mode"] == "absolute"
-    assert act_layout["action_mode_source"].endswith("meta/dexroam.json")
+    assert act_layout["action_mode_source"] == "policy config (config.json)"
     stats = json.loads((out / "normalization_stats.json").read_text())
     assert any(stats["policy_preprocessor.json"]) and any(stats["policy_postprocessor.json"])
     manifest = json.loads((out / "manifest.json").read_text())["files"]
@@ -144,8 +144,8 @@ def test_load_path_imports_neither_hydra_nor_training(tmp_path):
     assert res.returncode == 0, res.stderr[-3000:]
     line = next(ln for ln in res.stdout.splitlines() if ln.startswith("FORBIDDEN="))
     assert json.loads(line.split("=", 1)[1]) == []
-    # of the project, only the deployment surface: policies, layout, geometry, action decoder and
-    # the runtime (not the export code, the servers or the wire codec)
+    # of the project, only the deployment surface: policies, layout, geometry, action space and
+    # decoder and the runtime (not the export code, the servers or the wire codec)
     ours = json.loads(
         next(ln for ln in res.stdout.splitlines() if ln.startswith("OURS=")).split("=", 1)[1]
     )
@@ -155,6 +155,7 @@ def test_load_path_imports_neither_hydra_nor_training(tmp_path):
         "dexroam_train.deploy.runtime",
         "dexroam_train.deploy.manifest",
         "dexroam_train.action_decoder",
+        "dexroam_train.action_space",
         "dexroam_train.layout",
         "dexroam_train.geometry",
     }
@@ -234,9 +235,13 @@ def test_export_errors_and_atomic_overwrite(tmp_path, capsys):
         export_bundle(bad_ckpt, existing, overwrite=True)
     assert (existing / "keep.txt").exists()
     assert [p.name for p in tmp_path.iterdir() if ".tmp-" in p.name] == []
-    # --action-mode overrides what the dataset recorded; --overwrite replaces atomically
+    # --action-mode overrides what the checkpoint recorded (and the bundle's config.json says
+    # so too); --overwrite replaces atomically
     s = export_bundle(pretrained, existing, action_mode="relative", overwrite=True, check=False)
     assert s.action_mode == "relative" and s.action_mode_source == "command line"
+    assert json.loads((existing / "config.json").read_text())["action_mode"] == "relative"
+    rewrites = json.loads((existing / "bundle.json").read_text())["config_rewrites"]
+    assert rewrites["config.json:action_mode"] == "absolute"
     assert not (existing / "keep.txt").exists() and (existing / "manifest.json").exists()
     with pytest.raises(SystemExit):
         main([str(tmp_path / "nope"), str(tmp_path / "b2")])
@@ -287,36 +292,31 @@ def test_bundle_is_self_contained_with_a_local_tokenizer(tmp_path):
     np.testing.assert_array_equal(bundle.infer(obs, seed=5)["actions"], expected)
 
 
-def test_action_mode_resolution(tmp_path):
-    from _train_data import meta_only_dataset
-
+def test_action_mode_resolution():
     from dexroam_train.export import resolve_action_mode
 
-    rel, ab, silent = (
-        meta_only_dataset(tmp_path / n, m)
-        for n, m in (("rel", "relative"), ("abs", "absolute"), ("none", None))
+    # the policy config's typed field (config.json) is where the trainer puts the mode
+    policy_cfg = {"type": "dexroam_pi05", "action_mode": "absolute"}
+    assert resolve_action_mode(None, policy_cfg, {"data": {"action_mode": "relative"}}) == (
+        "absolute",
+        "policy config (config.json)",
     )
+    assert resolve_action_mode("relative", policy_cfg, None) == ("relative", "command line")
+    # fallback for checkpoints saved before the field existed: train_config's data.action_mode
+    assert resolve_action_mode(None, {}, {"data": {"action_mode": "absolute"}}) == (
+        "absolute",
+        "training config (data.action_mode)",
+    )
+    # nothing is searched for: a key elsewhere in the training config is not the mode
     with pytest.raises(BundleError, match="no action_mode is recorded.*--action-mode"):
-        resolve_action_mode(
-            None, {}, None, []
-        )  # never guessed: absolute decoded as relative is wrong
-    assert resolve_action_mode("absolute", {}, None, []) == ("absolute", "command line")
-    # the trainer records data.action_mode in train_config.yaml: found without the datasets
-    assert resolve_action_mode(None, {}, {"data": {"action_mode": "absolute"}}, []) == (
-        "absolute",
-        "training config",
-    )
-    mode, where = resolve_action_mode(None, {}, {"x": {"action_mode": "relative"}}, [silent, ab])
-    assert mode == "absolute" and where.endswith("abs/meta/dexroam.json")
-    assert resolve_action_mode(None, {"action_mode": "absolute"}, None, [silent]) == (
-        "absolute",
-        "policy config",
-    )
-    with pytest.raises(BundleError, match="disagree on action_mode"):
-        resolve_action_mode(None, {}, None, [rel, ab])
-    assert resolve_action_mode("relative", {}, None, [rel, ab]) == ("relative", "command line")
-    with pytest.raises(BundleError, match="'delta' from training config"):
-        resolve_action_mode(None, {}, {"action_mode": "delta"}, [])
+        resolve_action_mode(None, {}, {"x": {"action_mode": "absolute"}})
+    with pytest.raises(BundleError, match="no action_mode is recorded"):
+        resolve_action_mode(None, {}, None)  # never guessed: absolute decoded as relative is wrong
+    assert resolve_action_mode("absolute", {}, None) == ("absolute", "command line")
+    with pytest.raises(BundleError, match=r"training config \(data.action_mode\): .*'delta'"):
+        resolve_action_mode(None, {}, {"data": {"action_mode": "delta"}})
+    with pytest.raises(BundleError, match=r"policy config \(config.json\): .*'delta'"):
+        resolve_action_mode(None, {"action_mode": "delta"}, None)
 
 
 def test_model_card_comes_from_the_shipped_template():
@@ -332,33 +332,45 @@ def test_model_card_comes_from_the_shipped_template():
     card = (fx.bundle("dexroam_pi05") / "README.md").read_text()
     assert "$" not in card.replace("$ ", "")  # no placeholder left
     assert card.startswith("# dexroam_pi05 deployment bundle")
-    assert "action mode: `absolute` (from " in card and "meta/dexroam.json)" in card
+    assert "action mode: `absolute` (from policy config (config.json))" in card
+    assert "| arm_left | pose9 | absolute (action_mode=absolute) |" in card
     # the static wording of the template is in the card as written there
     assert "Robot side: openpi's `WebsocketClientPolicy` or Isaac-GR00T's `PolicyClient`" in card
 
 
-def test_runtime_loads_a_plain_checkpoint_too():
-    """load_policy on a pretrained_model/ dir (no manifest): same actions as the bundle; commands
-    need the action mode given (a checkpoint records none), a bundle refuses a contradicting one."""
+def test_runtime_loads_a_plain_checkpoint_too(tmp_path):
+    """load_policy on a pretrained_model/ dir (no manifest): same actions and commands as the
+    bundle, the mode read from config.json's action_mode field; a contradicting explicit mode is
+    refused; a checkpoint saved before the field existed needs the mode given to decode."""
+    import shutil
+
     from dexroam_train.deploy import load_policy
 
     ck = fx.checkpoint("dexroam_pi05")
     pretrained = find_pretrained_dir(ck["run_dir"])
     obs = fx.observation(6)
     plain = load_policy(pretrained, device="cpu")
-    assert not plain.is_bundle and plain.action_mode is None and plain.horizon == fx.HORIZON
+    assert not plain.is_bundle and plain.action_mode == "absolute"
+    assert plain.horizon == fx.HORIZON
     bundle = load_policy(fx.bundle("dexroam_pi05"), device="cpu")
-    np.testing.assert_array_equal(
-        plain.predict_chunk(obs, seed=6), bundle.infer(obs, seed=6)["actions"]
-    )
+    expected = bundle.infer(obs, seed=6)
+    got = plain.infer(obs, seed=6)
+    np.testing.assert_array_equal(got["actions"], expected["actions"])
+    np.testing.assert_allclose(got["commands"]["arm_left"], expected["commands"]["arm_left"])
+    for path in (pretrained, fx.bundle("dexroam_pi05")):
+        with pytest.raises(BundleError, match="records action_mode 'absolute', not 'relative'"):
+            load_policy(path, device="cpu", action_mode="relative")
+    old = tmp_path / "old_checkpoint"
+    shutil.copytree(pretrained, old)
+    cfg = json.loads((old / "config.json").read_text())
+    del cfg["action_mode"]
+    (old / "config.json").write_text(json.dumps(cfg))
+    legacy = load_policy(old, device="cpu")
+    assert legacy.action_mode is None
     with pytest.raises(BundleError, match="no action_mode recorded"):
-        plain.infer(obs, seed=6)
-    decoded = load_policy(pretrained, device="cpu", action_mode="absolute").infer(obs, seed=6)
-    np.testing.assert_allclose(
-        decoded["commands"]["arm_left"], bundle.infer(obs, seed=6)["commands"]["arm_left"]
-    )
-    with pytest.raises(BundleError, match="records action_mode 'absolute', not 'relative'"):
-        load_policy(fx.bundle("dexroam_pi05"), device="cpu", action_mode="relative")
+        legacy.infer(obs, seed=6)
+    decoded = load_policy(old, device="cpu", action_mode="absolute").infer(obs, seed=6)
+    np.testing.assert_allclose(decoded["commands"]["arm_left"], expected["commands"]["arm_left"])
     # batched: the step offline evaluation runs on dataset batches
     batch = bundle.to_batch(obs)
     assert bundle.predict_batch(batch, seed=6).shape == (1, fx.HORIZON, layout.ACTION_DIM)

@@ -8,7 +8,7 @@ horizon: null          # null: the policy's chunk size
 stride: 8              # predict a chunk every `stride` frames
 batch_size: 8
 compose: true          # errors of the composed chunk trajectory (true) or of per-step relative actions
-action_mode: relative
+action_mode: null      # null: the checkpoint's (config.json action_mode); relative | absolute only for older checkpoints
 seed: 0
 device: cpu
 max_plots: 2

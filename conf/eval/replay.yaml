@@ -4,7 +4,7 @@ dataset: null
 sources: [human]       # episodes replayed (by the `source` tag; untagged datasets count as `default_source`)
 default_source: human
 targets: states        # states | actions_closed_loop (T_t dT_t) | actions_open_loop (integrated)
-action_mode: relative  # relative | absolute (how the dataset's arm/torso action slots were written)
+action_mode: null      # null: the dataset's recorded mode (meta/dexroam.json); relative | absolute overrides it
 max_episodes: null     # per task
 urdf: null             # null: the bundled eval/assets/s1_like.urdf
 ik:

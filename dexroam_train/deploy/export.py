@@ -13,7 +13,8 @@ geometry, action_decoder, deploy}`): no Hydra, no training code. It is also a va
                                               processor pipelines with their normalization state
       (any other file of the checkpoint's pretrained_model/, e.g. tokenizer files)
       normalization_stats.json                the normalization tensors, human-readable
-      action_layout.json                      layout.describe() + action_mode (+ where it came from)
+      action_layout.json                      layout.describe() + action_mode (+ where it came from:
+                                              the policy config's typed action_mode field)
       train_config.json                       the training config, when the checkpoint has one
       bundle.json                             what load_policy reads first (type, horizon, ...)
       README.md                               model card (templates/model_card.md)
@@ -39,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from dexroam_train import layout
-from dexroam_train.action_decoder import ACTION_MODES
+from dexroam_train.action_space import ACTION_MODES, ActionSpace
 from dexroam_train.deploy.cli import OneLineParser, fail
 from dexroam_train.deploy.manifest import (
     ACTION_LAYOUT,
@@ -122,88 +123,36 @@ def find_train_config(pretrained: Path) -> tuple[dict | None, Path | None]:
     return None, None
 
 
-def _find_key(obj: Any, key: str) -> Any:
-    """Depth-first search of nested dicts/lists for `key`."""
-    if isinstance(obj, dict):
-        if key in obj and not isinstance(obj[key], (dict, list)):
-            return obj[key]
-        for v in obj.values():
-            found = _find_key(v, key)
-            if found is not None:
-                return found
-    elif isinstance(obj, list):
-        for v in obj:
-            found = _find_key(v, key)
-            if found is not None:
-                return found
-    return None
-
-
-def _dataset_roots(train_cfg: dict | None) -> list[Path]:
-    """Local dataset roots named in a training config (any `root`/`roots` entry)."""
-    roots: list[Path] = []
-
-    def walk(obj: Any) -> None:
-        if isinstance(obj, dict):
-            for k, v in obj.items():
-                if k in ("root", "roots", "mixed_roots") and v:
-                    for r in v if isinstance(v, list) else [v]:
-                        if isinstance(r, str) and Path(r).is_dir():
-                            roots.append(Path(r))
-                else:
-                    walk(v)
-        elif isinstance(obj, list):
-            for v in obj:
-                walk(v)
-
-    walk(train_cfg or {})
-    return roots
-
-
 def resolve_action_mode(
-    explicit: str | None, policy_cfg: dict, train_cfg: dict | None, roots: list[Path]
+    explicit: str | None, policy_cfg: dict, train_cfg: dict | None
 ) -> tuple[str, str]:
-    """(action_mode, where it came from). Order: explicit, dataset meta, train config (the trainer
-    records `data.action_mode`), policy config. Nothing recorded, or datasets that disagree, is an
-    error unless the mode is given explicitly."""
-    datasets: list[tuple[str, str]] = []
-    for root in roots:
-        for name in ("dexroam.json", "info.json", "modality.json"):
-            meta = root / "meta" / name
-            if meta.is_file():
-                try:
-                    mode = _find_key(json.loads(meta.read_text()), "action_mode")
-                except (OSError, json.JSONDecodeError):
-                    mode = None
-                if mode:
-                    datasets.append((mode, str(meta)))
-                    break
-    if len({m for m, _ in datasets}) > 1 and not explicit:
-        detail = ", ".join(f"{m!r} in {w}" for m, w in datasets)
-        raise BundleError(
-            f"training datasets disagree on action_mode ({detail}); pass --action-mode"
-        )
-    found = [(explicit, "command line")] if explicit else []
-    found += datasets
-    for what, cfg in (("training config", train_cfg), ("policy config", policy_cfg)):
-        mode = _find_key(cfg, "action_mode") if cfg else None
-        if mode:
-            found.append((mode, what))
+    """(action_mode, where it came from). The mode is the policy config's typed `action_mode`
+    field (config.json; the trainer sets it from the datasets' recorded mode). An explicit value
+    overrides it with a warning. Fallback for checkpoints saved before the policy configs had the
+    field: the training config's `data.action_mode` (train_config.yaml, recorded by the trainer).
+    Nothing recorded is an error unless the mode is given explicitly."""
+    recorded: list[tuple[Any, str]] = []
+    if "action_mode" in policy_cfg:
+        recorded.append((policy_cfg["action_mode"], f"policy config ({CONFIG})"))
+    else:
+        data = (train_cfg or {}).get("data")
+        if isinstance(data, dict) and data.get("action_mode") is not None:
+            recorded.append((data["action_mode"], "training config (data.action_mode)"))
+    found = ([(explicit, "command line")] if explicit else []) + recorded
     if not found:
         raise BundleError(
-            "no action_mode is recorded for this checkpoint (its training datasets are not here and "
-            "its configs do not name one): pass --action-mode relative|absolute; decoding absolute "
-            "actions as relative would send the arms to wrong targets"
+            f"no action_mode is recorded for this checkpoint (its {CONFIG} has no action_mode "
+            "field and its training config no data.action_mode): pass --action-mode "
+            "relative|absolute; decoding absolute actions as relative would send the arms to "
+            "wrong targets"
         )
     mode, origin = found[0]
-    recorded = [(m, w) for m, w in found[1:] if m != mode]
-    if explicit and recorded:
-        logger.warning(
-            "--action-mode %s overrides %r recorded in %s", explicit, recorded[0][0], recorded[0][1]
-        )
-    if mode not in ACTION_MODES:
-        raise BundleError(f"action_mode {mode!r} from {origin} is not one of {ACTION_MODES}")
-    return mode, origin
+    if explicit and recorded and recorded[0][0] != explicit:
+        logger.warning("--action-mode %s overrides %r recorded in %s", explicit, *recorded[0])
+    try:
+        return ActionSpace.parse(mode, where=origin).mode, origin
+    except ValueError as exc:
+        raise BundleError(str(exc)) from None
 
 
 def _processor_stats(directory: Path) -> dict:
@@ -295,6 +244,16 @@ def make_self_contained(directory: Path) -> dict:
     return rewrites
 
 
+def _record_action_mode(directory: Path, mode: str, rewrites: dict) -> None:
+    """The bundle's config.json carries the mode the bundle decodes with (an explicit
+    --action-mode, or the one filled in for an older checkpoint), as bundle.json does."""
+    cfg = json.loads((directory / CONFIG).read_text())
+    if cfg.get("action_mode") != mode:
+        rewrites[f"{CONFIG}:action_mode"] = cfg.get("action_mode")
+        cfg["action_mode"] = mode
+        (directory / CONFIG).write_text(json.dumps(cfg, indent=4))
+
+
 @dataclass
 class ExportSummary:
     bundle: Path
@@ -335,9 +294,7 @@ def export_bundle(
     except Exception as e:  # safetensors raises its own error type
         raise BundleError(f"{src / WEIGHTS}: not a readable safetensors file ({e})") from e
     train_cfg, train_cfg_path = find_train_config(src)
-    mode, mode_source = resolve_action_mode(
-        action_mode, policy_cfg, train_cfg, _dataset_roots(train_cfg)
-    )
+    mode, mode_source = resolve_action_mode(action_mode, policy_cfg, train_cfg)
 
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
@@ -345,6 +302,7 @@ def export_bundle(
     try:
         shutil.copytree(src, tmp, dirs_exist_ok=True, symlinks=False)
         rewrites = make_self_contained(tmp)
+        _record_action_mode(tmp, mode, rewrites)
         if train_cfg is not None and not (tmp / "train_config.json").exists():
             (tmp / "train_config.json").write_text(json.dumps(train_cfg, indent=2, default=str))
         (tmp / "normalization_stats.json").write_text(json.dumps(_processor_stats(tmp), indent=1))
@@ -436,7 +394,7 @@ def main(argv: list[str] | None = None) -> None:
         "--action-mode",
         choices=ACTION_MODES,
         default=None,
-        help="override the action mode (default: read from the dataset meta / configs)",
+        help="override the action mode (default: the policy config's action_mode field)",
     )
     parser.add_argument("--overwrite", action="store_true")
     parser.add_argument("--no-check", action="store_true", help="skip the load-and-infer check")

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from dexroam_train import layout
+from dexroam_train.action_space import DEFAULT_ACTION_MODE, ActionSpace
 from dexroam_train.client import keys as wire_keys
 from dexroam_train.deploy.runtime import TASK_KEY
 
@@ -354,9 +355,8 @@ def gr00t_modality_config(horizon: int, action_mode: str | None) -> dict:
     action_configs = []
     for akey in wire_keys.GR00T_ACTION_KEYS:
         comp = layout.ACTION[GR00T_COMPONENTS[akey]]
-        relative = comp.semantics == "relative" and not (
-            comp.kind == "pose9" and action_mode == "absolute"
-        )
+        # a plain checkpoint without a recorded mode is described as the default, relative
+        relative = ActionSpace.parse(action_mode or DEFAULT_ACTION_MODE).is_relative(comp.name)
         action_configs.append(
             {
                 "rep": "DELTA"

@@ -11,6 +11,7 @@ from string import Template
 from typing import Any
 
 from dexroam_train import layout
+from dexroam_train.action_space import ActionSpace
 
 TEMPLATE = "model_card.md"
 
@@ -98,11 +99,12 @@ def _policy_settings(policy_cfg: dict) -> str:
 
 
 def _action_rows(action_mode: str) -> str:
+    space = ActionSpace.parse(action_mode, where="bundle.json action_mode")
     rows = []
     for c in layout.ACTION_COMPONENTS:
-        sem = c.semantics
-        if c.kind == "pose9" and action_mode == "absolute":
-            sem = "absolute (action_mode=absolute)"
+        sem = "relative" if space.is_relative(c.name) else "absolute"
+        if sem != c.semantics:
+            sem = f"{sem} (action_mode={space.mode})"
         rows.append(f"| {c.start}:{c.stop} | {c.name} | {c.kind} | {sem} | {c.units} |")
     return "\n".join(rows)
 

@@ -22,7 +22,8 @@ from typing import Any
 import numpy as np
 
 from dexroam_train import layout
-from dexroam_train.action_decoder import ACTION_MODES, ActionDecoder
+from dexroam_train.action_decoder import ActionDecoder
+from dexroam_train.action_space import ActionSpace
 from dexroam_train.deploy.manifest import (
     ACTION_LAYOUT,
     BUNDLE_FORMAT,
@@ -210,7 +211,8 @@ class DeployedPolicy:
     def decode(self, actions: np.ndarray, state: np.ndarray) -> dict:
         if self.decoder is None:
             raise BundleError(
-                f"{self.directory}: no action_mode recorded (a plain checkpoint); "
+                f"{self.directory}: no action_mode recorded (a checkpoint saved before its "
+                f"{CONFIG} had the action_mode field); "
                 "load_policy(..., action_mode='relative'|'absolute') to decode commands"
             )
         return self.decoder.decode(actions, np.asarray(state, dtype=np.float64)).to_dict()
@@ -286,6 +288,8 @@ def _checkpoint_meta(directory: Path) -> dict:
         "input_features": feature_shapes(cfg, "input_features"),
         "output_features": feature_shapes(cfg, "output_features"),
         "policy_config": cfg,
+        # the policy config's typed field; checkpoints saved before it existed have none
+        "action_mode": cfg.get("action_mode"),
     }
 
 
@@ -305,8 +309,10 @@ def load_policy(
     inference then pays the compile time, so warm up before serving.
     dtype: None keeps the trained dtypes; "bfloat16" casts the weights for GPU serving (pi0.5
     keeps its norms float32), "float32" for exact CPU inference.
-    action_mode: how the decoder reads the arm/torso slots. A bundle records it (an explicit value
-    that disagrees is refused); a plain checkpoint has none, so commands need it given."""
+    action_mode: how the decoder reads the arm/torso slots. A bundle records it in bundle.json, a
+    checkpoint in its config.json (the policy config's `action_mode` field); an explicit value
+    that disagrees is refused. Only a checkpoint saved before that field existed needs it given
+    to decode commands."""
     import torch
     from lerobot.configs.policies import PreTrainedConfig
 
@@ -315,22 +321,30 @@ def load_policy(
 
     if dtype is not None and dtype not in INFERENCE_DTYPES:
         raise BundleError(f"dtype {dtype!r}: expected one of {list(INFERENCE_DTYPES)}")
-    if action_mode is not None and action_mode not in ACTION_MODES:
-        raise BundleError(f"action_mode {action_mode!r}: expected one of {list(ACTION_MODES)}")
+    if action_mode is not None:
+        try:
+            action_mode = ActionSpace.parse(action_mode, where="load_policy(action_mode)").mode
+        except ValueError as exc:
+            raise BundleError(str(exc)) from None
     directory = policy_directory(path)
     if (directory / BUNDLE_META).is_file():
-        meta = read_bundle_meta(directory)
+        meta, recorded_in = read_bundle_meta(directory), directory / BUNDLE_META
         if verify:
             verify_manifest(directory)
-        recorded = meta.get("action_mode")
-        if action_mode is not None and recorded is not None and action_mode != recorded:
-            raise BundleError(
-                f"{directory / BUNDLE_META}: the bundle records action_mode {recorded!r}, "
-                f"not {action_mode!r}"
-            )
-        action_mode = recorded or action_mode
     else:
-        meta = _checkpoint_meta(directory)
+        meta, recorded_in = _checkpoint_meta(directory), directory / CONFIG
+    recorded = meta.get("action_mode")
+    if recorded is not None:
+        try:
+            recorded = ActionSpace.parse(recorded, where=str(recorded_in)).mode
+        except ValueError as exc:
+            raise BundleError(str(exc)) from None
+        if action_mode is not None and action_mode != recorded:
+            raise BundleError(
+                f"{recorded_in}: the {'bundle' if recorded_in.name == BUNDLE_META else 'checkpoint'}"
+                f" records action_mode {recorded!r}, not {action_mode!r}"
+            )
+    action_mode = recorded or action_mode
     device = device or ("cuda" if torch.cuda.is_available() else "cpu")
 
     # Importing the policy's modeling and processor modules registers its config class and its

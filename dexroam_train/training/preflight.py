@@ -24,9 +24,9 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from dexroam_train import layout
+from dexroam_train.action_space import ACTION_MODES
 
 DEXROAM_INFO = "meta/dexroam.json"
-ACTION_MODES = ("relative", "absolute")
 CAMERA_DTYPES = ("video", "image")
 
 
@@ -274,7 +274,7 @@ def _read_summary(root: Path, sources: set[str], problems: list[Problem]) -> Dat
         )
         return None
     try:
-        mode = meta.action_mode or "relative"  # not recorded: the converters' default
+        mode = meta.action_space.mode
     except DatasetMetadataError as exc:
         problems.append(
             Problem(where, f"{DEXROAM_INFO} action_mode", " or ".join(ACTION_MODES), str(exc))

@@ -13,16 +13,24 @@ from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.optim.optimizers import AdamWConfig
 
 from dexroam_train import layout
+from dexroam_train.action_space import ActionSpace
 
 
 class ChunkPolicyConfigMixin:
-    """Needs the fields input_features, chunk_size, optimizer_lr, optimizer_betas, optimizer_eps,
-    optimizer_weight_decay, optimizer_grad_clip_norm."""
+    """Needs the fields input_features, chunk_size, action_mode, optimizer_lr, optimizer_betas,
+    optimizer_eps, optimizer_weight_decay, optimizer_grad_clip_norm."""
+
+    @property
+    def action_space(self) -> ActionSpace:
+        """The action space of the policy's actions (its typed `action_mode` field)."""
+        return ActionSpace.parse(self.action_mode, where=f"{type(self).__name__}.action_mode")
 
     @property
     def image_keys(self) -> tuple[str, ...]:
         """The camera features the policy reads (both stereo views by default)."""
-        keys = tuple(k for k, ft in (self.input_features or {}).items() if ft.type is FeatureType.VISUAL)
+        keys = tuple(
+            k for k, ft in (self.input_features or {}).items() if ft.type is FeatureType.VISUAL
+        )
         return keys or layout.IMAGE_KEYS
 
     def get_optimizer_preset(self) -> AdamWConfig:
@@ -47,11 +55,15 @@ class ChunkPolicyConfigMixin:
         return None
 
 
-def default_features(input_features: dict[str, PolicyFeature], output_features: dict[str, PolicyFeature]) -> None:
+def default_features(
+    input_features: dict[str, PolicyFeature], output_features: dict[str, PolicyFeature]
+) -> None:
     """Add (in place) the stereo views, state and action of the project's layout where absent."""
     if not any(ft.type is FeatureType.VISUAL for ft in input_features.values()):
         for key in layout.IMAGE_KEYS:
-            input_features[key] = PolicyFeature(FeatureType.VISUAL, (3, layout.IMAGE_HEIGHT, layout.IMAGE_WIDTH))
+            input_features[key] = PolicyFeature(
+                FeatureType.VISUAL, (3, layout.IMAGE_HEIGHT, layout.IMAGE_WIDTH)
+            )
     if layout.STATE_KEY not in input_features:
         input_features[layout.STATE_KEY] = PolicyFeature(FeatureType.STATE, (layout.STATE_DIM,))
     if layout.ACTION_KEY not in output_features:

@@ -163,6 +163,9 @@ class DexroamGrootConfig(ChunkPolicyConfigMixin, PreTrainedConfig):
         }
     )
     per_source_stats: bool = False  # per-source (robot/human) stats selected by source_id
+    # What the 56-D action slots mean (`dexroam_train.action_space`): set by the trainer from the
+    # datasets' recorded mode and saved in config.json, where export, serving and evaluation read it
+    action_mode: str = "relative"
     # GR00T N1.7's clip_outliers: min-max / quantile-normalized state and action clamped to
     # [-1, 1] (inputs and predicted actions before unnormalizing)
     clip_normalized: bool = True
@@ -268,6 +271,7 @@ class DexroamGrootConfig(ChunkPolicyConfigMixin, PreTrainedConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        self.action_space  # validates action_mode
         if self.preset not in PRESETS:
             raise ValueError(f"unknown preset {self.preset!r}; expected one of {sorted(PRESETS)}")
         for key, value in PRESETS[self.preset].items():

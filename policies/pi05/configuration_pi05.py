@@ -129,6 +129,9 @@ class DexroamPi05Config(ChunkPolicyConfigMixin, PreTrainedConfig):
         }
     )
     per_source_stats: bool = False  # one stats set per layout.SOURCES entry (needs source_id)
+    # What the 56-D action slots mean (`dexroam_train.action_space`): set by the trainer from the
+    # datasets' recorded mode and saved in config.json, where export, serving and evaluation read it
+    action_mode: str = "relative"
 
     # ---- pretrained init: local dir with a lerobot pi05 `model.safetensors` ----
     pretrained_weights_path: str | None = None
@@ -153,6 +156,7 @@ class DexroamPi05Config(ChunkPolicyConfigMixin, PreTrainedConfig):
     scheduler_decay_lr: float = 2.5e-6
 
     def __post_init__(self) -> None:
+        self.action_space  # validates action_mode
         if isinstance(self.dtype, str):
             if self.dtype not in ("float32", "bfloat16"):
                 raise ValueError(
