@@ -197,6 +197,12 @@ def main() -> None:
         help="end to end: resample to N_h / speed_factor (default: no resampling, the "
         "public alignment's default; 0.571 = the robot's ~1.75x longer episodes)",
     )
+    ap.add_argument(
+        "--input",
+        type=Path,
+        default=None,
+        help="a folder of recorder captures to measure instead of synthetic ones",
+    )
     ap.add_argument("--dir", type=Path, default=None, help="work folder (default: a temp dir)")
     args = ap.parse_args()
     import cv2
@@ -208,11 +214,17 @@ def main() -> None:
             f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}; captures: {args.captures} x {args.minutes} min at "
             f"30 fps, side-by-side {args.sbs[0]}x{args.sbs[1]} JPEG -> 2 x 640x480 views"
         )
-        tic = time.perf_counter()
-        paths = generate(
-            work / "captures", args.captures, args.minutes, args.distinct_frames, tuple(args.sbs)
-        )
-        print(f"generated {len(paths)} recorder files in {time.perf_counter() - tic:.1f} s")
+        captures = work / "captures"
+        if args.input is not None:  # real recorder files instead of synthetic ones
+            captures = args.input
+            paths = sorted(p for p in captures.rglob("episode*.h5") if p.name.count(".") == 1)
+            print(f"using {len(paths)} recorder files under {captures}")
+        else:
+            tic = time.perf_counter()
+            paths = generate(
+                captures, args.captures, args.minutes, args.distinct_frames, tuple(args.sbs)
+            )
+            print(f"generated {len(paths)} recorder files in {time.perf_counter() - tic:.1f} s")
 
         print("\n1. per stage, one capture (single process)")
         rates = stage_rates(paths[0], args.stage_frames)
@@ -227,11 +239,9 @@ def main() -> None:
         print(
             f"\n2. end to end: python -m dexroam_train.convert source=human_capture ({resampling})"
         )
-        f1, s1 = convert_dir(work / "captures", work / "ds_single", 1, args.speed_factor)
+        f1, s1 = convert_dir(captures, work / "ds_single", 1, args.speed_factor)
         print(f"  single process (workers=1): {rate(f1, s1)}")
-        fn, sn = convert_dir(
-            work / "captures", work / "ds_parallel", args.workers, args.speed_factor
-        )
+        fn, sn = convert_dir(captures, work / "ds_parallel", args.workers, args.speed_factor)
         print(f"  episodes in parallel (workers={args.workers}): {rate(fn, sn)}")
         print(f"  load average now {os.getloadavg()[0]:.1f} (other processes share the cores)")
         print(
