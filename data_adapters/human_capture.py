@@ -283,11 +283,16 @@ def read_meta(f: h5py.File, file: str) -> tuple[dict[str, Any], str]:
     name = Path(file).name.lower()
     if status in ABORTED_STATUS or name.endswith(".error.h5"):
         reason = _text(f["stats/overflow_reason"][()]) if "stats/overflow_reason" in f else ""
+        # the frame where the recording stopped: the number of samples it holds
+        written = f[TIME_KEY].shape[0] if TIME_KEY in f else None
         raise EpisodeReadError(
             file,
             f"aborted recording (capture_status {status!r}"
-            f"{f', {reason}' if reason else ''}); not converted",
+            f"{f', {reason}' if reason else ''}"
+            f"{f', stopped after {written} samples' if written is not None else ''}); "
+            "not converted",
             "meta/capture_status",
+            written,
         )
     if status == "recording" or name.endswith(".pending.h5"):
         raise EpisodeReadError(
