@@ -11,6 +11,7 @@ hydra.utils.instantiate. `source=human_capture` reads DexRoam recorder captures 
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
@@ -20,6 +21,7 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from dexroam_train import layout
 from dexroam_train.data_adapters.lerobot_writer import (
+    DEXROAM_INFO,
     ConversionError,
     ConversionSummary,
     VideoSettings,
@@ -81,8 +83,15 @@ def run(cfg: DictConfig) -> ConversionSummary:
         close = getattr(reader, "close", None)
         if callable(close):
             close()
-    # files a reader passed over while discovering (pending/aborted captures) are listed too
-    summary.skipped[:0] = list(getattr(reader, "skipped", []) or [])
+    # files a reader passed over while discovering (pending/aborted captures) are listed too,
+    # in the summary and in the dataset's meta/dexroam.json
+    passed_over = [list(s) for s in getattr(reader, "skipped", []) or []]
+    if passed_over:
+        summary.skipped[:0] = [tuple(s) for s in passed_over]
+        info_path = Path(summary.output_dir) / DEXROAM_INFO
+        info = json.loads(info_path.read_text())
+        info["skipped"] = passed_over + list(info.get("skipped") or [])
+        info_path.write_text(json.dumps(info, indent=2))
     return summary
 
 

@@ -74,6 +74,7 @@ def test_converted_dataset_reads_back_with_stock_lerobot(converted):
     assert align["temporal"]["original_length"] == 40 and rows[0]["original_length"] == 40
     info = json.loads((out / "meta" / "dexroam.json").read_text())
     assert info["action_mode"] == "relative"
+    assert [s[0].rsplit("/", 1)[-1] for s in info["skipped"]] == ["episode0004.error.h5"]
 
 
 def test_retargeted_absolute_is_a_shorter_stage_list(tmp_path):
