@@ -33,3 +33,4 @@ reader:
   image_size: [640, 480]     # per-view output [W, H]
   resize_interpolation: linear  # linear (about 2x faster) | area, when shrinking the crop
   workers: ${workers}        # >1: read, align and encode that many episodes in parallel
+  start_method: forkserver   # how workers start: forkserver (libraries imported once) | spawn | fork
