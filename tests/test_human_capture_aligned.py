@@ -25,8 +25,10 @@ BODY_ACTION = [ACTION[c].slice for c in ("arm_left", "arm_right", "torso", "head
 def bgr_images(episode) -> dict[str, np.ndarray]:
     """The public alignment stores its `rgb` frames in BGR order."""
     names = ("/images_dict/stereo_left/rgb", "/images_dict/stereo_right/rgb")
-    return {name: np.stack([episode.images[k][i][..., ::-1] for i in range(len(episode))])
-            for name, k in zip(names, IMAGE_KEYS)}
+    return {
+        name: np.stack([episode.images[k][i][..., ::-1] for i in range(len(episode))])
+        for name, k in zip(names, IMAGE_KEYS)
+    }
 
 
 def public_aligned_arrays(name: str, run: str, episode) -> dict[str, np.ndarray]:
@@ -49,17 +51,19 @@ def public_aligned_arrays(name: str, run: str, episode) -> dict[str, np.ndarray]
 @pytest.fixture(scope="module")
 def direct():
     """Each fixture converted directly (this project's alignment, resampled to 30 frames)."""
-    reader = HumanCaptureReader(default_task="t", temporal={"target_length": 30},
-                                image_size=(32, 24))
+    reader = HumanCaptureReader(
+        default_task="t", temporal={"target_length": 30}, image_size=(32, 24)
+    )
     return {name: reader.read(capture(name))[0] for name in EPISODES}
 
 
 def test_own_aligned_output_converts_to_the_same_state_and_action(direct, tmp_path):
     for name, ep in direct.items():
-        path = write_dexroam_hdf5(tmp_path / f"{name}_astribot_retargeted.hdf5",
-                                  {**aligned_arrays(ep, time_start=1.76e9), **bgr_images(ep)},
-                                  attrs={"resample_source_episode_length": 40,
-                                         "resample_target_episode_length": 30})
+        path = write_dexroam_hdf5(
+            tmp_path / f"{name}_astribot_retargeted.hdf5",
+            {**aligned_arrays(ep, time_start=1.76e9), **bgr_images(ep)},
+            attrs={"resample_source_episode_length": 40, "resample_target_episode_length": 30},
+        )
         (back,) = DexRoamHDF5Reader(task="t").read(path)
         assert back.source == "human" and back.metadata["alignment"]["schema"] == "aligned"
         assert back.metadata["original_length"] == 40 and back.recorded_relative is None
@@ -74,8 +78,9 @@ def test_public_output_converts_like_the_raw_capture(direct, tmp_path, name):
     """The public alignment's own output (target30 run): body state and body/base actions equal
     the direct conversion's to 1e-6; hands agree within the hand tolerance on episode0001."""
     ep = direct[name]
-    path = write_dexroam_hdf5(tmp_path / f"{name}_astribot_retargeted.hdf5",
-                              public_aligned_arrays(name, "target30", ep))
+    path = write_dexroam_hdf5(
+        tmp_path / f"{name}_astribot_retargeted.hdf5", public_aligned_arrays(name, "target30", ep)
+    )
     (back,) = DexRoamHDF5Reader(task="t").read(path)
     assert back.source == "human"  # detected from the schema, never silently robot
     s1, a1 = episode_to_arrays(ep)
@@ -99,10 +104,21 @@ def test_cli_tags_public_outputs_human(direct, tmp_path):
     from dexroam_train.data_adapters.lerobot_writer import read_episode_metadata
 
     ep = direct["episode0003"]
-    write_dexroam_hdf5(tmp_path / "in" / "episode0003_astribot_retargeted.hdf5",
-                       public_aligned_arrays("episode0003", "target30", ep))
-    summary = run(compose(["source=dexroam_hdf5", f"input={tmp_path / 'in'}",
-                           f"output={tmp_path / 'ds'}", 'task="walk"', "progress=false"]))
+    write_dexroam_hdf5(
+        tmp_path / "in" / "episode0003_astribot_retargeted.hdf5",
+        public_aligned_arrays("episode0003", "target30", ep),
+    )
+    summary = run(
+        compose(
+            [
+                "source=dexroam_hdf5",
+                f"input={tmp_path / 'in'}",
+                f"output={tmp_path / 'ds'}",
+                'task="walk"',
+                "progress=false",
+            ]
+        )
+    )
     assert summary.sources == {"human": 1}
     row = read_episode_metadata(tmp_path / "ds")[0]
     assert row["alignment"]["relative_actions"] == "derived from the absolute poses"

@@ -28,8 +28,18 @@ def compose(overrides: list[str]):
 
 
 def convert(inp, out, *extra: str):
-    return run(compose(["source=human_capture", f"input={inp}", f"output={out}", "progress=false",
-                        "source.reader.image_size=[64,48]", *extra]))
+    return run(
+        compose(
+            [
+                "source=human_capture",
+                f"input={inp}",
+                f"output={out}",
+                "progress=false",
+                "source.reader.image_size=[64,48]",
+                *extra,
+            ]
+        )
+    )
 
 
 def read_back(root):
@@ -46,8 +56,13 @@ def converted(tmp_path_factory):
     mapping = tmp / "tasks.yaml"
     mapping.write_text(f"{FIXTURES}/episode0002.h5: {{task: pour water, demonstrator: bob}}\n")
     out = tmp / "ds"
-    summary = convert(FIXTURES, out, 'task="walk and reach"',
-                      "source.reader.temporal.target_length=30", f"source.reader.task_map={mapping}")
+    summary = convert(
+        FIXTURES,
+        out,
+        'task="walk and reach"',
+        "source.reader.temporal.target_length=30",
+        f"source.reader.task_map={mapping}",
+    )
     return summary, out, mapping
 
 
@@ -60,8 +75,12 @@ def test_converted_dataset_reads_back_with_stock_lerobot(converted):
     item = ds[0]
     assert tuple(item[IMAGE_KEYS[0]].shape) == (3, 48, 64)
     # what was written is what the reader + action-semantic stage give
-    reader = HumanCaptureReader(default_task="walk and reach", temporal={"target_length": 30},
-                                image_size=(64, 48), task_map=str(mapping))
+    reader = HumanCaptureReader(
+        default_task="walk and reach",
+        temporal={"target_length": 30},
+        image_size=(64, 48),
+        task_map=str(mapping),
+    )
     (ep,) = reader.read(FIXTURES / "episode0001.h5")
     s, a = episode_to_arrays(ep)
     assert np.abs(state[:30] - s).max() < 1e-6 and np.abs(action[:30] - a).max() < 1e-6

@@ -49,10 +49,18 @@ def test_frames_are_true_rgb_split_cropped_and_resized():
 def test_raw_mode_synthetic_rgb_and_missing_frames(tmp_path):
     m = simulate_task_motion("pick_place", duration_s=1.5, fps=10.0, rng=0)
     params = DemonstratorParams(position_noise=0.0, rotation_noise=0.0)
-    raw = write_recorder_capture(tmp_path / "raw" / "episode0001.h5", m, params, rng=0,
-                                 image_size=(96, 36), mode="raw")
-    jpeg = write_recorder_capture(tmp_path / "jpeg" / "episode0001.h5", m, params, rng=0,
-                                  image_size=(96, 36), mode="jpeg", missing_frames=2)
+    raw = write_recorder_capture(
+        tmp_path / "raw" / "episode0001.h5", m, params, rng=0, image_size=(96, 36), mode="raw"
+    )
+    jpeg = write_recorder_capture(
+        tmp_path / "jpeg" / "episode0001.h5",
+        m,
+        params,
+        rng=0,
+        image_size=(96, 36),
+        mode="jpeg",
+        missing_frames=2,
+    )
     (a,) = body_reader(crop_size=None, image_size=None).read(raw)
     (b,) = body_reader(crop_size=None, image_size=None).read(jpeg)
     with h5py.File(raw) as f:
@@ -86,7 +94,9 @@ def test_joints_are_found_by_name_and_timestamps_rebased(tmp_path):
 
 def test_without_an_n_r_option_episodes_are_not_resampled():
     """As the public alignment run without a resampling option (its `plain` run)."""
-    reader = HumanCaptureReader(default_task="t", stages=["embodiment", "temporal", "action_semantic"])
+    reader = HumanCaptureReader(
+        default_task="t", stages=["embodiment", "temporal", "action_semantic"]
+    )
     (ep,) = reader.read(capture("episode0003"))
     assert len(ep) == len(public("episode0003")["plain__frame_times_s"])
     assert ep.metadata["alignment"]["temporal"]["enabled"] is False
@@ -106,7 +116,9 @@ def test_pending_and_error_files_are_skipped_with_the_reason(tmp_path):
     # named explicitly, the aborted file is an error naming the file and meta/capture_status
     path = tmp_path / "episode0004.error.h5"
     assert reader.discover([path]) == [path]
-    with pytest.raises(EpisodeReadError, match=r"episode0004\.error\.h5.*meta/capture_status.*overflow_error"):
+    with pytest.raises(
+        EpisodeReadError, match=r"episode0004\.error\.h5.*meta/capture_status.*overflow_error"
+    ):
         reader.read(path)
 
 
@@ -155,7 +167,10 @@ def test_bad_input_names_file_dataset_and_frame(tmp_path):
         replace(f, "head/matrix_f32", f["head/matrix_f32"][:38])
 
     cases = {
-        "head": (head_short, r"head/matrix_f32.*frame 38.*shape \(38, 4, 4\), expected \(40, 4, 4\)"),
+        "head": (
+            head_short,
+            r"head/matrix_f32.*frame 38.*shape \(38, 4, 4\), expected \(40, 4, 4\)",
+        ),
         "schema": (schema, r"meta/schema.*wholebody-async-jpeg-v9"),
         "joint": (joint, r"body/joint_names.*left-hand-wrist-twist"),
         "gap": (long_gap, r"body/matrices_f32.*frame 5.*'hips'.*7 frames"),
@@ -167,11 +182,15 @@ def test_bad_input_names_file_dataset_and_frame(tmp_path):
             reader.read(path)
     (ep,) = reader.read(_bad(tmp_path, "short.h5", short_gap))  # 3 frames: interpolated
     assert ep.metadata["alignment"]["gaps_filled"] == {"body/left_hand_matrices_f32": [[9, 11]]}
-    for name, fn, frame, what in (("trunc", truncated, 7, "truncated JPEG"),
-                                  ("junk", undecodable, 3, "cannot decode JPEG")):
+    for name, fn, frame, what in (
+        ("trunc", truncated, 7, "truncated JPEG"),
+        ("junk", undecodable, 3, "cannot decode JPEG"),
+    ):
         (ep,) = reader.read(_bad(tmp_path, f"{name}.h5", fn))  # frames are decoded lazily
         ep.images[LEFT][frame - 1]
-        with pytest.raises(EpisodeReadError, match=rf"{name}\.h5.*zed/frame_jpeg_bytes.*frame {frame}.*{what}"):
+        with pytest.raises(
+            EpisodeReadError, match=rf"{name}\.h5.*zed/frame_jpeg_bytes.*frame {frame}.*{what}"
+        ):
             ep.images[LEFT][frame]
 
 
@@ -182,7 +201,8 @@ def test_task_and_demonstrator_from_the_command_line_or_a_mapping_file(tmp_path)
     mapping = tmp_path / "tasks.yaml"
     mapping.write_text(
         "sessionA/: {task: pick up the cup, demonstrator: alice}\n"
-        "sessionA/episode0002.h5: {task: pour water, demonstrator: bob}\n")
+        "sessionA/episode0002.h5: {task: pour water, demonstrator: bob}\n"
+    )
     reader = body_reader(task_map=str(mapping), default_task="walk around")
     got = {}
     for path in reader.discover([tmp_path]):
@@ -193,7 +213,8 @@ def test_task_and_demonstrator_from_the_command_line_or_a_mapping_file(tmp_path)
     assert got["episode0003.h5"] == ("walk around", "", "command line")
     assert "mapping file" in got["episode0001.h5"][2]
     (ep,) = body_reader(task="override", demonstrator_id="carol", task_map=str(mapping)).read(
-        tmp_path / "sessionA" / "episode0002.h5")
+        tmp_path / "sessionA" / "episode0002.h5"
+    )
     assert (ep.task, ep.metadata["demonstrator_id"]) == ("override", "carol")
     mapping.write_text("sessionA/: {demonstrator: alice}\n")
     with pytest.raises(ValueError, match="expected a task text"):
