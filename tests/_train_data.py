@@ -33,17 +33,28 @@ def make_dataset(
     fps: int = SYNTHETIC_FPS,
     task: str = "pick the can",
     seed: int = 0,
+    action_mode: str = "relative",
 ) -> Path:
     """One episode per entry of `sources` ("robot"/"human"), in that order, in one dataset."""
     root = Path(root)
     raw = root.parent / f"{root.name}_hdf5"
     episodes = []
     for ep, source in enumerate(sources):
-        path = write_dexroam_hdf5(raw / f"episode_{ep:03d}.hdf5",
-                                  synthetic_dexroam_arrays(T=length, height=height, width=width, seed=seed * 1000 + ep))
+        path = write_dexroam_hdf5(
+            raw / f"episode_{ep:03d}.hdf5",
+            synthetic_dexroam_arrays(T=length, height=height, width=width, seed=seed * 1000 + ep),
+        )
         episodes += DexRoamHDF5Reader(source_tag=source, task=task).read(path)
-    write_lerobot_dataset(episodes, root, repo_id=f"test/{root.name}", fps=fps, task=task,
-                          encode_workers=1, show_progress=False)
+    write_lerobot_dataset(
+        episodes,
+        root,
+        repo_id=f"test/{root.name}",
+        fps=fps,
+        task=task,
+        action_mode=action_mode,
+        encode_workers=1,
+        show_progress=False,
+    )
     return root
 
 
@@ -52,6 +63,9 @@ def meta_only_dataset(root: Path, action_mode: str | None) -> Path:
     enough for the code that reads a dataset's action semantics."""
     root = Path(root)
     (root / "meta").mkdir(parents=True)
-    info = {"converter": "dexroam_train.convert", **({"action_mode": action_mode} if action_mode else {})}
+    info = {
+        "converter": "dexroam_train.convert",
+        **({"action_mode": action_mode} if action_mode else {}),
+    }
     (root / "meta" / "dexroam.json").write_text(json.dumps(info))
     return root

@@ -19,15 +19,22 @@ from dexroam_train.policies.common import pretrained, tokenizer, vision
 def _stats(rng: np.random.Generator, dim: int, shift: float = 0.0, n: int = 500) -> dict:
     x = rng.normal(shift, 1.0 + shift, size=(n, dim)).astype(np.float32)
     return {
-        "min": x.min(0), "max": x.max(0), "mean": x.mean(0), "std": x.std(0),
-        "q01": np.quantile(x, 0.01, axis=0), "q99": np.quantile(x, 0.99, axis=0),
+        "min": x.min(0),
+        "max": x.max(0),
+        "mean": x.mean(0),
+        "std": x.std(0),
+        "q01": np.quantile(x, 0.01, axis=0),
+        "q99": np.quantile(x, 0.99, axis=0),
         "count": np.array([n]),
     }
 
 
 def _lerobot_stats(seed: int = 0, shift: float = 0.0) -> dict:
     rng = np.random.default_rng(seed)
-    return {layout.STATE_KEY: _stats(rng, layout.STATE_DIM, shift), layout.ACTION_KEY: _stats(rng, layout.ACTION_DIM, shift)}
+    return {
+        layout.STATE_KEY: _stats(rng, layout.STATE_DIM, shift),
+        layout.ACTION_KEY: _stats(rng, layout.ACTION_DIM, shift),
+    }
 
 
 @pytest.mark.parametrize("mode", ["MEAN_STD", "MIN_MAX", "QUANTILES"])
@@ -44,13 +51,19 @@ def test_normalize_round_trip_and_known_values(mode: str) -> None:
         lo, hi = (st["min"], st["max"]) if mode == "MIN_MAX" else (st["q01"], st["q99"])
         expected = 2 * (x - lo) / (hi - lo) - 1
         # the bounds map to -1 and +1
-        torch.testing.assert_close(norm.normalize(layout.ACTION_KEY, lo[None]), -torch.ones(1, layout.ACTION_DIM))
-        torch.testing.assert_close(norm.normalize(layout.ACTION_KEY, hi[None]), torch.ones(1, layout.ACTION_DIM))
+        torch.testing.assert_close(
+            norm.normalize(layout.ACTION_KEY, lo[None]), -torch.ones(1, layout.ACTION_DIM)
+        )
+        torch.testing.assert_close(
+            norm.normalize(layout.ACTION_KEY, hi[None]), torch.ones(1, layout.ACTION_DIM)
+        )
     torch.testing.assert_close(y, expected, atol=1e-4, rtol=1e-4)
 
 
-@pytest.mark.parametrize(("mode", "lo_name", "hi_name"),
-                         [("MIN_MAX", "min", "max"), ("QUANTILES", "q01", "q99"), ("MEAN_STD", "mean", "std")])
+@pytest.mark.parametrize(
+    ("mode", "lo_name", "hi_name"),
+    [("MIN_MAX", "min", "max"), ("QUANTILES", "q01", "q99"), ("MEAN_STD", "mean", "std")],
+)
 def test_constant_dimension_keeps_its_units(mode: str, lo_name: str, hi_name: str) -> None:
     """A dim that never moved in the data (min == max, q01 == q99, std == 0) maps its constant to
     0 and a value off it by its plain difference, not by 1e8 (base/head dims in some tasks)."""
@@ -71,7 +84,9 @@ def test_constant_dimension_keeps_its_units(mode: str, lo_name: str, hi_name: st
 
 def test_per_source_selection_by_source_id() -> None:
     robot, human = _lerobot_stats(0), _lerobot_stats(1, shift=3.0)
-    norm = nz.Normalizer({layout.ACTION_KEY: "QUANTILES"}, {"robot": robot, "human": human}, per_source=True)
+    norm = nz.Normalizer(
+        {layout.ACTION_KEY: "QUANTILES"}, {"robot": robot, "human": human}, per_source=True
+    )
     only_robot = nz.Normalizer({layout.ACTION_KEY: "QUANTILES"}, robot)
     only_human = nz.Normalizer({layout.ACTION_KEY: "QUANTILES"}, human)
     x = torch.randn(3, 5, layout.ACTION_DIM)
@@ -81,16 +96,22 @@ def test_per_source_selection_by_source_id() -> None:
     torch.testing.assert_close(y[1], only_human.normalize(layout.ACTION_KEY, x[1]))
     torch.testing.assert_close(norm.unnormalize(layout.ACTION_KEY, y, sid), x, atol=1e-5, rtol=1e-5)
     # no source_id -> robot
-    torch.testing.assert_close(norm.normalize(layout.ACTION_KEY, x), only_robot.normalize(layout.ACTION_KEY, x))
+    torch.testing.assert_close(
+        norm.normalize(layout.ACTION_KEY, x), only_robot.normalize(layout.ACTION_KEY, x)
+    )
     with pytest.raises(ValueError, match="out of range"):
         norm.normalize(layout.ACTION_KEY, x, torch.tensor([0, 2, 0]))
 
 
 def test_pooled_from_per_source_stats_uses_counts() -> None:
     robot, human = _lerobot_stats(0), _lerobot_stats(1, shift=3.0)
-    norm = nz.Normalizer({layout.ACTION_KEY: "MEAN_STD"}, {"robot": robot, "human": human}, per_source=False)
+    norm = nz.Normalizer(
+        {layout.ACTION_KEY: "MEAN_STD"}, {"robot": robot, "human": human}, per_source=False
+    )
     mean = (robot[layout.ACTION_KEY]["mean"] + human[layout.ACTION_KEY]["mean"]) / 2  # equal counts
-    torch.testing.assert_close(norm.offset[layout.ACTION_KEY][0], torch.as_tensor(mean), atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(
+        norm.offset[layout.ACTION_KEY][0], torch.as_tensor(mean), atol=1e-5, rtol=1e-5
+    )
 
 
 def test_missing_stat_names_feature_and_stat() -> None:
@@ -106,16 +127,27 @@ def test_processor_steps_save_load_round_trip(tmp_path) -> None:
         layout.IMAGE_KEYS[0]: PolicyFeature(FeatureType.VISUAL, (3, 48, 64)),
         layout.ACTION_KEY: PolicyFeature(FeatureType.ACTION, (layout.ACTION_DIM,)),
     }
-    norm_map = {"STATE": NormalizationMode.MIN_MAX, "ACTION": NormalizationMode.MIN_MAX, "VISUAL": "IDENTITY"}
+    norm_map = {
+        "STATE": NormalizationMode.MIN_MAX,
+        "ACTION": NormalizationMode.MIN_MAX,
+        "VISUAL": "IDENTITY",
+    }
     stats = {"robot": _lerobot_stats(0), "human": _lerobot_stats(1, 2.0)}
     pre, post = nz.make_normalizer_steps(features, norm_map, stats, per_source=True)
     assert layout.IMAGE_KEYS[0] not in pre.normalizer.modes
-    pipe = PolicyProcessorPipeline(steps=[post], name="post", to_transition=policy_action_to_transition,
-                                   to_output=transition_to_policy_action)
+    pipe = PolicyProcessorPipeline(
+        steps=[post],
+        name="post",
+        to_transition=policy_action_to_transition,
+        to_output=transition_to_policy_action,
+    )
     pipe.save_pretrained(tmp_path)
-    loaded = PolicyProcessorPipeline.from_pretrained(tmp_path, config_filename="post.json",
-                                                     to_transition=policy_action_to_transition,
-                                                     to_output=transition_to_policy_action)
+    loaded = PolicyProcessorPipeline.from_pretrained(
+        tmp_path,
+        config_filename="post.json",
+        to_transition=policy_action_to_transition,
+        to_output=transition_to_policy_action,
+    )
     a = torch.rand(2, 4, layout.ACTION_DIM) * 2 - 1
     torch.testing.assert_close(loaded(a), pipe(a))
     # the postprocessor unnormalizes with the robot stats
@@ -128,7 +160,10 @@ def test_tiny_tokenizer_deterministic_and_save_load(tmp_path) -> None:
     text = "Task: pick up the red cup, State: 12 200 7;\nAction: "
     assert a(text).input_ids == b(text).input_ids
     assert a.decode(a(text).input_ids) == text  # byte-level: lossless
-    assert a.pad_token_id is not None and a.convert_tokens_to_ids(tokenizer.IMAGE_PAD) != a.unk_token_id
+    assert (
+        a.pad_token_id is not None
+        and a.convert_tokens_to_ids(tokenizer.IMAGE_PAD) != a.unk_token_id
+    )
     a.save_pretrained(tmp_path / "tok")
     c = tokenizer.load_tokenizer(str(tmp_path / "tok"))
     assert c(text).input_ids == a(text).input_ids
@@ -141,7 +176,11 @@ def test_letterbox_keeps_aspect_and_pads() -> None:
     out = vision.letterbox(img, 64, 64)
     assert out.shape == (2, 3, 64, 64)
     # 64x48 content centred: rows 8..55 are image, the rest black padding
-    assert out[:, :, 8:56].min() > 0.99 and out[:, :, :8].abs().max() == 0 and out[:, :, 56:].abs().max() == 0
+    assert (
+        out[:, :, 8:56].min() > 0.99
+        and out[:, :, :8].abs().max() == 0
+        and out[:, :, 56:].abs().max() == 0
+    )
     batch = {k: torch.rand(2, 3, 48, 64) for k in layout.IMAGE_KEYS}
     views = vision.prepare_views(batch, (32, 32), "minus_one_one")
     assert views.shape == (2, 2, 3, 32, 32) and views.min() >= -1 and views.max() <= 1
@@ -154,9 +193,15 @@ def test_patchify_matches_transformers_qwen2vl_processor() -> None:
         Qwen2VLImageProcessorFast,
     )
 
-    proc = Qwen2VLImageProcessorFast(patch_size=8, temporal_patch_size=2, merge_size=2,
-                                     image_mean=[0.5] * 3, image_std=[0.5] * 3,
-                                     min_pixels=32 * 32, max_pixels=32 * 32 * 4)
+    proc = Qwen2VLImageProcessorFast(
+        patch_size=8,
+        temporal_patch_size=2,
+        merge_size=2,
+        image_mean=[0.5] * 3,
+        image_std=[0.5] * 3,
+        min_pixels=32 * 32,
+        max_pixels=32 * 32 * 4,
+    )
     img = torch.rand(1, 3, 32, 32)
     ref = proc(images=[img[0]], do_resize=False, do_rescale=False, return_tensors="pt")
     flat, grid = vision.patchify_qwen_vl(img * 2 - 1, 8, 2, 2)
@@ -175,11 +220,15 @@ def test_flow_matching_time_and_path() -> None:
     assert abs((1 - t7).mean().item() - 0.4 * 0.999) < 0.01
     t5 = fm.sample_time_groot(20000, generator=torch.Generator().manual_seed(0), formula="n1d5")
     assert t5.max() > 1.0 and t5.min() >= 0.0  # tau reaches (s - 1) / s < 0: the N1.5 range
-    torch.testing.assert_close(1 - t5, (0.999 - (1 - (1 - t7) / 0.999)) / 0.999)  # same u, other map
+    torch.testing.assert_close(
+        1 - t5, (0.999 - (1 - (1 - t7) / 0.999)) / 0.999
+    )  # same u, other map
     with pytest.raises(ValueError, match="n1d9"):
         fm.sample_time_groot(3, formula="n1d9")
-    torch.testing.assert_close(fm.sample_time_pi05(5, generator=torch.Generator().manual_seed(3)),
-                               fm.sample_time_pi05(5, generator=torch.Generator().manual_seed(3)))
+    torch.testing.assert_close(
+        fm.sample_time_pi05(5, generator=torch.Generator().manual_seed(3)),
+        fm.sample_time_pi05(5, generator=torch.Generator().manual_seed(3)),
+    )
     a, n = torch.randn(2, 4, 3), torch.randn(2, 4, 3)
     torch.testing.assert_close(fm.make_noisy_actions(a, n, torch.ones(2)), n)
     torch.testing.assert_close(fm.make_noisy_actions(a, n, torch.zeros(2)), a)
@@ -208,7 +257,11 @@ def test_key_map_report_buckets() -> None:
         "extra.thing": torch.randn(3),  # no rule -> unused
         "dropme": torch.randn(1),
     }
-    rules = [(r"backbone\.(\w+)\.(weight|bias)", r"\1.\2"), (r"head\.dec\.(.*)", r"dec.\1"), (r"dropme", None)]
+    rules = [
+        (r"backbone\.(\w+)\.(weight|bias)", r"\1.\2"),
+        (r"head\.dec\.(.*)", r"dec.\1"),
+        (r"dropme", None),
+    ]
     before = model["dec"].weight.detach().clone()
     rep = pretrained.load_with_key_map(model, source, rules)
     assert rep.loaded == ["enc.bias", "enc.weight"]
@@ -225,6 +278,33 @@ def test_factory_dispatches_on_type() -> None:
 
     assert {"dexroam_groot", "dexroam_pi05"} <= set(factory.known_policy_types())
     assert factory.get_policy_class("dexroam_groot").__name__ == "DexroamGrootPolicy"
-    assert factory.get_processor_factory("dexroam_pi05").__name__ == "make_dexroam_pi05_pre_post_processors"
+    assert (
+        factory.get_processor_factory("dexroam_pi05").__name__
+        == "make_dexroam_pi05_pre_post_processors"
+    )
     with pytest.raises(ValueError, match="unknown policy type"):
         factory.get_policy_class("act")
+
+
+@pytest.mark.parametrize("policy_type", ["dexroam_pi05", "dexroam_groot"])
+def test_stock_lerobot_construction_takes_the_datasets_recorded_action_mode(tmp_path, policy_type):
+    """lerobot's make_policy passes the dataset's LeRobotDatasetMetadata to the policy: the mode
+    our converter recorded beside it lands in the typed config field (and so in config.json)."""
+    import json
+
+    import _deploy_fixtures as F
+    from _train_data import make_dataset
+    from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
+
+    from dexroam_train.policies.factory import get_policy_class
+
+    root = make_dataset(tmp_path / "abs", ["robot"], length=6, action_mode="absolute")
+    meta = LeRobotDatasetMetadata("test/abs", root=root)
+    config = F.tiny_config(policy_type)
+    assert config.action_mode == "relative"  # the field's default
+    policy = get_policy_class(policy_type)(config, dataset_meta=meta)
+    assert policy.config.action_mode == "absolute"
+    (tmp_path / "ckpt").mkdir()
+    policy.config._save_pretrained(tmp_path / "ckpt")
+    saved = json.loads((tmp_path / "ckpt" / "config.json").read_text())
+    assert saved["action_mode"] == "absolute"

@@ -9,11 +9,16 @@ stereo views, 53-D state, 56-D action) where a dataset did not name features.
 
 from __future__ import annotations
 
+import logging
+from typing import Any
+
 from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.optim.optimizers import AdamWConfig
 
 from dexroam_train import layout
 from dexroam_train.action_space import ActionSpace
+
+logger = logging.getLogger(__name__)
 
 
 class ChunkPolicyConfigMixin:
@@ -24,6 +29,27 @@ class ChunkPolicyConfigMixin:
     def action_space(self) -> ActionSpace:
         """The action space of the policy's actions (its typed `action_mode` field)."""
         return ActionSpace.parse(self.action_mode, where=f"{type(self).__name__}.action_mode")
+
+    def adopt_recorded_action_mode(self, dataset_meta: Any) -> None:
+        """Stock `lerobot-train` builds the policy with the dataset's `LeRobotDatasetMetadata`
+        (our trainer sets `action_mode` itself): take the mode our converter recorded beside it
+        (meta/dexroam.json), so that config.json saves the dataset's mode, not the default."""
+        root = getattr(dataset_meta, "root", None)
+        if root is None:
+            return
+        from dexroam_train.dataset_meta import DEXROAM_INFO, DexroamDatasetMetadata
+
+        recorded = DexroamDatasetMetadata(root).action_mode
+        if recorded is None or recorded == self.action_mode:
+            return
+        logger.warning(
+            "%s.action_mode %r replaced by %r, recorded in %s",
+            type(self).__name__,
+            self.action_mode,
+            recorded,
+            f"{root}/{DEXROAM_INFO}",
+        )
+        self.action_mode = recorded
 
     @property
     def image_keys(self) -> tuple[str, ...]:

@@ -423,6 +423,7 @@ class DexroamGrootPolicy(PreTrainedPolicy):
     def __init__(self, config: DexroamGrootConfig, **kwargs: Any) -> None:
         super().__init__(config)
         config.validate_features()
+        config.adopt_recorded_action_mode(kwargs.get("dataset_meta"))
         self.config = config
         self.model = DexroamGrootModel(config)
         if config.vlm_dtype != "float32":

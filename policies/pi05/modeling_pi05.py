@@ -239,6 +239,7 @@ class DexroamPi05Policy(PreTrainedPolicy):
     def __init__(self, config: DexroamPi05Config, **kwargs):
         super().__init__(config)
         config.validate_features()
+        config.adopt_recorded_action_mode(kwargs.get("dataset_meta"))
         self.config = config
         self.model = Pi05FlowModel(config)
         # Frozen because no loss reaches them (training skips the unused prefix output): DDP then
