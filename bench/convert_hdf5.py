@@ -87,8 +87,14 @@ def make_inputs(root: Path, episodes: int, frames: int, height: int, width: int)
 def run_ours(inputs: list[Path], out: Path, fps: int, video: VideoSettings) -> tuple[float, int]:
     t0 = time.perf_counter()
     summary = write_lerobot_dataset(
-        DexRoamHDF5Reader(), out, inputs=inputs, repo_id="bench/ours", fps=fps, task=TASK,
-        video=video, show_progress=False,
+        DexRoamHDF5Reader(),
+        out,
+        inputs=inputs,
+        repo_id="bench/ours",
+        fps=fps,
+        task=TASK,
+        video=video,
+        show_progress=False,
     )
     return time.perf_counter() - t0, summary.frames
 
@@ -105,8 +111,14 @@ def run_lerobot_default(inputs: list[Path], out: Path, fps: int) -> tuple[float,
         state, action = episode_to_arrays(episode)
         if ds is None:
             h, w = episode.images[IMAGE_KEYS[0]][0].shape[:2]
-            ds = LeRobotDataset.create("bench/lerobot", fps, dataset_features((h, w)), root=out,
-                                       robot_type="astribot_s1_xhand", use_videos=True)
+            ds = LeRobotDataset.create(
+                "bench/lerobot",
+                fps,
+                dataset_features((h, w)),
+                root=out,
+                robot_type="astribot_s1_xhand",
+                use_videos=True,
+            )
         for i in range(len(episode)):
             frame = {STATE_KEY: state[i], ACTION_KEY: action[i], "task": TASK}
             for key in IMAGE_KEYS:
@@ -121,8 +133,12 @@ def run_lerobot_default(inputs: list[Path], out: Path, fps: int) -> tuple[float,
 def check_readable(root: Path, repo_id: str, fps: int) -> int:
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    ds = LeRobotDataset(repo_id, root=root, video_backend="pyav",
-                        delta_timestamps={ACTION_KEY: [k / fps for k in range(32)]})
+    ds = LeRobotDataset(
+        repo_id,
+        root=root,
+        video_backend="pyav",
+        delta_timestamps={ACTION_KEY: [k / fps for k in range(32)]},
+    )
     item = ds[len(ds) // 2]
     assert item[IMAGE_KEYS[0]].shape[0] == 3 and item[ACTION_KEY].shape == (32, ACTION_DIM)
     return len(ds)
@@ -135,8 +151,10 @@ def measure(label: str, convert, out: Path, repo_id: str, fps: int) -> tuple[flo
     seconds, frames = convert(out)
     cpu = cpu_seconds() - c0
     rate = frames / seconds
-    print(f"{label}: {frames} stereo frames in {seconds:.1f} s = {rate:.1f} stereo frames/s "
-          f"({cpu / frames * 1e3:.1f} cpu-ms per stereo frame)")
+    print(
+        f"{label}: {frames} stereo frames in {seconds:.1f} s = {rate:.1f} stereo frames/s "
+        f"({cpu / frames * 1e3:.1f} cpu-ms per stereo frame)"
+    )
     check_readable(out, repo_id, fps)
     return rate, cpu
 
@@ -159,26 +177,39 @@ def main(argv: list[str] | None = None) -> None:
         t0 = time.perf_counter()
         inputs = make_inputs(work / "hdf5", args.episodes, args.frames, args.height, args.width)
         size_gb = sum(f.stat().st_size for f in inputs) / 1e9
-        print(f"generated {args.episodes} x {args.frames} stereo {args.width}x{args.height} "
-              f"frames ({size_gb:.2f} GB HDF5) in {time.perf_counter() - t0:.1f} s")
+        print(
+            f"generated {args.episodes} x {args.frames} stereo {args.width}x{args.height} "
+            f"frames ({size_gb:.2f} GB HDF5) in {time.perf_counter() - t0:.1f} s"
+        )
         import lerobot.datasets.lerobot_dataset  # noqa: F401 - import cost outside the timings
 
-        preset = args.preset if args.preset is not None else (
-            "ultrafast" if args.vcodec in ("h264", "hevc") else 12)
+        preset = (
+            args.preset
+            if args.preset is not None
+            else ("ultrafast" if args.vcodec in ("h264", "hevc") else 12)
+        )
         video = VideoSettings(vcodec=args.vcodec, preset=preset)
         print(f"load average before: {load_average()} (cpu cores: {os.cpu_count()})")
         ours_fps, ours_cpu = measure(
             f"ours ({args.vcodec}, preset {preset}, gop {video.gop})",
-            lambda out: run_ours(inputs, out, args.fps, video), work / "ours", "bench/ours",
-            args.fps)
+            lambda out: run_ours(inputs, out, args.fps, video),
+            work / "ours",
+            "bench/ours",
+            args.fps,
+        )
         if args.skip_baseline:
             return
         base_fps, base_cpu = measure(
             "lerobot add_frame/save_episode (its defaults: libsvtav1, PNG frames)",
-            lambda out: run_lerobot_default(inputs, out, args.fps), work / "lerobot",
-            "bench/lerobot", args.fps)
-        print(f"ratio ours / lerobot default: {ours_fps / base_fps:.2f}x wall-clock, "
-              f"{base_cpu / ours_cpu:.2f}x cpu time; load average after: {load_average()}")
+            lambda out: run_lerobot_default(inputs, out, args.fps),
+            work / "lerobot",
+            "bench/lerobot",
+            args.fps,
+        )
+        print(
+            f"ratio ours / lerobot default: {ours_fps / base_fps:.2f}x wall-clock, "
+            f"{base_cpu / ours_cpu:.2f}x cpu time; load average after: {load_average()}"
+        )
         sys.stdout.flush()
     finally:
         shutil.rmtree(work, ignore_errors=True)

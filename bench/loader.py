@@ -69,10 +69,15 @@ def main(argv: list[str] | None = None) -> None:
         root = Path(a.root)
     try:
         fps = LeRobotDataset(repo_id="bench/x", root=root, video_backend="pyav").fps
-        stock_ds = LeRobotDataset(repo_id="bench/x", root=root, video_backend="pyav",
-                                  delta_timestamps={"action": [k / fps for k in range(a.horizon)]})
-        stock = torch.utils.data.DataLoader(stock_ds, batch_size=a.batch_size, shuffle=True,
-                                            num_workers=a.workers, drop_last=True)
+        stock_ds = LeRobotDataset(
+            repo_id="bench/x",
+            root=root,
+            video_backend="pyav",
+            delta_timestamps={"action": [k / fps for k in range(a.horizon)]},
+        )
+        stock = torch.utils.data.DataLoader(
+            stock_ds, batch_size=a.batch_size, shuffle=True, num_workers=a.workers, drop_last=True
+        )
 
         cat = mixture.build_catalog({"robot": [root], "human": [root]}, horizon=a.horizon)
         split = mixture.split_episodes(cat, {"robot": None, "human": None}, 1, 0, 0)
@@ -98,12 +103,18 @@ def main(argv: list[str] | None = None) -> None:
             ratios.append(m / s)
             cpu_s.append(cs)
             cpu_m.append(cm)
-            print(f"round {r}: stock {s:8.1f} samples/s ({cs:6.1f}/CPU-s)   mixture {m:8.1f} samples/s "
-                  f"({cm:6.1f}/CPU-s)   ratio {m / s:.3f}")
+            print(
+                f"round {r}: stock {s:8.1f} samples/s ({cs:6.1f}/CPU-s)   mixture {m:8.1f} samples/s "
+                f"({cm:6.1f}/CPU-s)   ratio {m / s:.3f}"
+            )
         # The same indices through both datasets: the mixture's own overhead, independent of the
         # sampling order and of the batch-level noise of a busy machine.
-        idx = list(itertools.islice(iter(mixture.MixtureSampler(frames, {"robot": 0.5, "human": 0.5}, seed=1)),
-                                    a.batches * a.batch_size))
+        idx = list(
+            itertools.islice(
+                iter(mixture.MixtureSampler(frames, {"robot": 0.5, "human": 0.5}, seed=1)),
+                a.batches * a.batch_size,
+            )
+        )
         per_item_s, per_item_m = [], []
         for _ in range(3):
             c = time.process_time()
@@ -114,17 +125,27 @@ def main(argv: list[str] | None = None) -> None:
             for i in idx:
                 ds[i]
             per_item_m.append(len(idx) / (time.process_time() - c))
-        print(f"\nsame {len(idx)} indices, items per CPU-second: stock {max(per_item_s):.1f}, "
-              f"mixture {max(per_item_m):.1f}, ratio {max(per_item_m) / max(per_item_s):.3f}")
-        print(f"\ndataset {root} ({len(stock_ds)} frames, stereo video, action chunks of {a.horizon})")
-        print(f"batch {a.batch_size}, workers {a.workers}, {a.batches} batches x {a.rounds} rounds (best of each)")
+        print(
+            f"\nsame {len(idx)} indices, items per CPU-second: stock {max(per_item_s):.1f}, "
+            f"mixture {max(per_item_m):.1f}, ratio {max(per_item_m) / max(per_item_s):.3f}"
+        )
+        print(
+            f"\ndataset {root} ({len(stock_ds)} frames, stereo video, action chunks of {a.horizon})"
+        )
+        print(
+            f"batch {a.batch_size}, workers {a.workers}, {a.batches} batches x {a.rounds} rounds (best of each)"
+        )
         print(f"stock LeRobotDataset + DataLoader : {best_s:8.1f} samples/s")
         print(f"mixture loader                    : {best_m:8.1f} samples/s")
-        print(f"ratio mixture / stock             : {best_m / best_s:.3f} best-of, "
-              f"{float(np.median(ratios)):.3f} median of rounds   (target >= 0.95)")
+        print(
+            f"ratio mixture / stock             : {best_m / best_s:.3f} best-of, "
+            f"{float(np.median(ratios)):.3f} median of rounds   (target >= 0.95)"
+        )
         if a.workers == 0:
-            print(f"ratio per CPU-second (load-robust): {np.median(cpu_m) / np.median(cpu_s):.3f} "
-                  f"(mixture {np.median(cpu_m):.1f} vs stock {np.median(cpu_s):.1f} samples/CPU-s)")
+            print(
+                f"ratio per CPU-second (load-robust): {np.median(cpu_m) / np.median(cpu_s):.3f} "
+                f"(mixture {np.median(cpu_m):.1f} vs stock {np.median(cpu_s):.1f} samples/CPU-s)"
+            )
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)

@@ -22,6 +22,7 @@ from dexroam_train.eval import smoothness as sm
 def baseline_mmd(x: np.ndarray, y: np.ndarray) -> float:
     """The appendix formula written plainly: scipy distances, np.median, numpy exp."""
     b = float(np.median(pdist(np.concatenate([x, y]), "sqeuclidean")))
+
     def k(a, c):
         return np.exp(-cdist(a, c, "sqeuclidean") / (2 * b))
 
@@ -60,24 +61,36 @@ def main() -> None:
     t_base_mmd, mmd_ref = best_of(lambda: baseline_mmd(x, y), 1)
     t_base_swd, swd_ref = best_of(lambda: baseline_swd(x, y, theta), 1)
     total = t_mmd + t_swd
-    print(f"samples: {args.n} x {args.n}, dim {args.dim}, {dist.NUM_DIRECTIONS} directions "
-          f"(best of {args.repeats}); load average at start {os.getloadavg()[0]:.2f} on "
-          f"{os.cpu_count()} cores, torch threads {torch.get_num_threads()}")
-    print(f"MMD  {t_mmd:7.3f} s   value {mmd:.6f} (bandwidth {b:.3f})   baseline {t_base_mmd:7.3f} s "
-          f"value {mmd_ref:.6f}   speed-up {t_base_mmd / t_mmd:5.1f}x")
-    print(f"     MMD with 1 torch thread {t_mmd_1:.3f} s, with {os.cpu_count()} threads {t_mmd_all:.3f} s "
-          f"(default picks by load)")
-    print(f"SWD  {t_swd:7.3f} s   value {swd:.6f}                       baseline {t_base_swd:7.3f} s "
-          f"value {swd_ref:.6f}   speed-up {t_base_swd / t_swd:5.1f}x")
-    print(f"MMD + SWD: {total:.3f} s (target < 2 s: {'met' if total < 2.0 else 'NOT met'}); "
-          f"|MMD - baseline| = {abs(mmd - mmd_ref):.2e}, |SWD - baseline| = {abs(swd - swd_ref):.2e}")
+    print(
+        f"samples: {args.n} x {args.n}, dim {args.dim}, {dist.NUM_DIRECTIONS} directions "
+        f"(best of {args.repeats}); load average at start {os.getloadavg()[0]:.2f} on "
+        f"{os.cpu_count()} cores, torch threads {torch.get_num_threads()}"
+    )
+    print(
+        f"MMD  {t_mmd:7.3f} s   value {mmd:.6f} (bandwidth {b:.3f})   baseline {t_base_mmd:7.3f} s "
+        f"value {mmd_ref:.6f}   speed-up {t_base_mmd / t_mmd:5.1f}x"
+    )
+    print(
+        f"     MMD with 1 torch thread {t_mmd_1:.3f} s, with {os.cpu_count()} threads {t_mmd_all:.3f} s "
+        f"(default picks by load)"
+    )
+    print(
+        f"SWD  {t_swd:7.3f} s   value {swd:.6f}                       baseline {t_base_swd:7.3f} s "
+        f"value {swd_ref:.6f}   speed-up {t_base_swd / t_swd:5.1f}x"
+    )
+    print(
+        f"MMD + SWD: {total:.3f} s (target < 2 s: {'met' if total < 2.0 else 'NOT met'}); "
+        f"|MMD - baseline| = {abs(mmd - mmd_ref):.2e}, |SWD - baseline| = {abs(swd - swd_ref):.2e}"
+    )
 
     # The whole appendix protocol for one stage: 40 episodes x 300 frames per source.
     human = [rng.standard_normal((300, args.dim)) + 0.2 for _ in range(40)]
     robot = [rng.standard_normal((300, args.dim)) for _ in range(40)]
     t_stage, res = best_of(lambda: dist.compare_sources(human, robot, seed=0), 1)
-    print(f"compare_sources (sampling, normalization, MMD, SWD, PCA; {res.n_per_source} per source): "
-          f"{t_stage:.3f} s")
+    print(
+        f"compare_sources (sampling, normalization, MMD, SWD, PCA; {res.n_per_source} per source): "
+        f"{t_stage:.3f} s"
+    )
 
     # Smoothness: 100 episodes x 29 channels x 300 frames at 30 Hz.
     states = [np.cumsum(rng.standard_normal((300, 53)) * 1e-3, axis=0) for _ in range(100)]

@@ -38,7 +38,9 @@ from torch.utils.flop_counter import FlopCounterMode
 from dexroam_train import layout
 
 
-def _timeit(fn: Callable[[], object], repeats: int, warmup: int, device: torch.device) -> list[float]:
+def _timeit(
+    fn: Callable[[], object], repeats: int, warmup: int, device: torch.device
+) -> list[float]:
     for _ in range(warmup):
         fn()
     times = []
@@ -65,22 +67,37 @@ def _reset_peak(device: torch.device) -> None:
 
 def _peak_gib(device: torch.device) -> float:
     """Peak allocated GPU memory since the last reset (nan on CPU)."""
-    return torch.cuda.max_memory_allocated(device) / 2**30 if device.type == "cuda" else float("nan")
+    return (
+        torch.cuda.max_memory_allocated(device) / 2**30 if device.type == "cuda" else float("nan")
+    )
 
 
 def _base_batch(config, batch_size: int, device: torch.device, hw) -> tuple[dict, torch.Generator]:
     """Stereo views at the dataset's 640x480 (letterboxed inside the policy), state, normalized
     action chunk and its pad mask; the generator continues for the policy's prompt tokens."""
     g = torch.Generator().manual_seed(0)
-    batch = {key: torch.rand(batch_size, 3, *hw, generator=g).to(device) for key in layout.IMAGE_KEYS}
+    batch = {
+        key: torch.rand(batch_size, 3, *hw, generator=g).to(device) for key in layout.IMAGE_KEYS
+    }
     batch[layout.STATE_KEY] = torch.randn(batch_size, layout.STATE_DIM, generator=g).to(device)
-    batch[layout.ACTION_KEY] = torch.randn(batch_size, config.chunk_size, layout.ACTION_DIM, generator=g).to(device)
-    batch["action_is_pad"] = torch.zeros(batch_size, config.chunk_size, dtype=torch.bool, device=device)
+    batch[layout.ACTION_KEY] = torch.randn(
+        batch_size, config.chunk_size, layout.ACTION_DIM, generator=g
+    ).to(device)
+    batch["action_is_pad"] = torch.zeros(
+        batch_size, config.chunk_size, dtype=torch.bool, device=device
+    )
     return batch, g
 
 
-def _time_train_steps(policy, params: list, batch: dict, device: torch.device, repeats: int, warmup: int,
-                      autocast_bf16: bool = False) -> tuple[list[float], float]:
+def _time_train_steps(
+    policy,
+    params: list,
+    batch: dict,
+    device: torch.device,
+    repeats: int,
+    warmup: int,
+    autocast_bf16: bool = False,
+) -> tuple[list[float], float]:
     """fwd + bwd + AdamW on `params`: (step times, peak GiB); frees optimizer state and grads."""
     opt = torch.optim.AdamW(params, lr=1e-5, weight_decay=1e-10, foreach=device.type == "cuda")
     autocast = torch.autocast(device.type, dtype=torch.bfloat16, enabled=autocast_bf16)
@@ -105,18 +122,24 @@ def _time_train_steps(policy, params: list, batch: dict, device: torch.device, r
 
 
 def _report_train(r: dict) -> None:
-    print(f"train step (batch {r['train_batch']}, fwd+bwd+AdamW):  {_fmt(r['train'])}"
-          f"  -> {1 / statistics.median(r['train']):.2f} steps/s")
+    print(
+        f"train step (batch {r['train_batch']}, fwd+bwd+AdamW):  {_fmt(r['train'])}"
+        f"  -> {1 / statistics.median(r['train']):.2f} steps/s"
+    )
     if r["train_peak"] == r["train_peak"]:  # nan on CPU
         print(f"train peak memory: {r['train_peak']:.2f} GiB")
 
 
-def _report_inference_tail(r: dict, eager: list[float], compiled_name: str, eager_name: str) -> None:
+def _report_inference_tail(
+    r: dict, eager: list[float], compiled_name: str, eager_name: str
+) -> None:
     if r["infer_peak"] == r["infer_peak"]:
         print(f"inference peak memory: {r['infer_peak']:.2f} GiB")
     if r.get("compiled"):
         ratio = statistics.median(eager) / statistics.median(r["compiled"])
-        print(f"chunk latency, {compiled_name}: {_fmt(r['compiled'])}  ({ratio:.2f}x vs {eager_name})")
+        print(
+            f"chunk latency, {compiled_name}: {_fmt(r['compiled'])}  ({ratio:.2f}x vs {eager_name})"
+        )
 
 
 # ----------------------------------------------------------------------------------------- pi05
@@ -127,15 +150,24 @@ def _pi05_batch(config, batch_size: int, device: torch.device, hw=(480, 640)) ->
 
     batch, g = _base_batch(config, batch_size, device, hw)
     length = config.tokenizer_max_length
-    batch[OBS_LANGUAGE_TOKENS] = torch.randint(0, config.vocab_size, (batch_size, length), generator=g).to(device)
+    batch[OBS_LANGUAGE_TOKENS] = torch.randint(
+        0, config.vocab_size, (batch_size, length), generator=g
+    ).to(device)
     mask = torch.zeros(batch_size, length, dtype=torch.bool)
     mask[:, : int(0.85 * length)] = True
     batch[OBS_LANGUAGE_ATTENTION_MASK] = mask.to(device)
     return batch
 
 
-def _pi05_measure(config, device: torch.device, train_batch: int, repeats: int, warmup: int,
-                  image_hw=(480, 640), compile_sampling: bool = False) -> dict:
+def _pi05_measure(
+    config,
+    device: torch.device,
+    train_batch: int,
+    repeats: int,
+    warmup: int,
+    image_hw=(480, 640),
+    compile_sampling: bool = False,
+) -> dict:
     from dexroam_train.policies.pi05.modeling_pi05 import DexroamPi05Policy
 
     torch.manual_seed(0)
@@ -145,7 +177,9 @@ def _pi05_measure(config, device: torch.device, train_batch: int, repeats: int, 
     build_s = time.perf_counter() - t0
     n_params = sum(p.numel() for p in policy.parameters())
     batch = _pi05_batch(config, train_batch, device, image_hw)
-    train_times, train_peak = _time_train_steps(policy, list(policy.parameters()), batch, device, repeats, warmup)
+    train_times, train_peak = _time_train_steps(
+        policy, list(policy.parameters()), batch, device, repeats, warmup
+    )
 
     policy.eval()
     one = _pi05_batch(config, 1, device, image_hw)
@@ -168,8 +202,18 @@ def _pi05_measure(config, device: torch.device, train_batch: int, repeats: int, 
         compile_s = time.perf_counter() - t0
         compiled = _timeit(sample(True), repeats, warmup, device)
         print(f"(compiled the denoising step in {compile_s:.0f} s)")
-    return dict(build_s=build_s, params=n_params, train=train_times, train_peak=train_peak, cached=cached,
-                uncached=uncached, full=full, infer_peak=infer_peak, train_batch=train_batch, compiled=compiled)
+    return dict(
+        build_s=build_s,
+        params=n_params,
+        train=train_times,
+        train_peak=train_peak,
+        cached=cached,
+        uncached=uncached,
+        full=full,
+        infer_peak=infer_peak,
+        train_batch=train_batch,
+        compiled=compiled,
+    )
 
 
 def _pi05_report(title: str, r: dict, config) -> None:
@@ -190,27 +234,42 @@ def bench_pi05(args: argparse.Namespace) -> None:
     torch.set_num_threads(args.threads)
     cpu = torch.device("cpu")
     load = os.getloadavg()[0]
-    print(f"CPU load average (1 min) at start: {load:.1f} on {os.cpu_count()} cores (shared machine: times scale with it)")
+    print(
+        f"CPU load average (1 min) at start: {load:.1f} on {os.cpu_count()} cores (shared machine: times scale with it)"
+    )
     tiny = DexroamPi05Config.tiny(chunk_size=32, n_action_steps=32, device="cpu")
     r = _pi05_measure(tiny, cpu, train_batch=args.cpu_batch, repeats=args.repeats, warmup=2)
     _pi05_report(f"tiny, CPU fp32, {args.threads} thread(s)", r, tiny)
 
     if args.real_on_cpu_smoke:  # same code path as the CUDA run (bf16), tiny, on CPU
-        smoke = DexroamPi05Config.tiny(chunk_size=32, n_action_steps=32, dtype="bfloat16", device="cpu")
+        smoke = DexroamPi05Config.tiny(
+            chunk_size=32, n_action_steps=32, dtype="bfloat16", device="cpu"
+        )
         r = _pi05_measure(smoke, cpu, train_batch=2, repeats=3, warmup=1)
         _pi05_report("tiny, CPU bf16 (smoke of the real-size path)", r, smoke)
 
     if torch.cuda.is_available() and not args.skip_cuda:
         gpu = torch.device("cuda")
-        real = DexroamPi05Config.real(dtype="bfloat16", device="cuda", gradient_checkpointing=args.grad_ckpt)
+        real = DexroamPi05Config.real(
+            dtype="bfloat16", device="cuda", gradient_checkpointing=args.grad_ckpt
+        )
         real.tokenizer_path = "not-needed-for-bench"  # tokens are synthesized directly
         print(f"\nGPU: {torch.cuda.get_device_name(gpu)}")
-        r = _pi05_measure(real, gpu, train_batch=args.gpu_batch, repeats=args.repeats, warmup=3,
-                          image_hw=(480, 640), compile_sampling=args.compile)
+        r = _pi05_measure(
+            real,
+            gpu,
+            train_batch=args.gpu_batch,
+            repeats=args.repeats,
+            warmup=3,
+            image_hw=(480, 640),
+            compile_sampling=args.compile,
+        )
         _pi05_report("REAL size, CUDA bf16", r, real)
         lat = statistics.median(r["compiled"] or r["cached"]) * 1e3
-        print(f"target: chunk latency <= 100 ms with 10 steps -> {lat:.1f} ms "
-              f"({'met' if lat <= 100 else 'NOT met'})")
+        print(
+            f"target: chunk latency <= 100 ms with 10 steps -> {lat:.1f} ms "
+            f"({'met' if lat <= 100 else 'NOT met'})"
+        )
     elif not torch.cuda.is_available():
         print("\n(no CUDA device here: real-size bf16 numbers need a GPU)")
 
@@ -222,8 +281,11 @@ def _groot_batch(config, batch_size: int, device: torch.device, hw=(480, 640)) -
     from lerobot.utils.constants import OBS_LANGUAGE_ATTENTION_MASK, OBS_LANGUAGE_TOKENS
 
     batch, g = _base_batch(config, batch_size, device, hw)
-    image_part = ([config.vision_start_token_id] + [config.image_token_id] * config.tokens_per_image
-                  + [config.vision_end_token_id]) * len(layout.IMAGE_KEYS)
+    image_part = (
+        [config.vision_start_token_id]
+        + [config.image_token_id] * config.tokens_per_image
+        + [config.vision_end_token_id]
+    ) * len(layout.IMAGE_KEYS)
     max_text = config.tokenizer_max_length or 32  # N1.7 prompts: chat markers + a short task
     text_len = int(0.85 * max_text)
     vocab = config.vlm_text_config["vocab_size"]
@@ -235,15 +297,22 @@ def _groot_batch(config, batch_size: int, device: torch.device, hw=(480, 640)) -
     total = len(image_part) + max_text
     ids = torch.zeros(batch_size, total, dtype=torch.long)
     ids[:, : len(image_part)] = torch.tensor(image_part)
-    ids[:, len(image_part): len(image_part) + text_len] = text
+    ids[:, len(image_part) : len(image_part) + text_len] = text
     mask = torch.zeros(batch_size, total, dtype=torch.long)
     mask[:, : len(image_part) + text_len] = 1
     batch[OBS_LANGUAGE_TOKENS], batch[OBS_LANGUAGE_ATTENTION_MASK] = ids.to(device), mask.to(device)
     return batch
 
 
-def _groot_measure(config, device: torch.device, train_batch: int, repeats: int, warmup: int,
-                   bf16: bool = False, compile_sampling: bool = False) -> dict:
+def _groot_measure(
+    config,
+    device: torch.device,
+    train_batch: int,
+    repeats: int,
+    warmup: int,
+    bf16: bool = False,
+    compile_sampling: bool = False,
+) -> dict:
     """Train step (frozen VLM, trainable head; bf16 autocast on GPU) and chunk latency at batch 1
     (VL features once, 4 Euler steps through the DiT). Baseline in the same run: the naive
     sampler that re-runs the VLM in every Euler step."""
@@ -258,15 +327,21 @@ def _groot_measure(config, device: torch.device, train_batch: int, repeats: int,
     n_params = sum(p.numel() for p in policy.parameters())
     n_train = sum(p.numel() for p in policy.get_optim_params())
     batch = _groot_batch(config, train_batch, device)
-    train_times, train_peak = _time_train_steps(policy, policy.get_optim_params(), batch, device, repeats, warmup,
-                                                autocast_bf16=bf16)
+    train_times, train_peak = _time_train_steps(
+        policy, policy.get_optim_params(), batch, device, repeats, warmup, autocast_bf16=bf16
+    )
 
     policy.eval()
     if bf16:
         policy.to(torch.bfloat16)
     one = _groot_batch(config, 1, device)
-    noise = torch.randn(1, config.chunk_size, layout.ACTION_DIM, device=device,
-                        dtype=torch.bfloat16 if bf16 else torch.float32)
+    noise = torch.randn(
+        1,
+        config.chunk_size,
+        layout.ACTION_DIM,
+        device=device,
+        dtype=torch.bfloat16 if bf16 else torch.float32,
+    )
     model = policy.model
 
     @torch.no_grad()
@@ -295,17 +370,33 @@ def _groot_measure(config, device: torch.device, train_batch: int, repeats: int,
         t0 = time.perf_counter()
         policy.predict_action_chunk(one, noise=noise)
         print(f"(compiled the DiT step in {time.perf_counter() - t0:.0f} s)")
-        compiled = _timeit(lambda: policy.predict_action_chunk(one, noise=noise), repeats, warmup, device)
-    return dict(build_s=build_s, params=n_params, trainable=n_train, train=train_times, train_peak=train_peak,
-                chunk=chunk, backbone=backbone, baseline=baseline, infer_peak=infer_peak, train_batch=train_batch,
-                compiled=compiled)
+        compiled = _timeit(
+            lambda: policy.predict_action_chunk(one, noise=noise), repeats, warmup, device
+        )
+    return dict(
+        build_s=build_s,
+        params=n_params,
+        trainable=n_train,
+        train=train_times,
+        train_peak=train_peak,
+        chunk=chunk,
+        backbone=backbone,
+        baseline=baseline,
+        infer_peak=infer_peak,
+        train_batch=train_batch,
+        compiled=compiled,
+    )
 
 
 def _groot_report(title: str, r: dict, config) -> None:
-    print(f"\n== groot {title}: {r['params'] / 1e6:.2f}M params, {r['trainable'] / 1e6:.2f}M trainable "
-          f"(built in {r['build_s']:.1f} s) ==")
+    print(
+        f"\n== groot {title}: {r['params'] / 1e6:.2f}M params, {r['trainable'] / 1e6:.2f}M trainable "
+        f"(built in {r['build_s']:.1f} s) =="
+    )
     _report_train(r)
-    print(f"chunk latency, {config.num_inference_steps} Euler steps (batch 1, incl. image resize): {_fmt(r['chunk'])}")
+    print(
+        f"chunk latency, {config.num_inference_steps} Euler steps (batch 1, incl. image resize): {_fmt(r['chunk'])}"
+    )
     print(f"  of which VLM + adapter (once per chunk):            {_fmt(r['backbone'])}")
     print(f"baseline, VLM re-run in every Euler step:             {_fmt(r['baseline'])}")
     ratio = statistics.median(r["baseline"]) / statistics.median(r["chunk"])
@@ -329,13 +420,24 @@ def bench_groot(args: argparse.Namespace) -> None:
 
     if torch.cuda.is_available() and not args.skip_cuda:
         gpu = torch.device("cuda")
-        real = DexroamGrootConfig(preset="n1d7", device="cuda", vlm_dtype="bfloat16", tokenizer_name="unused")
+        real = DexroamGrootConfig(
+            preset="n1d7", device="cuda", vlm_dtype="bfloat16", tokenizer_name="unused"
+        )
         print(f"\nGPU: {torch.cuda.get_device_name(gpu)}")
-        r = _groot_measure(real, gpu, train_batch=args.groot_gpu_batch, repeats=args.repeats, warmup=3, bf16=True,
-                           compile_sampling=args.compile)
+        r = _groot_measure(
+            real,
+            gpu,
+            train_batch=args.groot_gpu_batch,
+            repeats=args.repeats,
+            warmup=3,
+            bf16=True,
+            compile_sampling=args.compile,
+        )
         _groot_report("REAL size (N1.7), CUDA bf16", r, real)
         lat = statistics.median(r["compiled"] or r["chunk"]) * 1e3
-        print(f"target: chunk latency <= 50 ms with 4 steps -> {lat:.1f} ms ({'met' if lat <= 50 else 'NOT met'})")
+        print(
+            f"target: chunk latency <= 50 ms with 4 steps -> {lat:.1f} ms ({'met' if lat <= 50 else 'NOT met'})"
+        )
     elif not torch.cuda.is_available():
         print("\n(no CUDA device here: real-size bf16 numbers need a GPU)")
 
@@ -344,9 +446,32 @@ def bench_groot(args: argparse.Namespace) -> None:
 H100_BF16_FLOPS = 989e12  # dense bf16 tensor-core peak (SXM datasheet)
 H100_HBM_BYTES_PER_S = 3.35e12
 # aten ops that only re-describe memory: no kernel launch on a GPU
-_VIEW_OPS = {"view", "_unsafe_view", "t", "transpose", "unsqueeze", "squeeze", "slice", "select", "alias",
-             "expand", "permute", "as_strided", "unbind", "split", "split_with_sizes", "chunk", "detach",
-             "reshape", "unfold", "narrow", "lift_fresh", "_reshape_alias", "view_as_real", "view_as_complex"}
+_VIEW_OPS = {
+    "view",
+    "_unsafe_view",
+    "t",
+    "transpose",
+    "unsqueeze",
+    "squeeze",
+    "slice",
+    "select",
+    "alias",
+    "expand",
+    "permute",
+    "as_strided",
+    "unbind",
+    "split",
+    "split_with_sizes",
+    "chunk",
+    "detach",
+    "reshape",
+    "unfold",
+    "narrow",
+    "lift_fresh",
+    "_reshape_alias",
+    "view_as_real",
+    "view_as_complex",
+}
 
 
 class _OpCounter(TorchDispatchMode):
@@ -394,28 +519,41 @@ def _count_train_step(policy, batch: dict, batch_size: int) -> None:
     policy.eval()
     per_sample = flops.get_total_flops()
     floor_ms = per_sample * batch_size / H100_BF16_FLOPS * 1e3
-    print(f"  train fwd+bwd (batch 1): {per_sample / 1e12:.2f} TFLOP, CPU {seconds:.1f} s, finite loss "
-          f"{bool(torch.isfinite(loss))}; at the paper's per-GPU batch {batch_size}: H100 compute floor "
-          f"{floor_ms:.0f} ms/step of bf16 math at peak (arithmetic, not measured)")
+    print(
+        f"  train fwd+bwd (batch 1): {per_sample / 1e12:.2f} TFLOP, CPU {seconds:.1f} s, finite loss "
+        f"{bool(torch.isfinite(loss))}; at the paper's per-GPU batch {batch_size}: H100 compute floor "
+        f"{floor_ms:.0f} ms/step of bf16 math at peak (arithmetic, not measured)"
+    )
 
 
 def _weight_bytes(modules: list[torch.nn.Module]) -> int:
     return sum(p.numel() * p.element_size() for m in modules for p in m.parameters())
 
 
-def _report_counts(name: str, params: int, once: dict, step: dict, steps: int,
-                   once_bytes: int, step_bytes: int) -> None:
+def _report_counts(
+    name: str, params: int, once: dict, step: dict, steps: int, once_bytes: int, step_bytes: int
+) -> None:
     total = {k: once[k] + steps * step[k] for k in ("flops", "kernels", "views", "cpu_s")}
-    print(f"\n== {name}: REAL size, bf16, CPU ({torch.get_num_threads()} threads), batch 1: "
-          f"{params / 1e6:.1f}M params ==")
-    for title, r in (("once per chunk", once), ("one Euler step", step), (f"chunk ({steps} steps)", total)):
-        print(f"{title:>22}: {r['flops'] / 1e12:7.3f} TFLOP  {r['kernels']:6d} kernel ops  "
-              f"{r['views']:6d} view ops  CPU {r['cpu_s']:7.2f} s")
+    print(
+        f"\n== {name}: REAL size, bf16, CPU ({torch.get_num_threads()} threads), batch 1: "
+        f"{params / 1e6:.1f}M params =="
+    )
+    for title, r in (
+        ("once per chunk", once),
+        ("one Euler step", step),
+        (f"chunk ({steps} steps)", total),
+    ):
+        print(
+            f"{title:>22}: {r['flops'] / 1e12:7.3f} TFLOP  {r['kernels']:6d} kernel ops  "
+            f"{r['views']:6d} view ops  CPU {r['cpu_s']:7.2f} s"
+        )
     compute_ms = total["flops"] / H100_BF16_FLOPS * 1e3
     read_ms = (once_bytes + steps * step_bytes) / H100_HBM_BYTES_PER_S * 1e3
-    print(f"H100 lower bounds per chunk (arithmetic, not measured): compute {compute_ms:.1f} ms, "
-          f"weight reads {read_ms:.1f} ms; eager launches {total['kernels']} kernels, "
-          f"with the step compiled to a CUDA graph {once['kernels']} + {steps} graph replays")
+    print(
+        f"H100 lower bounds per chunk (arithmetic, not measured): compute {compute_ms:.1f} ms, "
+        f"weight reads {read_ms:.1f} ms; eager launches {total['kernels']} kernels, "
+        f"with the step compiled to a CUDA graph {once['kernels']} + {steps} graph replays"
+    )
 
 
 def real_on_cpu_pi05(args: argparse.Namespace) -> None:
@@ -444,10 +582,23 @@ def real_on_cpu_pi05(args: argparse.Namespace) -> None:
     if out.shape != (1, cfg.chunk_size, layout.ACTION_DIM) or not torch.isfinite(out).all():
         raise RuntimeError(f"real-size pi05 chunk is {tuple(out.shape)} / not finite")
     pwe = model.paligemma_with_expert
-    _report_counts("pi05", sum(p.numel() for p in policy.parameters()), once_r, step_r, cfg.num_inference_steps,
-                   _weight_bytes([pwe.vision_tower, pwe.multi_modal_projector, pwe.language_model]),
-                   _weight_bytes([pwe.expert, model.action_in_proj, model.action_out_proj,
-                                  model.time_mlp_in, model.time_mlp_out]))
+    _report_counts(
+        "pi05",
+        sum(p.numel() for p in policy.parameters()),
+        once_r,
+        step_r,
+        cfg.num_inference_steps,
+        _weight_bytes([pwe.vision_tower, pwe.multi_modal_projector, pwe.language_model]),
+        _weight_bytes(
+            [
+                pwe.expert,
+                model.action_in_proj,
+                model.action_out_proj,
+                model.time_mlp_in,
+                model.time_mlp_out,
+            ]
+        ),
+    )
     if args.real_train:
         _count_train_step(policy, _pi05_batch(cfg, 1, cpu), args.gpu_batch)
 
@@ -457,7 +608,9 @@ def real_on_cpu_groot(args: argparse.Namespace) -> None:
     from dexroam_train.policies.groot.modeling_groot import DexroamGrootPolicy
 
     torch.set_num_threads(args.cpu_threads_real)
-    cfg = DexroamGrootConfig(preset="n1d7", device="cpu", vlm_dtype="bfloat16", tokenizer_name="unused")
+    cfg = DexroamGrootConfig(
+        preset="n1d7", device="cpu", vlm_dtype="bfloat16", tokenizer_name="unused"
+    )
     torch.manual_seed(0)
     policy = DexroamGrootPolicy(cfg).to(torch.bfloat16).eval()
     model, cpu = policy.model, torch.device("cpu")
@@ -476,40 +629,73 @@ def real_on_cpu_groot(args: argparse.Namespace) -> None:
     out = policy.predict_action_chunk(batch, noise=x)
     if out.shape != (1, cfg.chunk_size, layout.ACTION_DIM) or not torch.isfinite(out).all():
         raise RuntimeError(f"real-size groot chunk is {tuple(out.shape)} / not finite")
-    _report_counts("groot (N1.7)", sum(p.numel() for p in policy.parameters()), once_r, step_r,
-                   cfg.num_inference_steps,
-                   _weight_bytes([model.vlm, model.vl_norm, model.vl_adapter, model.state_encoder]),
-                   _weight_bytes([model.dit, model.action_encoder, model.action_decoder]))
+    _report_counts(
+        "groot (N1.7)",
+        sum(p.numel() for p in policy.parameters()),
+        once_r,
+        step_r,
+        cfg.num_inference_steps,
+        _weight_bytes([model.vlm, model.vl_norm, model.vl_adapter, model.state_encoder]),
+        _weight_bytes([model.dit, model.action_encoder, model.action_decoder]),
+    )
     if args.real_train:
         policy.float()  # as training runs it: the head in float32 under autocast, the frozen VLM bf16
         model.vlm.to(torch.bfloat16)
         _count_train_step(policy, _groot_batch(cfg, 1, cpu), args.groot_gpu_batch)
 
 
-BENCHES: dict[str, Callable[[argparse.Namespace], None]] = {"pi05": bench_pi05, "groot": bench_groot}
-REAL_ON_CPU: dict[str, Callable[[argparse.Namespace], None]] = {"pi05": real_on_cpu_pi05, "groot": real_on_cpu_groot}
+BENCHES: dict[str, Callable[[argparse.Namespace], None]] = {
+    "pi05": bench_pi05,
+    "groot": bench_groot,
+}
+REAL_ON_CPU: dict[str, Callable[[argparse.Namespace], None]] = {
+    "pi05": real_on_cpu_pi05,
+    "groot": real_on_cpu_groot,
+}
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--policy", choices=sorted(BENCHES), required=True)
     parser.add_argument("--repeats", type=int, default=10)
-    parser.add_argument("--threads", type=int, default=1, help="CPU intra-op threads (shared machine: 1)")
+    parser.add_argument(
+        "--threads", type=int, default=1, help="CPU intra-op threads (shared machine: 1)"
+    )
     parser.add_argument("--cpu-batch", type=int, default=4)
     parser.add_argument("--gpu-batch", type=int, default=2, help="paper: per-GPU batch 2 (pi0.5)")
-    parser.add_argument("--groot-gpu-batch", type=int, default=6, help="paper: per-GPU batch 6 (GR00T)")
+    parser.add_argument(
+        "--groot-gpu-batch", type=int, default=6, help="paper: per-GPU batch 6 (GR00T)"
+    )
     parser.add_argument("--grad-ckpt", action="store_true", help="gradient checkpointing on GPU")
     parser.add_argument("--skip-cuda", action="store_true")
-    parser.add_argument("--compile", action="store_true",
-                        help="also time the torch.compile'd denoising / DiT step (GPU: CUDA graphs)")
-    parser.add_argument("--real-on-cpu-smoke", action="store_true",
-                        help="also run the bf16 code path of the real-size bench with a tiny model on CPU")
-    parser.add_argument("--real-on-cpu", action="store_true",
-                        help="instead: the REAL-size model in bf16 on CPU, FLOPs / op counts per chunk")
-    parser.add_argument("--real-train", action="store_true",
-                        help="with --real-on-cpu: also count one real-size training fwd+bwd (pi05: ~20 GiB RAM)")
-    parser.add_argument("--cpu-threads-real", type=int, default=os.cpu_count() or 1,
-                        help="CPU threads for --real-on-cpu (the math is large: use them all)")
+    parser.add_argument(
+        "--compile",
+        action="store_true",
+        help="also time the torch.compile'd denoising / DiT step (GPU: CUDA graphs)",
+    )
+    parser.add_argument(
+        "--real-on-cpu-smoke",
+        action="store_true",
+        help="also run the bf16 code path of the real-size bench with a tiny model on CPU",
+    )
+    parser.add_argument(
+        "--real-on-cpu",
+        action="store_true",
+        help="instead: the REAL-size model in bf16 on CPU, FLOPs / op counts per chunk",
+    )
+    parser.add_argument(
+        "--real-train",
+        action="store_true",
+        help="with --real-on-cpu: also count one real-size training fwd+bwd (pi05: ~20 GiB RAM)",
+    )
+    parser.add_argument(
+        "--cpu-threads-real",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="CPU threads for --real-on-cpu (the math is large: use them all)",
+    )
     args = parser.parse_args()
     (REAL_ON_CPU if args.real_on_cpu else BENCHES)[args.policy](args)
 

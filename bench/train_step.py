@@ -28,7 +28,9 @@ def _compose_policy(name: str, horizon: int):
     with initialize_config_module(config_module="dexroam_train.conf", version_base="1.3"):
         cfg = compose(config_name="train", overrides=[f"policy={name}"])
     # an explicit device: LeRobot otherwise warns that it auto-selects one
-    config = instantiate(cfg.policy, _convert_="all", device="cuda" if torch.cuda.is_available() else "cpu")
+    config = instantiate(
+        cfg.policy, _convert_="all", device="cuda" if torch.cuda.is_available() else "cpu"
+    )
     config.chunk_size = horizon
     config.n_action_steps = min(config.n_action_steps, horizon)
     return config
@@ -36,9 +38,15 @@ def _compose_policy(name: str, horizon: int):
 
 def _stats() -> dict:
     def s(d):
-        return {"mean": torch.zeros(d).numpy(), "std": torch.ones(d).numpy(), "min": -torch.ones(d).numpy(),
-                "max": torch.ones(d).numpy(), "q01": -torch.ones(d).numpy(), "q99": torch.ones(d).numpy(),
-                "count": torch.tensor([1000]).numpy()}
+        return {
+            "mean": torch.zeros(d).numpy(),
+            "std": torch.ones(d).numpy(),
+            "min": -torch.ones(d).numpy(),
+            "max": torch.ones(d).numpy(),
+            "q01": -torch.ones(d).numpy(),
+            "q99": torch.ones(d).numpy(),
+            "count": torch.tensor([1000]).numpy(),
+        }
 
     return {layout.STATE_KEY: s(layout.STATE_DIM), layout.ACTION_KEY: s(layout.ACTION_DIM)}
 
@@ -53,7 +61,9 @@ def _batch(b: int, horizon: int, h: int, w: int) -> dict:
     return batch
 
 
-def bench_policy(name: str, steps: int, batch_size: int, horizon: int, device: str, bf16: bool) -> dict:
+def bench_policy(
+    name: str, steps: int, batch_size: int, horizon: int, device: str, bf16: bool
+) -> dict:
     from dexroam_train.policies.factory import make_policy_and_processors
 
     config = _compose_policy(name, horizon)
@@ -62,9 +72,17 @@ def bench_policy(name: str, steps: int, batch_size: int, horizon: int, device: s
     policy.to(device).train()
     params = [p for p in policy.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=1e-4)
-    ctx = (lambda: torch.autocast(device_type=device, dtype=torch.bfloat16)) if bf16 else torch.no_grad.__class__
-    raw = _batch(batch_size, horizon, 480 if not name.endswith("_tiny") else 48,
-                 640 if not name.endswith("_tiny") else 64)
+    ctx = (
+        (lambda: torch.autocast(device_type=device, dtype=torch.bfloat16))
+        if bf16
+        else torch.no_grad.__class__
+    )
+    raw = _batch(
+        batch_size,
+        horizon,
+        480 if not name.endswith("_tiny") else 48,
+        640 if not name.endswith("_tiny") else 64,
+    )
 
     def sync():
         if device == "cuda":
@@ -72,7 +90,11 @@ def bench_policy(name: str, steps: int, batch_size: int, horizon: int, device: s
 
     def train_step():
         batch = pre(dict(raw))
-        with (torch.autocast(device_type=device, dtype=torch.bfloat16) if bf16 else torch.enable_grad()):
+        with (
+            torch.autocast(device_type=device, dtype=torch.bfloat16)
+            if bf16
+            else torch.enable_grad()
+        ):
             loss, _ = policy(batch)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(params, 1.0)
@@ -81,7 +103,14 @@ def bench_policy(name: str, steps: int, batch_size: int, horizon: int, device: s
 
     def forward_only():
         batch = pre(dict(raw))
-        with torch.no_grad(), (torch.autocast(device_type=device, dtype=torch.bfloat16) if bf16 else torch.enable_grad()):
+        with (
+            torch.no_grad(),
+            (
+                torch.autocast(device_type=device, dtype=torch.bfloat16)
+                if bf16
+                else torch.enable_grad()
+            ),
+        ):
             policy(batch)
 
     del ctx
@@ -100,10 +129,16 @@ def bench_policy(name: str, steps: int, batch_size: int, horizon: int, device: s
         forward_only()
     sync()
     fwd_s = (time.perf_counter() - t) / steps
-    out = {"policy": name, "device": device, "batch": batch_size, "horizon": horizon,
-           "params_M": sum(p.numel() for p in policy.parameters()) / 1e6,
-           "trainable_M": sum(p.numel() for p in params) / 1e6,
-           "train_steps_per_s": 1 / train_s, "forward_per_s": 1 / fwd_s}
+    out = {
+        "policy": name,
+        "device": device,
+        "batch": batch_size,
+        "horizon": horizon,
+        "params_M": sum(p.numel() for p in policy.parameters()) / 1e6,
+        "trainable_M": sum(p.numel() for p in params) / 1e6,
+        "train_steps_per_s": 1 / train_s,
+        "forward_per_s": 1 / fwd_s,
+    }
     if device == "cuda":
         out["peak_mem_GiB"] = torch.cuda.max_memory_allocated() / 2**30
     return out
@@ -111,14 +146,20 @@ def bench_policy(name: str, steps: int, batch_size: int, horizon: int, device: s
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--policies", default=None, help="comma list; default tiny on CPU, + real on CUDA")
+    ap.add_argument(
+        "--policies", default=None, help="comma list; default tiny on CPU, + real on CUDA"
+    )
     ap.add_argument("--steps", type=int, default=10)
     ap.add_argument("--batch-size", type=int, default=4)
     ap.add_argument("--horizon", type=int, default=32)
     ap.add_argument("--bf16", action="store_true")
     a = ap.parse_args(argv)
     cuda = torch.cuda.is_available()
-    names = a.policies.split(",") if a.policies else (["groot_tiny", "pi05_tiny"] + (["groot", "pi05"] if cuda else []))
+    names = (
+        a.policies.split(",")
+        if a.policies
+        else (["groot_tiny", "pi05_tiny"] + (["groot", "pi05"] if cuda else []))
+    )
     print(f"torch {torch.__version__}, threads {torch.get_num_threads()}, cuda {cuda}")
     for name in names:
         device = "cuda" if cuda else "cpu"
@@ -126,15 +167,24 @@ def main(argv: list[str] | None = None) -> None:
             print(f"{name:12s} skipped (real size needs CUDA)")
             continue
         try:
-            r = bench_policy(name, a.steps, a.batch_size, a.horizon, device, a.bf16 or (device == "cuda" and not name.endswith("_tiny")))
+            r = bench_policy(
+                name,
+                a.steps,
+                a.batch_size,
+                a.horizon,
+                device,
+                a.bf16 or (device == "cuda" and not name.endswith("_tiny")),
+            )
         except Exception as e:  # report and continue with the next policy
             print(f"{name:12s} failed: {type(e).__name__}: {e}")
             continue
         mem = f", peak {r['peak_mem_GiB']:.1f} GiB" if "peak_mem_GiB" in r else ""
-        print(f"{name:12s} {device}: {r['train_steps_per_s']:7.2f} train steps/s "
-              f"({r['train_steps_per_s'] * a.batch_size:7.1f} samples/s), forward-only {r['forward_per_s']:7.2f}/s, "
-              f"train/forward ratio {r['train_steps_per_s'] / r['forward_per_s']:.2f}; "
-              f"{r['params_M']:.1f}M params ({r['trainable_M']:.1f}M trainable){mem}")
+        print(
+            f"{name:12s} {device}: {r['train_steps_per_s']:7.2f} train steps/s "
+            f"({r['train_steps_per_s'] * a.batch_size:7.1f} samples/s), forward-only {r['forward_per_s']:7.2f}/s, "
+            f"train/forward ratio {r['train_steps_per_s'] / r['forward_per_s']:.2f}; "
+            f"{r['params_M']:.1f}M params ({r['trainable_M']:.1f}M trainable){mem}"
+        )
 
 
 if __name__ == "__main__":

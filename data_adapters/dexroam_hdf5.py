@@ -61,8 +61,12 @@ JOINT_COMMAND_KEY = "/joints_dict/joints_position_command"
 BASE_KEY = "/mobile_dict/relative_position"
 ABSOLUTE_BASE_KEY = "/mobile_dict/absolute_position"
 ALIGNED_IMAGE_KEY = "/images_dict/head_stereo/rgb"
-RESAMPLE_ATTRS = ("resample_source_episode_length", "resample_target_episode_length",
-                  "resample_speed_factor", "resampled_to_robot_avg_episode_length")
+RESAMPLE_ATTRS = (
+    "resample_source_episode_length",
+    "resample_target_episode_length",
+    "resample_speed_factor",
+    "resampled_to_robot_avg_episode_length",
+)
 IMAGE_KEYS = {
     LEFT_VIEW: "/images_dict/stereo_left/rgb",
     RIGHT_VIEW: "/images_dict/stereo_right/rgb",
@@ -78,7 +82,7 @@ HDF5Frames = StoredFrames  # frames stored in an HDF5 dataset (data_adapters.fra
 
 
 def detect_schema(f: h5py.File) -> str:
-    """"release" (robot release: recorded relative poses and base deltas) or "aligned" (the public
+    """ "release" (robot release: recorded relative poses and base deltas) or "aligned" (the public
     alignment's output: absolute poses and chassis only)."""
     if RELATIVE_GROUP.lstrip("/") in f or BASE_KEY.lstrip("/") in f:
         return "release"
@@ -112,9 +116,15 @@ class DexRoamHDF5Reader:
         joint_range_margin (rad).
     """
 
-    def __init__(self, source_tag: str = "auto", task: str | None = None,
-                 demonstrator_id: str | None = None, bgr: bool = True,
-                 joint_range_check: bool = True, joint_range_margin: float = JOINT_UNIT_MARGIN):
+    def __init__(
+        self,
+        source_tag: str = "auto",
+        task: str | None = None,
+        demonstrator_id: str | None = None,
+        bgr: bool = True,
+        joint_range_check: bool = True,
+        joint_range_margin: float = JOINT_UNIT_MARGIN,
+    ):
         if source_tag not in (*SOURCES, "auto"):
             raise ValueError(f"source_tag must be one of {(*SOURCES, 'auto')}, got {source_tag!r}")
         self.source_tag = source_tag
@@ -153,13 +163,18 @@ class DexRoamHDF5Reader:
         if (dt <= 0).any():
             i = int(np.argmax(dt <= 0)) + 1
             raise EpisodeReadError(
-                name, f"time is not strictly increasing ({time[i - 1]:.6f} -> {time[i]:.6f})",
-                TIME_KEY, i,
+                name,
+                f"time is not strictly increasing ({time[i - 1]:.6f} -> {time[i]:.6f})",
+                TIME_KEY,
+                i,
             )
 
         schema = detect_schema(f)
-        source = self.source_tag if self.source_tag != "auto" else (
-            "human" if schema == "aligned" else "robot")
+        source = (
+            self.source_tag
+            if self.source_tag != "auto"
+            else ("human" if schema == "aligned" else "robot")
+        )
         poses, relative = {}, {}
         for field_name, ds_name in POSE_NAMES.items():
             poses[field_name] = geo.pose7_to_matrix(
@@ -183,7 +198,8 @@ class DexRoamHDF5Reader:
 
         task = self.task if self.task is not None else (_attr(f, TASK_ATTRS) or "")
         demonstrator = (
-            self.demonstrator_id if self.demonstrator_id is not None
+            self.demonstrator_id
+            if self.demonstrator_id is not None
             else (_attr(f, DEMONSTRATOR_ATTRS) or "")
         )
         resample = {k: _scalar(f.attrs[k]) for k in RESAMPLE_ATTRS if k in f.attrs}
@@ -198,12 +214,17 @@ class DexRoamHDF5Reader:
             "temporal_resampling": bool(resample),
         }
         if schema == "release":
-            alignment.update(relative_actions="recorded", base_actions="recorded",
-                             recorded_relative_vs_state=relative_consistency(poses, relative))
+            alignment.update(
+                relative_actions="recorded",
+                base_actions="recorded",
+                recorded_relative_vs_state=relative_consistency(poses, relative),
+            )
         else:
-            alignment.update(relative_actions="derived from the absolute poses",
-                             base_actions="derived from mobile_dict/absolute_position",
-                             upstream_resampling=resample)
+            alignment.update(
+                relative_actions="derived from the absolute poses",
+                base_actions="derived from mobile_dict/absolute_position",
+                upstream_resampling=resample,
+            )
         metadata: dict[str, Any] = {
             "source": source,
             "task": task,
@@ -236,8 +257,11 @@ class DexRoamHDF5Reader:
             if self.joint_range_check:  # e.g. head commands logged in degrees
                 # a human head command (public alignment output) is not clipped to the robot's
                 # head limits: only its hands are recorded joint values there
-                fields = ("hand_left", "hand_right") if schema == "aligned" else (
-                    "hand_left", "hand_right", "head")
+                fields = (
+                    ("hand_left", "hand_right")
+                    if schema == "aligned"
+                    else ("hand_left", "hand_right", "head")
+                )
                 episode.check_joint_units(margin=self.joint_range_margin, fields=fields)
         except JointUnitError as exc:
             key = JOINT_COMMAND_KEY if exc.field == "head" else HAND_KEYS[exc.field]
@@ -255,9 +279,17 @@ class DexRoamHDF5Reader:
             raise EpisodeReadError(name, "is a group, expected a dataset", key)
         return obj
 
-    def _numeric(self, f: h5py.File, name: str, key: str, *, ndim: int = 2,
-                 width: int | None = None, min_width: int | None = None,
-                 length: int | None = None) -> np.ndarray:
+    def _numeric(
+        self,
+        f: h5py.File,
+        name: str,
+        key: str,
+        *,
+        ndim: int = 2,
+        width: int | None = None,
+        min_width: int | None = None,
+        length: int | None = None,
+    ) -> np.ndarray:
         ds = self._dataset(f, name, key)
         shape = tuple(ds.shape)
         if len(shape) != ndim:
@@ -305,8 +337,9 @@ class DexRoamHDF5Reader:
         return images
 
 
-def relative_consistency(poses: dict[str, np.ndarray],
-                         recorded: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
+def relative_consistency(
+    poses: dict[str, np.ndarray], recorded: dict[str, np.ndarray]
+) -> dict[str, dict[str, float]]:
     """How far the recorded relative pose at frame t is from T_t^-1 T_{t+1} of the recorded
     state poses, per component (max over t < T-1): translation (m) and rotation angle (rad).
 
@@ -327,8 +360,12 @@ def relative_consistency(poses: dict[str, np.ndarray],
     return out
 
 
-def write_dexroam_hdf5(path: str | Path, arrays: dict[str, np.ndarray],
-                       attrs: dict[str, str] | None = None, image_chunks: bool = True) -> Path:
+def write_dexroam_hdf5(
+    path: str | Path,
+    arrays: dict[str, np.ndarray],
+    attrs: dict[str, str] | None = None,
+    image_chunks: bool = True,
+) -> Path:
     """Write an episode in the DexRoam HDF5 schema from {key: array} (keys as above); used by
     tests, the benchmark and the synthetic demo. Images are chunked one frame per chunk, as
     recorders write them, so that lazy per-frame reads are cheap."""
@@ -344,8 +381,9 @@ def write_dexroam_hdf5(path: str | Path, arrays: dict[str, np.ndarray],
     return path
 
 
-def synthetic_dexroam_arrays(T: int = 40, height: int = 48, width: int = 64,
-                             seed: int = 0) -> dict[str, np.ndarray]:
+def synthetic_dexroam_arrays(
+    T: int = 40, height: int = 48, width: int = 64, seed: int = 0
+) -> dict[str, np.ndarray]:
     """Plausible random arrays in the DexRoam HDF5 schema (smooth trajectories, BGR images with a
     moving pattern, one zero-norm quaternion), for tests and the benchmark."""
     rng = np.random.default_rng(seed)

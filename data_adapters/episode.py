@@ -27,6 +27,7 @@ class JointUnitError(ValueError):
         super().__init__(message)
         self.field, self.frame = field, frame
 
+
 LEFT_VIEW, RIGHT_VIEW = IMAGE_KEYS
 
 
@@ -102,8 +103,12 @@ class Episode:
             return 30.0
         return float((len(self) - 1) / (self.timestamps[-1] - self.timestamps[0]))
 
-    def check_joint_units(self, where: str | None = None, margin: float = JOINT_UNIT_MARGIN,
-                          fields: tuple[str, ...] = ("hand_left", "hand_right", "head")) -> None:
+    def check_joint_units(
+        self,
+        where: str | None = None,
+        margin: float = JOINT_UNIT_MARGIN,
+        fields: tuple[str, ...] = ("hand_left", "hand_right", "head"),
+    ) -> None:
         """Recorded joint values beyond the XHand / head range by more than `margin` (rad) are
         not motion (often degrees logged as radians, the public release's XHand unit): refuse
         them, naming the field, joint and frame. Readers of recorded joint streams call it
@@ -122,10 +127,12 @@ class Episode:
                 hint = ""
                 if looks_like_degrees(value, limits, margin):
                     hint = " (the values look like degrees where radians are expected)"
-                raise JointUnitError(key, frame,
+                raise JointUnitError(
+                    key,
+                    frame,
                     f"{where}: field {key!r} joint {joint} is {value[frame, joint]:.3f} rad at "
                     f"frame {frame}, outside the range [{limits[joint, 0]:.3f}, "
-                    f"{limits[joint, 1]:.3f}] rad by more than the margin {margin} rad{hint}"
+                    f"{limits[joint, 1]:.3f}] rad by more than the margin {margin} rad{hint}",
                 )
 
     def validate(self) -> None:
@@ -147,7 +154,9 @@ class Episode:
         for key, shape in shapes.items():
             value = np.asarray(getattr(self, key))
             if value.shape != shape:
-                raise ValueError(f"{where}: field {key!r} has shape {value.shape}, expected {shape}")
+                raise ValueError(
+                    f"{where}: field {key!r} has shape {value.shape}, expected {shape}"
+                )
             bad = ~np.isfinite(value.reshape(T, -1)).all(axis=1)
             if bad.any():
                 raise ValueError(
@@ -162,4 +171,6 @@ class Episode:
             )
         for key, frames in self.images.items():
             if len(frames) != T:
-                raise ValueError(f"{where}: image stream {key!r} has {len(frames)} frames, expected {T}")
+                raise ValueError(
+                    f"{where}: image stream {key!r} has {len(frames)} frames, expected {T}"
+                )

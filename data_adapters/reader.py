@@ -42,8 +42,9 @@ EPISODE_METADATA_KEYS = (
 class EpisodeReadError(ValueError):
     """Bad input: names the file, the key/field and, where it applies, the frame index."""
 
-    def __init__(self, file: str | Path, message: str, key: str | None = None,
-                 frame: int | None = None):
+    def __init__(
+        self, file: str | Path, message: str, key: str | None = None, frame: int | None = None
+    ):
         self.file = str(file)
         self.key = key
         self.frame = frame
@@ -65,8 +66,9 @@ class EpisodeReader(Protocol):
     def read(self, path: Path) -> list[Episode]: ...
 
 
-def _discover(inputs: Iterable[str | Path], expand: Callable[[Path], list[Path]],
-              what: str) -> list[Path]:
+def _discover(
+    inputs: Iterable[str | Path], expand: Callable[[Path], list[Path]], what: str
+) -> list[Path]:
     """`expand` each existing input into episode paths; duplicates removed, input order kept."""
     found: list[Path] = []
     seen: set[Path] = set()
@@ -92,7 +94,9 @@ def discover_files(inputs: Iterable[str | Path], suffixes: tuple[str, ...]) -> l
 
     def expand(path: Path) -> list[Path]:
         if path.is_dir():
-            return sorted(p for p in path.rglob("*") if p.is_file() and p.suffix.lower() in suffixes)
+            return sorted(
+                p for p in path.rglob("*") if p.is_file() and p.suffix.lower() in suffixes
+            )
         return [path]
 
     return _discover(inputs, expand, f"episode files ({'/'.join(suffixes)})")

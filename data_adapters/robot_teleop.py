@@ -53,8 +53,12 @@ def hand_columns(side: str) -> list[str]:
     return [f"{side}_{j}" for j in layout.XHAND_JOINTS]
 
 
-ROBOT_STATE_COLUMNS = [TIME] + [c for n in POSE_FIELDS for c in pose_columns(n)] + list(
-    HEAD_COLUMNS) + list(BASE_COLUMNS)
+ROBOT_STATE_COLUMNS = (
+    [TIME]
+    + [c for n in POSE_FIELDS for c in pose_columns(n)]
+    + list(HEAD_COLUMNS)
+    + list(BASE_COLUMNS)
+)
 XHAND_COLUMNS = [TIME] + hand_columns("left") + hand_columns("right")
 
 
@@ -84,7 +88,9 @@ def _line(row: int) -> int:
     return row + 2
 
 
-def read_table(path: Path, required: list[str], string_columns: tuple[str, ...] = ()) -> tuple[Table, dict[str, list[str]]]:
+def read_table(
+    path: Path, required: list[str], string_columns: tuple[str, ...] = ()
+) -> tuple[Table, dict[str, list[str]]]:
     """Parse a CSV with a header. Numeric columns -> float64; `string_columns` kept as text.
     Raises EpisodeReadError naming the file, the column and the line."""
     if not path.is_file():
@@ -99,11 +105,14 @@ def read_table(path: Path, required: list[str], string_columns: tuple[str, ...] 
     header = [h.strip() for h in lines[0].split(",")]
     missing = [c for c in required if c not in header]
     if missing:
-        raise EpisodeReadError(path, f"missing column(s) {missing} (line 1 header: {header})",
-                               key=missing[0])
+        raise EpisodeReadError(
+            path, f"missing column(s) {missing} (line 1 header: {header})", key=missing[0]
+        )
     dup = sorted({h for h in header if header.count(h) > 1})
     if dup:
-        raise EpisodeReadError(path, f"duplicate column(s) {dup} in the header (line 1)", key=dup[0])
+        raise EpisodeReadError(
+            path, f"duplicate column(s) {dup} in the header (line 1)", key=dup[0]
+        )
     body = [(i, ln) for i, ln in enumerate(lines[1:]) if ln.strip()]
     if not body:
         raise EpisodeReadError(path, "no data lines")
@@ -112,10 +121,14 @@ def read_table(path: Path, required: list[str], string_columns: tuple[str, ...] 
     for r, cells in enumerate(rows):
         if len(cells) != len(header):
             raise EpisodeReadError(
-                path, f"line {body[r][0] + 2} has {len(cells)} values, the header has {len(header)}")
+                path, f"line {body[r][0] + 2} has {len(cells)} values, the header has {len(header)}"
+            )
     cells_arr = np.array(rows, dtype=object)
-    strings = {c: [str(v).strip() for v in cells_arr[:, header.index(c)]]
-               for c in string_columns if c in header}
+    strings = {
+        c: [str(v).strip() for v in cells_arr[:, header.index(c)]]
+        for c in string_columns
+        if c in header
+    }
     try:
         values = cells_arr[:, numeric].astype(np.float64)  # fast path
     except ValueError:
@@ -125,14 +138,17 @@ def read_table(path: Path, required: list[str], string_columns: tuple[str, ...] 
                     float(cells[k])
                 except ValueError:
                     raise EpisodeReadError(
-                        path, f"line {body[r][0] + 2}: value {cells[k].strip()!r} is not a number",
-                        key=header[k]) from None
+                        path,
+                        f"line {body[r][0] + 2}: value {cells[k].strip()!r} is not a number",
+                        key=header[k],
+                    ) from None
         raise
     bad = ~np.isfinite(values)
     if bad.any():
         r, k = map(int, np.argwhere(bad)[0])
-        raise EpisodeReadError(path, f"line {body[r][0] + 2}: NaN or inf value",
-                               key=header[numeric[k]])
+        raise EpisodeReadError(
+            path, f"line {body[r][0] + 2}: NaN or inf value", key=header[numeric[k]]
+        )
     # Data row r -> file line (blank lines skipped), for messages about later checks.
     table = Table(path, [header[k] for k in numeric], values, np.array([i + 2 for i, _ in body]))
     return table, strings
@@ -149,7 +165,9 @@ def check_time(table: Table) -> np.ndarray:
         raise EpisodeReadError(
             table.path,
             f"line {int(lines[r])}: {what} timestamp ({t[r - 1]:.6f} -> {t[r]:.6f}); timestamps "
-            "must be strictly increasing", key=TIME)
+            "must be strictly increasing",
+            key=TIME,
+        )
     return t
 
 
@@ -189,11 +207,13 @@ def sync_poses(table: Table, name: str, t_ref: np.ndarray) -> np.ndarray:
     if (norms < 1e-6).any():
         r = int(np.argmax(norms < 1e-6))
         lines = table.lines if table.lines is not None else np.arange(len(cols)) + 2
-        raise EpisodeReadError(table.path, f"line {int(lines[r])}: zero-norm quaternion",
-                               key=f"{name}_q*")
+        raise EpisodeReadError(
+            table.path, f"line {int(lines[r])}: zero-norm quaternion", key=f"{name}_q*"
+        )
     t = table.time
-    return geo.make_pose(sync_rotations(t, cols[:, 3:7] / norms[:, None], t_ref),
-                         sync_linear(t, cols[:, :3], t_ref))
+    return geo.make_pose(
+        sync_rotations(t, cols[:, 3:7] / norms[:, None], t_ref), sync_linear(t, cols[:, :3], t_ref)
+    )
 
 
 # --------------------------------------------------------------------------- JPEG frames
@@ -206,7 +226,9 @@ def jpeg_decoder(files: list[Path]):
         try:
             buf = np.fromfile(path, dtype=np.uint8)
         except OSError as exc:
-            raise EpisodeReadError(path, f"cannot read image ({exc})", key="file", frame=index) from exc
+            raise EpisodeReadError(
+                path, f"cannot read image ({exc})", key="file", frame=index
+            ) from exc
         return decode_jpeg(buf, swapped_channels=False, where=(str(path), "file", index))
 
     return decode
@@ -276,8 +298,12 @@ class RobotTeleopReader:
     def discover(self, inputs: list[Path]) -> list[Path]:
         """Episode directories (meta.json + camera/) among `inputs` (folders searched
         recursively; an episode directory or its meta.json may be named directly)."""
-        return discover_dirs(inputs, META_FILE, accept=lambda d: (d / CAMERA_DIR).is_dir(),
-                             what=f"teleop episode directories ({META_FILE} + {CAMERA_DIR}/)")
+        return discover_dirs(
+            inputs,
+            META_FILE,
+            accept=lambda d: (d / CAMERA_DIR).is_dir(),
+            what=f"teleop episode directories ({META_FILE} + {CAMERA_DIR}/)",
+        )
 
     def read(self, path: Path) -> list[Episode]:
         path = Path(path)
@@ -299,7 +325,9 @@ class RobotTeleopReader:
             raise EpisodeReadError(meta_path, "must hold a JSON object")
         fmt = meta.get("format", FORMAT_NAME)
         if fmt != FORMAT_NAME:
-            raise EpisodeReadError(meta_path, f"format {fmt!r}, expected {FORMAT_NAME!r}", key="format")
+            raise EpisodeReadError(
+                meta_path, f"format {fmt!r}, expected {FORMAT_NAME!r}", key="format"
+            )
         version = meta.get("version", FORMAT_VERSION)
         if version != FORMAT_VERSION:
             raise EpisodeReadError(meta_path, f"unsupported version {version!r}", key="version")
@@ -313,17 +341,27 @@ class RobotTeleopReader:
         lines = table.lines
         for i, f in enumerate(files):
             if not f.is_file():
-                raise EpisodeReadError(index_path, f"line {int(lines[i])}: image file {f.name!r} "
-                                       "is missing", key="file", frame=i)
+                raise EpisodeReadError(
+                    index_path,
+                    f"line {int(lines[i])}: image file {f.name!r} is missing",
+                    key="file",
+                    frame=i,
+                )
             if self.check_image_sizes:
                 try:
                     size = jpeg_size(f)
                 except (OSError, ValueError) as exc:
-                    raise EpisodeReadError(f, f"unreadable JPEG ({exc})", key="file", frame=i) from exc
+                    raise EpisodeReadError(
+                        f, f"unreadable JPEG ({exc})", key="file", frame=i
+                    ) from exc
                 if size != self.sbs_size:
                     raise EpisodeReadError(
-                        f, f"image is {size[0]}x{size[1]}, expected side-by-side "
-                        f"{self.sbs_size[0]}x{self.sbs_size[1]}", key="file", frame=i)
+                        f,
+                        f"image is {size[0]}x{size[1]}, expected side-by-side "
+                        f"{self.sbs_size[0]}x{self.sbs_size[1]}",
+                        key="file",
+                        frame=i,
+                    )
         return t, files
 
     def _coverage(self, table: Table, t_ref: np.ndarray) -> tuple[int, int]:
@@ -338,7 +376,9 @@ class RobotTeleopReader:
                 f"stream covers [{t[0]:.6f}, {t[-1]:.6f}] s but the camera frames span "
                 f"[{t_ref[0]:.6f}, {t_ref[-1]:.6f}] s ({early} frame(s) before, {late} after, "
                 f"beyond max_extrapolation_s={tol}); set trim_to_coverage=true to drop them",
-                key=TIME, frame=0 if early else len(t_ref) - 1)
+                key=TIME,
+                frame=0 if early else len(t_ref) - 1,
+            )
         return early, late
 
     def _check_gaps(self, table: Table, t_ref: np.ndarray) -> None:
@@ -350,8 +390,11 @@ class RobotTeleopReader:
             r = int(np.argmax(bad))
             lines = table.lines
             raise EpisodeReadError(
-                table.path, f"lines {int(lines[r])}-{int(lines[r + 1])}: {dt[r]:.3f} s gap "
-                f"between samples (max_gap_s={self.max_gap_s})", key=TIME)
+                table.path,
+                f"lines {int(lines[r])}-{int(lines[r + 1])}: {dt[r]:.3f} s gap "
+                f"between samples (max_gap_s={self.max_gap_s})",
+                key=TIME,
+            )
 
     def read_streams(self, path: Path) -> SyncedStreams:
         """Read and validate every stream of one episode and put them on the camera timeline."""
@@ -380,11 +423,14 @@ class RobotTeleopReader:
         t_s = state.time
         poses = {name: sync_poses(state, name, t_cam) for name in POSE_FIELDS}
         head = sync_linear(t_s, state.cols(list(HEAD_COLUMNS)), t_cam)
-        base = np.stack([
-            np.interp(t_cam, t_s, state.col("base_x")),
-            np.interp(t_cam, t_s, state.col("base_y")),
-            sync_yaw(t_s, state.col("base_yaw"), t_cam),
-        ], axis=-1)
+        base = np.stack(
+            [
+                np.interp(t_cam, t_s, state.col("base_x")),
+                np.interp(t_cam, t_s, state.col("base_y")),
+                sync_yaw(t_s, state.col("base_yaw"), t_cam),
+            ],
+            axis=-1,
+        )
         discrete = {}
         for name, table in tables.items():
             for c in table.columns:
@@ -396,22 +442,43 @@ class RobotTeleopReader:
         manus = {}
         if "manus" in tables:
             m = tables["manus"]
-            manus = {c: np.interp(t_cam, m.time, m.col(c)) for c in m.columns
-                     if c != TIME and not c.endswith(DISCRETE_SUFFIXES)}
+            manus = {
+                c: np.interp(t_cam, m.time, m.col(c))
+                for c in m.columns
+                if c != TIME and not c.endswith(DISCRETE_SUFFIXES)
+            }
         rates = {name: _rate(table.time) for name, table in tables.items()}
         rates["camera"] = _rate(t_cam)
-        return SyncedStreams(t=t_cam, poses=poses, head=head, base_pose=base, hand_left=hand_l,
-                             hand_right=hand_r, discrete=discrete, manus=manus, frames=files,
-                             trimmed=trimmed, rates_hz=rates, meta=meta)
+        return SyncedStreams(
+            t=t_cam,
+            poses=poses,
+            head=head,
+            base_pose=base,
+            hand_left=hand_l,
+            hand_right=hand_r,
+            discrete=discrete,
+            manus=manus,
+            frames=files,
+            trimmed=trimmed,
+            rates_hz=rates,
+            meta=meta,
+        )
 
     def _episode(self, path: Path, s: SyncedStreams) -> Episode:
         name = str(path)
         # no crop: each half is resized to the view size when it differs
-        frames = SideBySideSource(jpeg_decoder(s.frames), len(s.frames),
-                                  ViewGeometry(crop=None, size=self.view_size), cache=16)
+        frames = SideBySideSource(
+            jpeg_decoder(s.frames),
+            len(s.frames),
+            ViewGeometry(crop=None, size=self.view_size),
+            cache=16,
+        )
         task = self.task if self.task is not None else str(s.meta.get("task", "") or "")
-        operator = (self.demonstrator_id if self.demonstrator_id is not None
-                    else str(s.meta.get("operator", s.meta.get("demonstrator_id", "")) or ""))
+        operator = (
+            self.demonstrator_id
+            if self.demonstrator_id is not None
+            else str(s.meta.get("operator", s.meta.get("demonstrator_id", "")) or "")
+        )
         T = len(s.t)
         metadata: dict[str, Any] = {
             "source": "robot",
@@ -424,7 +491,7 @@ class RobotTeleopReader:
                 "input_format": "robot_teleop",
                 "embodiment": "none",
                 "stream_sync": "camera timestamps; vectors linear, rotations SLERP, "
-                               "discrete nearest, base yaw unwrapped",
+                "discrete nearest, base yaw unwrapped",
                 "temporal_resampling": False,
                 "relative_actions": "computed",
                 "base_actions": "odometry",

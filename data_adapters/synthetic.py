@@ -113,8 +113,12 @@ class TaskMotion:
     def load(cls, path: Path) -> TaskMotion:
         with np.load(path, allow_pickle=False) as z:
             kw = {k: z[k] for k in z.files if k not in ("task", "fps", "metadata")}
-            return cls(task=str(z["task"]), fps=float(z["fps"]),
-                       metadata=json.loads(str(z["metadata"])), **kw)
+            return cls(
+                task=str(z["task"]),
+                fps=float(z["fps"]),
+                metadata=json.loads(str(z["metadata"])),
+                **kw,
+            )
 
 
 # --------------------------------------------------------------------------- keyframe script
@@ -170,12 +174,24 @@ class _Script:
         self.p, self.rng = p, rng
         s = p.height / 1.75
         self.pelvis_h = 0.53 * p.height
-        self.shoulder = {k: np.array([0.0, _SIDE_SIGN[k] * 0.18 * s, 0.81 * p.height]) for k in SIDES}
-        self.rest = {k: np.array([0.28 * s, _SIDE_SIGN[k] * 0.2 * s, 0.55 * p.height]) for k in SIDES}
-        rest_rot = {k: geo.rot_z(-_SIDE_SIGN[k] * 0.15) for k in SIDES}  # hands point slightly inward
+        self.shoulder = {
+            k: np.array([0.0, _SIDE_SIGN[k] * 0.18 * s, 0.81 * p.height]) for k in SIDES
+        }
+        self.rest = {
+            k: np.array([0.28 * s, _SIDE_SIGN[k] * 0.2 * s, 0.55 * p.height]) for k in SIDES
+        }
+        rest_rot = {
+            k: geo.rot_z(-_SIDE_SIGN[k] * 0.15) for k in SIDES
+        }  # hands point slightly inward
         self.rest_rot = {k: v.copy() for k, v in rest_rot.items()}
-        key = _Key(np.asarray(start, float), {k: v.copy() for k, v in self.rest.items()}, rest_rot,
-                   {k: 0.0 for k in SIDES}, 0.0, np.array([0.0, 0.15]))
+        key = _Key(
+            np.asarray(start, float),
+            {k: v.copy() for k, v in self.rest.items()},
+            rest_rot,
+            {k: 0.0 for k in SIDES},
+            0.0,
+            np.array([0.0, 0.15]),
+        )
         self.keys: list[_Key] = [key]
         self.durations: list[float] = []
         self.phases: list[str] = []
@@ -199,11 +215,15 @@ class _Script:
     # -- locomotion
     def walk(self, distance: float, lateral: float = 0.0) -> None:
         k = self.keys[-1].copy()
-        d, l = self._j(distance), lateral
+        forward, left = self._j(distance), lateral
         c, s = np.cos(k.base[2]), np.sin(k.base[2])
-        k.base[:2] += (c * d - s * l, s * d + c * l)
+        k.base[:2] += (c * forward - s * left, s * forward + c * left)
         k.head = np.array([0.0, 0.15])
-        self._push(k, np.hypot(d, l) / self.p.walk_speed + 0.4, "carry" if self._holding() else "walk")
+        self._push(
+            k,
+            np.hypot(forward, left) / self.p.walk_speed + 0.4,
+            "carry" if self._holding() else "walk",
+        )
 
     def turn(self, angle: float) -> None:
         k = self.keys[-1].copy()
@@ -225,8 +245,14 @@ class _Script:
         sign = _SIDE_SIGN[side]  # mirror the roll so both hands turn their thumbs up
         return self.rest_rot[side] @ geo.rot_x(-sign * self._j(roll)) @ geo.rot_y(self._j(pitch))
 
-    def move_wrists(self, targets: dict[str, np.ndarray], phase: str, lean: float | None = None,
-                    rot: dict[str, np.ndarray] | None = None, look: bool = True) -> None:
+    def move_wrists(
+        self,
+        targets: dict[str, np.ndarray],
+        phase: str,
+        lean: float | None = None,
+        rot: dict[str, np.ndarray] | None = None,
+        look: bool = True,
+    ) -> None:
         k = self.keys[-1].copy()
         dist = 0.0
         kind = "reach" if phase == "reach" else "carry"
@@ -240,7 +266,9 @@ class _Script:
                 k.wrist_rot[side] = rot[side]
             elif k.grasp[side] > 0.5:
                 # a holding hand keeps its grip but tilts: down to place, up to lift
-                k.wrist_rot[side] = k.wrist_rot[side] @ geo.rot_y(self._j(0.3 if kind == "reach" else -0.25))
+                k.wrist_rot[side] = k.wrist_rot[side] @ geo.rot_y(
+                    self._j(0.3 if kind == "reach" else -0.25)
+                )
             else:
                 k.wrist_rot[side] = self._attitude(side, *_FREE_ATTITUDE[kind])
         free = [side for side in SIDES if side not in targets]
@@ -260,8 +288,9 @@ class _Script:
             k.head = np.clip(np.array([yaw, pitch]), [-1.2, -1.0], [1.2, 1.1])
         self._push(k, dist / self.p.reach_speed + 0.3, phase)
 
-    def _support(self, k: _Key, side: str, targets: dict[str, np.ndarray], kind: str,
-                 dist: float) -> None:
+    def _support(
+        self, k: _Key, side: str, targets: dict[str, np.ndarray], kind: str, dist: float
+    ) -> None:
         """The free arm makes a smaller mirrored motion (support/balance), turns its wrist a
         little and curls its hand slightly with the effort."""
         work = next(iter(targets))
@@ -270,8 +299,9 @@ class _Script:
         outward = np.array([0.0, _SIDE_SIGN[side] * 0.04, 0.0])  # balance: the arm moves out a bit
         target = self.rest[side] + self._j(_SUPPORT_FRACTION) * delta + outward
         k.wrist_pos[side] = self._clip_reach(side, target)
-        k.wrist_rot[side] = self._attitude(side, 0.25 if kind == "reach" else 0.12,
-                                           0.2 if kind == "reach" else -0.05)
+        k.wrist_rot[side] = self._attitude(
+            side, 0.25 if kind == "reach" else 0.12, 0.2 if kind == "reach" else -0.05
+        )
         if k.grasp[side] < 0.5:
             k.grasp[side] = self._j(_SUPPORT_CLOSURE[kind])
 
@@ -280,7 +310,9 @@ class _Script:
         for side in sides:
             k.grasp[side] = closure
             # the wrist flexes while the fingers close and extends as they open (release)
-            k.wrist_rot[side] = k.wrist_rot[side] @ geo.rot_y(self._j(0.15 if closure > 0.5 else -0.2))
+            k.wrist_rot[side] = k.wrist_rot[side] @ geo.rot_y(
+                self._j(0.15 if closure > 0.5 else -0.2)
+            )
         for side in SIDES:
             if side not in sides and k.grasp[side] < 0.5:
                 # the other hand opens / closes a little along with the effort
@@ -319,16 +351,21 @@ def _script_carry_box(sc: _Script) -> None:
     h = sc.p.height / 1.75
     both = ("left", "right")
     sc.walk(1.5)
-    sc.move_wrists({"left": [0.45 * h, 0.2 * h, 0.65], "right": [0.45 * h, -0.2 * h, 0.65]},
-                   "reach", lean=0.4,
-                   rot={"left": geo.rot_z(-0.3) @ geo.rot_x(-1.2), "right": geo.rot_z(0.3) @ geo.rot_x(1.2)})
+    sc.move_wrists(
+        {"left": [0.45 * h, 0.2 * h, 0.65], "right": [0.45 * h, -0.2 * h, 0.65]},
+        "reach",
+        lean=0.4,
+        rot={"left": geo.rot_z(-0.3) @ geo.rot_x(-1.2), "right": geo.rot_z(0.3) @ geo.rot_x(1.2)},
+    )
     sc.set_grasp(both, 0.8)
-    sc.move_wrists({"left": [0.35 * h, 0.2 * h, 1.0], "right": [0.35 * h, -0.2 * h, 1.0]},
-                   "carry", lean=0.0)
+    sc.move_wrists(
+        {"left": [0.35 * h, 0.2 * h, 1.0], "right": [0.35 * h, -0.2 * h, 1.0]}, "carry", lean=0.0
+    )
     sc.turn(np.pi)
     sc.walk(2.0)
-    sc.move_wrists({"left": [0.45 * h, 0.2 * h, 0.75], "right": [0.45 * h, -0.2 * h, 0.75]},
-                   "reach", lean=0.3)
+    sc.move_wrists(
+        {"left": [0.45 * h, 0.2 * h, 0.75], "right": [0.45 * h, -0.2 * h, 0.75]}, "reach", lean=0.3
+    )
     sc.set_grasp(both, 0.0)
     sc.retract(both)
     sc.pause()
@@ -351,15 +388,25 @@ def _script_throw_trash(sc: _Script) -> None:
 def _script_pour_water(sc: _Script) -> None:
     h = sc.p.height / 1.75
     sc.walk(0.8)
-    sc.move_wrists({"right": [0.45 * h, -0.22 * h, 0.85]}, "reach", lean=0.2,
-                   rot={"right": geo.rot_z(0.2) @ geo.rot_x(1.3)})
+    sc.move_wrists(
+        {"right": [0.45 * h, -0.22 * h, 0.85]},
+        "reach",
+        lean=0.2,
+        rot={"right": geo.rot_z(0.2) @ geo.rot_x(1.3)},
+    )
     sc.set_grasp(("right",), 0.9)
     sc.move_wrists({"right": [0.45 * h, -0.02 * h, 1.0]}, "carry", lean=0.1)
     # pour: roll the hand about its finger axis, then back
-    sc.move_wrists({"right": [0.45 * h, -0.02 * h, 1.0]}, "carry",
-                   rot={"right": geo.rot_z(0.2) @ geo.rot_x(2.5)})
-    sc.move_wrists({"right": [0.45 * h, -0.02 * h, 1.0]}, "carry",
-                   rot={"right": geo.rot_z(0.2) @ geo.rot_x(1.3)})
+    sc.move_wrists(
+        {"right": [0.45 * h, -0.02 * h, 1.0]},
+        "carry",
+        rot={"right": geo.rot_z(0.2) @ geo.rot_x(2.5)},
+    )
+    sc.move_wrists(
+        {"right": [0.45 * h, -0.02 * h, 1.0]},
+        "carry",
+        rot={"right": geo.rot_z(0.2) @ geo.rot_x(1.3)},
+    )
     sc.move_wrists({"right": [0.45 * h, -0.22 * h, 0.85]}, "reach", lean=0.2)
     sc.set_grasp(("right",), 0.0)
     sc.retract(("right",))
@@ -456,7 +503,9 @@ def simulate_task_motion(
     phase_angle = 2.0 * np.pi * 1.8 * t
     pelvis_local = geo.make_pose(
         geo.rot_y(0.03 * gait * np.sin(phase_angle)) @ geo.rot_x(0.03 * gait * np.cos(phase_angle)),
-        np.stack([np.zeros(n), np.zeros(n), script.pelvis_h + 0.015 * gait * np.sin(2 * phase_angle)], -1),
+        np.stack(
+            [np.zeros(n), np.zeros(n), script.pelvis_h + 0.015 * gait * np.sin(2 * phase_angle)], -1
+        ),
     )
     # chest: yaw toward the working hand, forward lean (pitch) and a small sideways tilt (roll)
     R_lean = geo.rot_z(v["twist"]) @ geo.rot_y(v["lean"]) @ geo.rot_x(v["tilt"])
@@ -539,8 +588,7 @@ def webxr_hand_joints(closure: np.ndarray, side: str, scale: float = 1.0) -> np.
     eye = np.broadcast_to(np.eye(3), (T, 3, 3))
     joints = [geo.make_pose(eye, np.zeros((T, 3)))]  # wrist
     # thumb: starts beside the palm, points forward and out toward the thumb side, nail sideways
-    R_thumb = np.broadcast_to(
-        geo.rot_y(-thumb_x * 0.75) @ geo.rot_z(thumb_x * 0.9), (T, 3, 3))
+    R_thumb = np.broadcast_to(geo.rot_y(-thumb_x * 0.75) @ geo.rot_z(thumb_x * 0.9), (T, 3, 3))
     R_thumb = R_thumb @ geo.rot_z(-thumb_x * 0.6 * c)  # opposition turns the thumb toward the palm
     flex = np.stack([c * f for f in _THUMB_FLEX], axis=-1)
     p0 = np.broadcast_to(scale * np.array([thumb_x * 0.022, -0.012, -0.025]), (T, 3))
@@ -554,8 +602,15 @@ def webxr_hand_joints(closure: np.ndarray, side: str, scale: float = 1.0) -> np.
     return np.stack(joints, axis=1)
 
 
-_LEG_NAMES = ("upper-leg", "lower-leg", "foot-ankle-twist", "foot-ankle", "foot-subtalar",
-              "foot-transverse", "foot-ball")
+_LEG_NAMES = (
+    "upper-leg",
+    "lower-leg",
+    "foot-ankle-twist",
+    "foot-ankle",
+    "foot-subtalar",
+    "foot-transverse",
+    "foot-ball",
+)
 
 
 # --------------------------------------------------------------------------- recorder captures
@@ -563,21 +618,48 @@ _LEG_NAMES = ("upper-leg", "lower-leg", "foot-ankle-twist", "foot-ankle", "foot-
 # alignment.embodiment for the inverse): the root frame R_H = R_gt A, so a body joint whose robot
 # link has world rotation R_link is stored as R_link (C K)^T, the hips so that their local z is
 # the forward axis, the headset in the link convention (x view, y left, z up).
-_HIPS_FROM_LINK = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # A: local z = x_link
+_HIPS_FROM_LINK = np.array(
+    [[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]
+)  # A: local z = x_link
 # hand link (x palmar, y pinky-left/thumb-right, z along the fingers) in the EE link's axes
 _HAND_LINK_IN_EE = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
 # native WebXR wrist axes (X thumb-left/away-right, Y back of the hand, -Z along the fingers)
 # -> hand link axes: x = -Y, y = -X, z = -Z
 _HAND_LINK_FROM_WEBXR = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 BODY_JOINT_NAMES = (
-    "hips", "spine-lower", "spine-middle", "spine-upper", "chest", "neck", "head",
-    "left-shoulder", "left-scapula", "left-arm-upper", "left-arm-lower", "left-hand-wrist-twist",
-    "right-shoulder", "right-scapula", "right-arm-upper", "right-arm-lower",
-    "right-hand-wrist-twist", "left-hand-palm", "right-hand-palm",
-    "left-upper-leg", "left-lower-leg", "left-foot-ankle-twist", "left-foot-ankle",
-    "left-foot-subtalar", "left-foot-transverse", "left-foot-ball",
-    "right-upper-leg", "right-lower-leg", "right-foot-ankle-twist", "right-foot-ankle",
-    "right-foot-subtalar", "right-foot-transverse", "right-foot-ball",
+    "hips",
+    "spine-lower",
+    "spine-middle",
+    "spine-upper",
+    "chest",
+    "neck",
+    "head",
+    "left-shoulder",
+    "left-scapula",
+    "left-arm-upper",
+    "left-arm-lower",
+    "left-hand-wrist-twist",
+    "right-shoulder",
+    "right-scapula",
+    "right-arm-upper",
+    "right-arm-lower",
+    "right-hand-wrist-twist",
+    "left-hand-palm",
+    "right-hand-palm",
+    "left-upper-leg",
+    "left-lower-leg",
+    "left-foot-ankle-twist",
+    "left-foot-ankle",
+    "left-foot-subtalar",
+    "left-foot-transverse",
+    "left-foot-ball",
+    "right-upper-leg",
+    "right-lower-leg",
+    "right-foot-ankle-twist",
+    "right-foot-ankle",
+    "right-foot-subtalar",
+    "right-foot-transverse",
+    "right-foot-ball",
 )
 """The recorder's body joint order (`body/joint_names`)."""
 
@@ -593,15 +675,17 @@ def _noisy(T: np.ndarray, rng: np.random.Generator, pos: float, rot: float) -> n
     return out
 
 
-def _dropouts(T: int, fps: float, params: DemonstratorParams, rng: np.random.Generator) -> np.ndarray:
+def _dropouts(
+    T: int, fps: float, params: DemonstratorParams, rng: np.random.Generator
+) -> np.ndarray:
     """(T,) validity with random short tracking-loss gaps (never the first or last frame)."""
     valid = np.ones(T, bool)
     n = rng.poisson(params.dropout_rate * T / fps) if params.dropout_rate > 0 else 0
     for _ in range(n):
         length = int(rng.integers(1, params.dropout_max_frames + 1))
         start = int(rng.integers(1, max(2, T - length - 1)))
-        if valid[max(0, start - 1):start + length + 1].all():  # gaps never touch
-            valid[start:start + length] = False
+        if valid[max(0, start - 1) : start + length + 1].all():  # gaps never touch
+            valid[start : start + length] = False
     return valid
 
 
@@ -611,9 +695,12 @@ def _with_rotation(T: np.ndarray, R: np.ndarray) -> np.ndarray:
     return out
 
 
-def recorder_poses(motion: TaskMotion, params: DemonstratorParams | None = None,
-                   rng: np.random.Generator | int | None = None, embodiment: Any = None
-                   ) -> dict[str, np.ndarray]:
+def recorder_poses(
+    motion: TaskMotion,
+    params: DemonstratorParams | None = None,
+    rng: np.random.Generator | int | None = None,
+    embodiment: Any = None,
+) -> dict[str, np.ndarray]:
     """The recorder's pose datasets for a task motion: head (T, 4, 4), body (T, 33, 4, 4) in
     `BODY_JOINT_NAMES` order, left/right hand (T, 25, 4, 4), world frame, float64; tracking
     noise per `params`, lost frames (dropouts) as NaN matrices."""
@@ -640,8 +727,14 @@ def recorder_poses(motion: TaskMotion, params: DemonstratorParams | None = None,
         ee = getattr(motion, f"wrist_{side}")
         twist = _with_rotation(ee, comps[f"arm_{side}"].link_rotation.T)
         shoulder = chest[:, :3, 3] + motion.root[:, :3, 1] * _SIDE_SIGN[side] * 0.18
-        for name, w in (("shoulder", 0.0), ("scapula", 0.0), ("arm-upper", 0.1),
-                        ("arm-lower", 0.5), ("hand-wrist-twist", 1.0), ("hand-palm", 1.0)):
+        for name, w in (
+            ("shoulder", 0.0),
+            ("scapula", 0.0),
+            ("arm-upper", 0.1),
+            ("arm-lower", 0.5),
+            ("hand-wrist-twist", 1.0),
+            ("hand-palm", 1.0),
+        ):
             j = idx[f"{side}-{name}"]
             body[:, j] = twist if w >= 1.0 else chest
             body[:, j, :3, 3] = (1 - w) * shoulder + w * ee[:, :3, 3]
@@ -653,8 +746,12 @@ def recorder_poses(motion: TaskMotion, params: DemonstratorParams | None = None,
         keypoints = local[:, :, :3, 3] @ _HAND_LINK_FROM_WEBXR.T
         hand_link = _with_rotation(ee, _HAND_LINK_IN_EE)
         hands[side] = hand_matrices_from_keypoints(keypoints, side, hand_link)
-    streams = {"head": np.array(motion.head, dtype=np.float64), "body": body,
-               "left_hand": hands["left"], "right_hand": hands["right"]}
+    streams = {
+        "head": np.array(motion.head, dtype=np.float64),
+        "body": body,
+        "left_hand": hands["left"],
+        "right_hand": hands["right"],
+    }
     for name, clean in list(streams.items()):
         m = _noisy(clean, rng, params.position_noise, params.rotation_noise)
         m[~_dropouts(T, motion.fps, params, rng)] = np.nan
@@ -674,12 +771,16 @@ def _stereo_image(i: int, n: int, w: int, h: int, head_yaw: float) -> np.ndarray
     img = np.concatenate([view, view], axis=1)
     for v in range(2):
         bar = int((0.5 - head_yaw / 3.0) * half) - v * max(2, half // 40)
-        img[:, v * half + max(0, bar - half // 30):v * half + max(0, bar + half // 30)] = 255
+        img[:, v * half + max(0, bar - half // 30) : v * half + max(0, bar + half // 30)] = 255
     return img
 
 
-ZED_RESOLUTIONS = {"VGA": (672, 376), "HD720": (1280, 720), "HD1080": (1920, 1080),
-                   "HD2K": (2208, 1242)}
+ZED_RESOLUTIONS = {
+    "VGA": (672, 376),
+    "HD720": (1280, 720),
+    "HD1080": (1920, 1080),
+    "HD2K": (2208, 1242),
+}
 """Per-eye (W, H) of the ZED Mini modes (`meta/zed_res`)."""
 
 
@@ -720,8 +821,9 @@ def write_recorder_capture(
     wall = start_ns + np.cumsum(step) + jitter
     mono = wall - start_ns + 5_000_000_000
     w, h = image_size
-    zed_res = next((k for k, (vw, vh) in ZED_RESOLUTIONS.items() if (2 * vw, vh) == (w, h)),
-                   "HD1080")
+    zed_res = next(
+        (k for k, (vw, vh) in ZED_RESOLUTIONS.items() if (2 * vw, vh) == (w, h)), "HD1080"
+    )
     keep = np.ones(T, bool)
     if missing_frames:
         keep[np.linspace(T // 4, 3 * T // 4, missing_frames).astype(int)] = False
@@ -730,11 +832,17 @@ def write_recorder_capture(
     n_distinct = min(distinct_frames or len(zed_frames), len(zed_frames))
     with h5py.File(path, "w") as f:
         meta = f.create_group("meta")
-        for k, v in {"schema": f"wholebody-async-{mode}-v1", "created_at": "2026-01-01T12:00:00",
-                     "zed_res": zed_res, "fps": int(round(motion.fps)), "stream_mode": "left",
-                     "frame_height": h, "frame_width": w,
-                     "zed_encoding": "jpeg" if mode == "jpeg" else "raw_uint8",
-                     "capture_status": capture_status}.items():
+        for k, v in {
+            "schema": f"wholebody-async-{mode}-v1",
+            "created_at": "2026-01-01T12:00:00",
+            "zed_res": zed_res,
+            "fps": int(round(motion.fps)),
+            "stream_mode": "left",
+            "frame_height": h,
+            "frame_width": w,
+            "zed_encoding": "jpeg" if mode == "jpeg" else "raw_uint8",
+            "capture_status": capture_status,
+        }.items():
             meta.attrs[k] = v
         if mode == "jpeg":
             meta.attrs["jpeg_quality"] = 85
@@ -744,11 +852,14 @@ def write_recorder_capture(
             g.create_dataset("sample_wall_ns", data=wall)
             g.create_dataset("event_monotonic_ns", data=mono - 2_000_000)
             g.create_dataset("event_wall_ns", data=wall - 2_000_000)
-            key, chunk = ("matrix_f32", (1, 4, 4)) if group == "head" else ("matrices_f32", (1, 33, 4, 4))
+            key, chunk = (
+                ("matrix_f32", (1, 4, 4)) if group == "head" else ("matrices_f32", (1, 33, 4, 4))
+            )
             g.create_dataset(key, data=poses[stream].astype(np.float32), chunks=chunk)
         body = f["body"]
-        body.create_dataset("joint_names", data=list(BODY_JOINT_NAMES),
-                            dtype=h5py.string_dtype("utf-8"))
+        body.create_dataset(
+            "joint_names", data=list(BODY_JOINT_NAMES), dtype=h5py.string_dtype("utf-8")
+        )
         for side in SIDES:
             m = poses[f"{side}_hand"].astype(np.float32)
             body.create_dataset(f"{side}_hand_matrices_f32", data=m, chunks=(1, 25, 4, 4))
@@ -761,24 +872,37 @@ def write_recorder_capture(
         if mode == "jpeg":
             ds = zed.create_dataset("frame_jpeg_bytes", (Z,), dtype=h5py.vlen_dtype(np.uint8))
         else:
-            ds = zed.create_dataset("frame_rgb_u8", (Z, h, w, 3), dtype=np.uint8, chunks=(1, h, w, 3))
+            ds = zed.create_dataset(
+                "frame_rgb_u8", (Z, h, w, 3), dtype=np.uint8, chunks=(1, h, w, 3)
+            )
         cache: dict[int, Any] = {}
         for k, i in enumerate(zed_frames):
             slot = k % n_distinct
             if slot not in cache:
                 img = _stereo_image(int(i), T, w, h, float(yaw[i]))
                 # the recorder hands RGB data to a BGR JPEG encoder: reproduce that
-                cache[slot] = (np.frombuffer(encode_jpeg(img, 85, swapped_channels=True), np.uint8)
-                               if mode == "jpeg" else img)
+                cache[slot] = (
+                    np.frombuffer(encode_jpeg(img, 85, swapped_channels=True), np.uint8)
+                    if mode == "jpeg"
+                    else img
+                )
                 if n_distinct == Z:  # nothing to reuse: keep memory flat
                     ds[k] = cache.pop(slot)
                     continue
             ds[k] = cache[slot]
         stats = f.create_group("stats")
-        for k, v in {"head_count": T, "body_count": T, "zed_count": Z, "backlog_peak_bytes": 0}.items():
+        for k, v in {
+            "head_count": T,
+            "body_count": T,
+            "zed_count": Z,
+            "backlog_peak_bytes": 0,
+        }.items():
             stats.create_dataset(k, data=np.int64(v))
-        stats.create_dataset("overflow_reason", data="" if capture_status != "overflow_error"
-                             else "backlog_budget_exceeded", dtype=h5py.string_dtype("utf-8"))
+        stats.create_dataset(
+            "overflow_reason",
+            data="" if capture_status != "overflow_error" else "backlog_budget_exceeded",
+            dtype=h5py.string_dtype("utf-8"),
+        )
     motion.save(path.with_name(path.name.split(".")[0] + ".gt.npz"))
     return path
 
@@ -809,12 +933,23 @@ def generate_human_captures(
     for i in range(num_episodes):
         who = i % max(num_demonstrators, 1)
         f = np.random.default_rng([seed, who]).uniform(0.9, 1.1, size=4)
-        p = dataclasses.replace(base, height=base.height * f[0], arm_length=base.arm_length * f[1],
-                                walk_speed=base.walk_speed * f[2], reach_speed=base.reach_speed * f[3])
+        p = dataclasses.replace(
+            base,
+            height=base.height * f[0],
+            arm_length=base.arm_length * f[1],
+            walk_speed=base.walk_speed * f[2],
+            reach_speed=base.reach_speed * f[3],
+        )
         motion = simulate_task_motion(task, duration_s, fps, p, rng)
-        path = write_recorder_capture(out / f"episode{i + 1:04d}.h5", motion, p, rng,
-                                      image_size=image_size, mode=mode,
-                                      distinct_frames=distinct_frames)
+        path = write_recorder_capture(
+            out / f"episode{i + 1:04d}.h5",
+            motion,
+            p,
+            rng,
+            image_size=image_size,
+            mode=mode,
+            distinct_frames=distinct_frames,
+        )
         paths.append(path)
         mapping[path.name] = {"task": TASK_TEXT.get(task, task), "demonstrator": f"demo_{who:02d}"}
     if task_map:
@@ -822,5 +957,6 @@ def generate_human_captures(
 
         (out / "tasks.yaml").write_text(
             "# capture file -> task and demonstrator (the recorder stores neither)\n"
-            + yaml.safe_dump(mapping, sort_keys=True))
+            + yaml.safe_dump(mapping, sort_keys=True)
+        )
     return paths

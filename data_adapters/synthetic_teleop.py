@@ -78,9 +78,13 @@ class RobotTruth:
         }
         self.base = motion.base_pose.copy()
         self.base[:, 2] = geo.unwrap_yaw(self.base[:, 2])
-        self.head = np.clip(motion.head_yaw_pitch, layout.HEAD_LIMITS[:, 0], layout.HEAD_LIMITS[:, 1])
-        self.hands = {"left": grasp_to_xhand(motion.grasp_left),
-                      "right": grasp_to_xhand(motion.grasp_right)}
+        self.head = np.clip(
+            motion.head_yaw_pitch, layout.HEAD_LIMITS[:, 0], layout.HEAD_LIMITS[:, 1]
+        )
+        self.hands = {
+            "left": grasp_to_xhand(motion.grasp_left),
+            "right": grasp_to_xhand(motion.grasp_right),
+        }
 
     @property
     def duration(self) -> float:
@@ -106,8 +110,9 @@ class RobotTruth:
         return out
 
 
-def _sample_times(rng: np.random.Generator, start: float, end: float, hz: float,
-                  jitter: float) -> np.ndarray:
+def _sample_times(
+    rng: np.random.Generator, start: float, end: float, hz: float, jitter: float
+) -> np.ndarray:
     """Jittered sample times covering [start, end]: strictly increasing, period 1/hz."""
     period = 1.0 / hz
     n = int(np.ceil((end - start) / period)) + 1
@@ -137,7 +142,7 @@ def render_sbs(truth_head: np.ndarray, base: np.ndarray, width: int, height: int
         v = view.copy()
         x0 = int(np.clip(cx + shift - size, 0, half - 1))
         y0 = int(np.clip(cy - size, 0, height - 1))
-        v[y0:y0 + 2 * size, x0:x0 + 2 * size] = (255, 255, 255)
+        v[y0 : y0 + 2 * size, x0 : x0 + 2 * size] = (255, 255, 255)
         views.append(v)
     return np.concatenate(views, axis=1)
 
@@ -159,20 +164,33 @@ def _write_csv(path: Path, columns: list[str], values: np.ndarray, fmt: list[str
 
 
 # --------------------------------------------------------------------------- one episode
-def simulate_robot_motion(task: str, sim: TeleopSimParams, rng: np.random.Generator,
-                          params: MotionParams | None = None,
-                          start_pose: tuple[float, float, float] | None = None) -> TaskMotion:
+def simulate_robot_motion(
+    task: str,
+    sim: TeleopSimParams,
+    rng: np.random.Generator,
+    params: MotionParams | None = None,
+    start_pose: tuple[float, float, float] | None = None,
+) -> TaskMotion:
     """The task played by a robot: the human script slowed by `sim.slowdown`, densely sampled."""
     robot = (params or MotionParams(jitter=0.1)).slowed(sim.slowdown)
-    return simulate_task_motion(task, duration_s=sim.duration_s, fps=sim.dense_hz, params=robot,
-                                rng=rng, start_pose=start_pose)
+    return simulate_task_motion(
+        task,
+        duration_s=sim.duration_s,
+        fps=sim.dense_hz,
+        params=robot,
+        rng=rng,
+        start_pose=start_pose,
+    )
 
 
-def write_teleop_episode(out_dir: Path, task: str = "pick_place", seed: int = 0,
-                         sim: TeleopSimParams | None = None,
-                         params: MotionParams | None = None,
-                         start_pose: tuple[float, float, float] | None = None,
-                         ) -> tuple[Path, dict[str, np.ndarray]]:
+def write_teleop_episode(
+    out_dir: Path,
+    task: str = "pick_place",
+    seed: int = 0,
+    sim: TeleopSimParams | None = None,
+    params: MotionParams | None = None,
+    start_pose: tuple[float, float, float] | None = None,
+) -> tuple[Path, dict[str, np.ndarray]]:
     """Write one raw teleop episode directory and return (path, ground truth at camera times).
 
     start_pose: world planar (x, y, yaw) of the base at the start (random when None).
@@ -197,7 +215,9 @@ def write_teleop_episode(out_dir: Path, task: str = "pick_place", seed: int = 0,
         _write_jpeg(out_dir / rt.CAMERA_DIR / name, img, sim.jpeg_quality)
         names.append(name)
     t0 = sim.clock_start
-    lines = ["frame,timestamp,file"] + [f"{k},{t0 + t:.6f},{n}" for k, (t, n) in enumerate(zip(t_cam, names))]
+    lines = ["frame,timestamp,file"] + [
+        f"{k},{t0 + t:.6f},{n}" for k, (t, n) in enumerate(zip(t_cam, names))
+    ]
     (out_dir / rt.CAMERA_INDEX).write_text("\n".join(lines) + "\n")
 
     # Robot state ~250 Hz: EE poses (xyz + xyzw), head joints, odometry (yaw wrapped).
@@ -212,17 +232,27 @@ def write_teleop_episode(out_dir: Path, task: str = "pick_place", seed: int = 0,
     head = truth.linear_at(truth.head, t_s)
     base = truth.linear_at(truth.base, t_s)
     cols += list(rt.HEAD_COLUMNS) + list(rt.BASE_COLUMNS) + ["control_mode"]
-    vals += [head[:, 0], head[:, 1], base[:, 0], base[:, 1], geo.wrap_angle(base[:, 2]),
-             truth.phase_at(t_s).astype(np.float64)]
+    vals += [
+        head[:, 0],
+        head[:, 1],
+        base[:, 0],
+        base[:, 1],
+        geo.wrap_angle(base[:, 2]),
+        truth.phase_at(t_s).astype(np.float64),
+    ]
     fmt = ["%.6f"] + ["%.7f"] * (len(cols) - 2) + ["%d"]
     _write_csv(out_dir / rt.ROBOT_STATE, cols, np.stack(vals, axis=-1), fmt)
 
     # XHand joint feedback ~39 Hz.
     t_h = _sample_times(rng, -m, D + m, sim.hand_hz, j)
-    hand_vals = [t0 + t_h] + list(truth.linear_at(truth.hands["left"], t_h).T) + list(
-        truth.linear_at(truth.hands["right"], t_h).T)
-    _write_csv(out_dir / rt.XHAND, rt.XHAND_COLUMNS, np.stack(hand_vals, axis=-1),
-               ["%.6f"] + ["%.7f"] * 24)
+    hand_vals = (
+        [t0 + t_h]
+        + list(truth.linear_at(truth.hands["left"], t_h).T)
+        + list(truth.linear_at(truth.hands["right"], t_h).T)
+    )
+    _write_csv(
+        out_dir / rt.XHAND, rt.XHAND_COLUMNS, np.stack(hand_vals, axis=-1), ["%.6f"] + ["%.7f"] * 24
+    )
 
     # MANUS glove ~39 Hz (its own clock phase): per-finger flexion proxies of the closure.
     if sim.with_manus:
@@ -233,7 +263,12 @@ def write_teleop_episode(out_dir: Path, task: str = "pick_place", seed: int = 0,
             for finger in ("thumb", "index", "middle", "ring", "pinky"):
                 mcols.append(f"{side}_{finger}_flex")
                 mvals.append(1.4 * closure)
-        _write_csv(out_dir / rt.MANUS, mcols, np.stack(mvals, axis=-1), ["%.6f"] + ["%.6f"] * (len(mcols) - 1))
+        _write_csv(
+            out_dir / rt.MANUS,
+            mcols,
+            np.stack(mvals, axis=-1),
+            ["%.6f"] + ["%.6f"] * (len(mcols) - 1),
+        )
 
     meta = {
         "format": rt.FORMAT_NAME,
@@ -242,8 +277,12 @@ def write_teleop_episode(out_dir: Path, task: str = "pick_place", seed: int = 0,
         "task_id": task,
         "operator": sim.operator,
         "robot": "astribot_s1_xhand",
-        "synthetic": {"seed": seed, "slowdown": sim.slowdown, "duration_s": D,
-                      "natural_duration_s": motion.metadata.get("natural_duration_s")},
+        "synthetic": {
+            "seed": seed,
+            "slowdown": sim.slowdown,
+            "duration_s": D,
+            "natural_duration_s": motion.metadata.get("natural_duration_s"),
+        },
     }
     (out_dir / rt.META_FILE).write_text(json.dumps(meta, indent=2))
     gt_abs = dict(gt, t=t0 + t_cam)
@@ -256,9 +295,13 @@ def load_ground_truth(episode_dir: Path) -> dict[str, np.ndarray]:
         return {k: z[k] for k in z.files}
 
 
-def generate_teleop_dataset(out_dir: Path, tasks: tuple[str, ...] = ("pick_place",),
-                            episodes_per_task: int = 2, seed: int = 0,
-                            sim: TeleopSimParams | None = None) -> list[Path]:
+def generate_teleop_dataset(
+    out_dir: Path,
+    tasks: tuple[str, ...] = ("pick_place",),
+    episodes_per_task: int = 2,
+    seed: int = 0,
+    sim: TeleopSimParams | None = None,
+) -> list[Path]:
     """Write `episodes_per_task` raw teleop episodes per task under out_dir/<task>_<k>/."""
     unknown = [t for t in tasks if t not in TASKS]
     if unknown:
@@ -266,8 +309,9 @@ def generate_teleop_dataset(out_dir: Path, tasks: tuple[str, ...] = ("pick_place
     paths = []
     for i, task in enumerate(tasks):
         for k in range(episodes_per_task):
-            path, _ = write_teleop_episode(Path(out_dir) / f"{task}_{k:03d}", task,
-                                           seed=seed + 1000 * i + k, sim=sim)
+            path, _ = write_teleop_episode(
+                Path(out_dir) / f"{task}_{k:03d}", task, seed=seed + 1000 * i + k, sim=sim
+            )
             paths.append(path)
     return paths
 
@@ -289,6 +333,7 @@ if __name__ == "__main__":
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--tiny", action="store_true", help="short episodes, 128x48 JPEGs")
     a = ap.parse_args()
-    written = generate_teleop_dataset(a.out_dir, tuple(a.tasks), a.episodes, a.seed,
-                                      tiny_sim() if a.tiny else None)
+    written = generate_teleop_dataset(
+        a.out_dir, tuple(a.tasks), a.episodes, a.seed, tiny_sim() if a.tiny else None
+    )
     print(f"wrote {len(written)} teleop episode(s) under {a.out_dir}")

@@ -39,18 +39,26 @@ def train(cfg: DictConfig) -> dict:
 
     try:
         result = run(cfg)
-    except (ValueError, KeyError, FileNotFoundError) as e:  # bad input: a clear message, no traceback
+    except (
+        ValueError,
+        KeyError,
+        FileNotFoundError,
+    ) as e:  # bad input: a clear message, no traceback
         print(f"[dexroam_train] error: {e}", file=sys.stderr)
         sys.exit(2)
     if not PartialState().is_main_process:  # one summary line per DDP job, not per rank
         return result
     if result["status"] == "not_applicable":
-        print(f"[dexroam_train] not applicable: {result['reason']} (written {cfg.output_dir}/results.json)")
+        print(
+            f"[dexroam_train] not applicable: {result['reason']} (written {cfg.output_dir}/results.json)"
+        )
     else:
         val = result.get("val", {})
         summary = ", ".join(f"{k}={v:.3g}" for k, v in list(val.items())[:4])
-        print(f"[dexroam_train] {result['recipe']} done in {result['seconds']:.1f}s; "
-              f"checkpoint {result.get('checkpoint')}; val {summary} ...; results {cfg.output_dir}/results.json")
+        print(
+            f"[dexroam_train] {result['recipe']} done in {result['seconds']:.1f}s; "
+            f"checkpoint {result.get('checkpoint')}; val {summary} ...; results {cfg.output_dir}/results.json"
+        )
     return result
 
 

@@ -45,7 +45,8 @@ def run(cfg: DictConfig) -> ConversionSummary:
         raise ConversionError(
             f"missing {' and '.join(f'{k}=...' for k in missing)}; usage: python -m "
             "dexroam_train.convert source=dexroam_hdf5 input=<dir or files> output=<dir> "
-            'task="..." (--help lists the options)')
+            'task="..." (--help lists the options)'
+        )
     reader = instantiate(cfg.source.reader)
     if not isinstance(reader, EpisodeReader):
         raise ConversionError(f"source.reader {type(reader).__name__} is not an EpisodeReader")
@@ -59,7 +60,9 @@ def run(cfg: DictConfig) -> ConversionSummary:
         resize = [int(v) for v in resize]
     configure = getattr(reader, "configure_output", None)
     if callable(configure):  # readers that encode in worker processes need the output settings
-        configure(int(cfg.fps), None if resize is None else tuple(resize), video, resize is not None)
+        configure(
+            int(cfg.fps), None if resize is None else tuple(resize), video, resize is not None
+        )
     try:
         summary = write_lerobot_dataset(
             reader,

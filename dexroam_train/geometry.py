@@ -256,9 +256,7 @@ def slerp_between(R_a: np.ndarray, R_b: np.ndarray, weight: np.ndarray) -> np.nd
 def interpolate_poses(times: np.ndarray, poses: np.ndarray, query: np.ndarray) -> np.ndarray:
     """(N, 4, 4) poses -> (M, 4, 4): translation linear, rotation SLERP."""
     poses = np.asarray(poses, dtype=np.float64)
-    t = np.stack(
-        [np.interp(query, times, poses[:, i, 3]) for i in range(3)], axis=-1
-    )
+    t = np.stack([np.interp(query, times, poses[:, i, 3]) for i in range(3)], axis=-1)
     return make_pose(slerp(times, poses[:, :3, :3], query), t)
 
 

@@ -29,6 +29,7 @@ def _metric_units() -> dict[str, str]:
 
     return METRIC_UNITS
 
+
 RECIPE_ORDER = ("robot_only", "cotrain", "pretrain_ft", "pretrain_cotrain_ft")
 RECIPE_LABELS = {
     "robot_only": "Robot-only",
@@ -73,7 +74,9 @@ def build_rows(results: list[tuple[Path, dict[str, Any]]]) -> list[dict[str, Any
         groups[(r.get("policy", "?"), r["recipe"], _budget(r))].append((run_dir, r))
     rows = []
     order = {name: i for i, name in enumerate(RECIPE_ORDER)}
-    for (policy, recipe, budget), runs in sorted(groups.items(), key=lambda kv: (kv[0][0], order.get(kv[0][1], 99), kv[0][2])):
+    for (policy, recipe, budget), runs in sorted(
+        groups.items(), key=lambda kv: (kv[0][0], order.get(kv[0][1], 99), kv[0][2])
+    ):
         ok = [r for _, r in runs if r.get("status") == "ok" and r.get("val")]
         row: dict[str, Any] = {
             "policy": policy,
@@ -100,13 +103,30 @@ def _cell(row: dict[str, Any], metric: str) -> str:
 
 def write_csv(rows: list[dict[str, Any]], path: Path) -> None:
     metrics = tuple(_metric_units())
-    fields = ["policy", "recipe", "robot_episodes", "human_episodes", "runs", "status", *metrics, "run_dirs"]
+    fields = [
+        "policy",
+        "recipe",
+        "robot_episodes",
+        "human_episodes",
+        "runs",
+        "status",
+        *metrics,
+        "run_dirs",
+    ]
     with open(path, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=fields)
         w.writeheader()
         for row in rows:
-            w.writerow({k: (NOT_APPLICABLE if row["status"] == "not_applicable" and k in metrics else
-                            ("" if row.get(k) is None else row.get(k))) for k in fields})
+            w.writerow(
+                {
+                    k: (
+                        NOT_APPLICABLE
+                        if row["status"] == "not_applicable" and k in metrics
+                        else ("" if row.get(k) is None else row.get(k))
+                    )
+                    for k in fields
+                }
+            )
 
 
 def write_markdown(rows: list[dict[str, Any]], path: Path) -> str:
@@ -121,8 +141,12 @@ def write_markdown(rows: list[dict[str, Any]], path: Path) -> str:
         "|" + "|".join(["---"] * len(header)) + "|",
     ]
     for row in rows:
-        cells = [row["policy"], RECIPE_LABELS.get(row["recipe"], row["recipe"]), str(row["robot_episodes"]),
-                 str(row["human_episodes"])] + [_cell(row, m) for m in metrics]
+        cells = [
+            row["policy"],
+            RECIPE_LABELS.get(row["recipe"], row["recipe"]),
+            str(row["robot_episodes"]),
+            str(row["human_episodes"]),
+        ] + [_cell(row, m) for m in metrics]
         lines.append("| " + " | ".join(cells) + " |")
     text = "\n".join(lines) + "\n"
     path.write_text(text)
@@ -161,46 +185,96 @@ def write_plot(rows: list[dict[str, Any]], path: Path) -> None:
     several = len({policy for policy, _ in by_line}) > 1
     palette = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     order = {name: i for i, name in enumerate(RECIPE_ORDER)}
-    colors = {key: palette[(order.get(key[1], len(order) + i)) % len(palette)] for i, key in enumerate(by_line)}
+    colors = {
+        key: palette[(order.get(key[1], len(order) + i)) % len(palette)]
+        for i, key in enumerate(by_line)
+    }
     budgets = sorted({r["robot_episodes"] for r in rows})
     handles: dict[str, Any] = {}
     for ax, metric in zip(axes.flat, units):
         for key, line in by_line.items():
             label = _line_label(*key, several)
-            pts = sorted((r["robot_episodes"], r[metric]) for r in line if r["status"] == "ok" and r.get(metric) is not None)
+            pts = sorted(
+                (r["robot_episodes"], r[metric])
+                for r in line
+                if r["status"] == "ok" and r.get(metric) is not None
+            )
             if pts:
-                (h,) = ax.plot([x for x, _ in pts], [y for _, y in pts], marker="o", color=colors[key], label=label)
+                (h,) = ax.plot(
+                    [x for x, _ in pts],
+                    [y for _, y in pts],
+                    marker="o",
+                    color=colors[key],
+                    label=label,
+                )
                 handles.setdefault(label, h)
             for r in line:
                 if r["status"] == "not_applicable":  # on the x axis, below any data
-                    ax.plot([r["robot_episodes"]], [0.0], marker="X", markersize=9, markerfacecolor="white",
-                            markeredgecolor=colors[key], linestyle="none", clip_on=False,
-                            transform=ax.get_xaxis_transform(), zorder=5)
+                    ax.plot(
+                        [r["robot_episodes"]],
+                        [0.0],
+                        marker="X",
+                        markersize=9,
+                        markerfacecolor="white",
+                        markeredgecolor=colors[key],
+                        linestyle="none",
+                        clip_on=False,
+                        transform=ax.get_xaxis_transform(),
+                        zorder=5,
+                    )
         ax.set_title(metric_title(metric), fontsize=10)
         ax.set_xlabel("robot episodes (training budget)", fontsize=9)
-        ax.set_ylabel(f"{QUANTITY.get(metric.split('.', 1)[1], 'error')} ({units[metric]})", fontsize=9)
+        ax.set_ylabel(
+            f"{QUANTITY.get(metric.split('.', 1)[1], 'error')} ({units[metric]})", fontsize=9
+        )
         ax.set_xticks(budgets)
         ax.tick_params(labelsize=8)
         ax.grid(alpha=0.3)
-    spare = list(axes.flat)[len(units):]
+    spare = list(axes.flat)[len(units) :]
     for ax in spare:
         ax.axis("off")
     legend_ax = spare[0]
-    na = [f"{_line_label(r['policy'], r['recipe'], several)} @ {r['robot_episodes']} robot episodes"
-          for r in rows if r["status"] == "not_applicable"]
+    na = [
+        f"{_line_label(r['policy'], r['recipe'], several)} @ {r['robot_episodes']} robot episodes"
+        for r in rows
+        if r["status"] == "not_applicable"
+    ]
     if na:
         from matplotlib.lines import Line2D
 
-        handles["not applicable"] = Line2D([], [], marker="X", markersize=9, markerfacecolor="white",
-                                           markeredgecolor="0.3", linestyle="none")
+        handles["not applicable"] = Line2D(
+            [],
+            [],
+            marker="X",
+            markersize=9,
+            markerfacecolor="white",
+            markeredgecolor="0.3",
+            linestyle="none",
+        )
     if handles:
-        legend_ax.legend(list(handles.values()), list(handles), loc="upper left", fontsize=9, frameon=False,
-                         title="recipe", title_fontsize=9)
+        legend_ax.legend(
+            list(handles.values()),
+            list(handles),
+            loc="upper left",
+            fontsize=9,
+            frameon=False,
+            title="recipe",
+            title_fontsize=9,
+        )
     if na:
-        legend_ax.text(0.0, 0.25, "X on the x axis = not applicable:\n" + "\n".join(na), fontsize=8.5,
-                       style="italic", va="top", transform=legend_ax.transAxes)
-    fig.suptitle("Validation action error on held-out robot episodes vs robot demonstration budget (lower is better)",
-                 fontsize=12)
+        legend_ax.text(
+            0.0,
+            0.25,
+            "X on the x axis = not applicable:\n" + "\n".join(na),
+            fontsize=8.5,
+            style="italic",
+            va="top",
+            transform=legend_ax.transAxes,
+        )
+    fig.suptitle(
+        "Validation action error on held-out robot episodes vs robot demonstration budget (lower is better)",
+        fontsize=12,
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -212,11 +286,17 @@ def make_report(sweep_dir: str | Path, out: str | Path | None = None) -> dict[st
         raise FileNotFoundError(f"{sweep_dir}: not a directory")
     results = find_results(sweep_dir)
     if not results:
-        raise FileNotFoundError(f"{sweep_dir}: no results.json found (is this a dexroam_train sweep directory?)")
+        raise FileNotFoundError(
+            f"{sweep_dir}: no results.json found (is this a dexroam_train sweep directory?)"
+        )
     out_dir = Path(out) if out else sweep_dir
     out_dir.mkdir(parents=True, exist_ok=True)
     rows = build_rows(results)
-    paths = {"csv": out_dir / "report.csv", "markdown": out_dir / "report.md", "png": out_dir / "report.png"}
+    paths = {
+        "csv": out_dir / "report.csv",
+        "markdown": out_dir / "report.md",
+        "png": out_dir / "report.png",
+    }
     write_csv(rows, paths["csv"])
     write_markdown(rows, paths["markdown"])
     write_plot(rows, paths["png"])
@@ -224,8 +304,12 @@ def make_report(sweep_dir: str | Path, out: str | Path | None = None) -> dict[st
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m dexroam_train.report", description=__doc__.split("\n\n")[0])
-    ap.add_argument("sweep_dir", help="a Hydra multirun directory of python -m dexroam_train -m ...")
+    ap = argparse.ArgumentParser(
+        prog="python -m dexroam_train.report", description=__doc__.split("\n\n")[0]
+    )
+    ap.add_argument(
+        "sweep_dir", help="a Hydra multirun directory of python -m dexroam_train -m ..."
+    )
     ap.add_argument("--out", default=None, help="output directory (default: the sweep directory)")
     args = ap.parse_args(argv)
     try:

@@ -88,7 +88,9 @@ def read_frames(
             parts[feature].append(np.asarray(column.flatten()).reshape(table.num_rows, -1))
     out = {f: np.concatenate(p) if p else np.zeros((0, 0), np.float32) for f, p in parts.items()}
     if any(len(v) == 0 for v in out.values()):
-        raise ValueError(f"{root}: no frames for episodes {wanted if wanted is not None else 'all'}")
+        raise ValueError(
+            f"{root}: no frames for episodes {wanted if wanted is not None else 'all'}"
+        )
     return out
 
 

@@ -54,11 +54,17 @@ def load_episodes(
     episode_index = np.asarray(hf["episode_index"]).reshape(-1)
     state = np.asarray(np.stack(hf[layout.STATE_KEY]), dtype=np.float64)
     action = np.asarray(np.stack(hf[layout.ACTION_KEY]), dtype=np.float64)
-    for key, arr, dim in ((layout.STATE_KEY, state, layout.STATE_DIM),
-                          (layout.ACTION_KEY, action, layout.ACTION_DIM)):
+    for key, arr, dim in (
+        (layout.STATE_KEY, state, layout.STATE_DIM),
+        (layout.ACTION_KEY, action, layout.ACTION_DIM),
+    ):
         if arr.ndim != 2 or arr.shape[1] != dim:
-            raise ValueError(f"{root}: feature {key!r} has shape {arr.shape[1:]}, expected ({dim},)")
-    info = {e.index: e for e in DexroamDatasetMetadata(root, default_source=default_source).episodes}
+            raise ValueError(
+                f"{root}: feature {key!r} has shape {arr.shape[1:]}, expected ({dim},)"
+            )
+    info = {
+        e.index: e for e in DexroamDatasetMetadata(root, default_source=default_source).episodes
+    }
     out = []
     for ep in np.unique(episode_index):
         rows = np.flatnonzero(episode_index == ep)

@@ -93,9 +93,7 @@ def ldlj_of_velocity(
     return float(-np.log(dlj))
 
 
-def ldlj(
-    x: np.ndarray, fs: float, kind: Literal["velocity", "amplitude"] = "velocity"
-) -> float:
+def ldlj(x: np.ndarray, fs: float, kind: Literal["velocity", "amplitude"] = "velocity") -> float:
     """Log dimensionless jerk of a scalar position signal: `ldlj_of_velocity` of its velocity
     dx/dt (the same velocity profile `sparc` uses). kind="velocity": Balasubramanian et al.'s
     peak-velocity normalization (default); kind="amplitude": Hogan & Sternad's, with A the
@@ -178,7 +176,10 @@ def episode_smoothness(
     channels = np.asarray(channels, dtype=np.float64)
     ldljs = np.array([ldlj(channels[:, c], fs, ldlj_kind) for c in range(channels.shape[1])])
     sparcs = np.array(
-        [sparc(channels[:, c], fs, cutoff_hz, amplitude_threshold) for c in range(channels.shape[1])]
+        [
+            sparc(channels[:, c], fs, cutoff_hz, amplitude_threshold)
+            for c in range(channels.shape[1])
+        ]
     )
     ok = np.isfinite(ldljs) & np.isfinite(sparcs)
     if not ok.any():
@@ -215,8 +216,10 @@ SOURCE_LABELS = {"human": "Retargeted Human", "robot": "Teleoperated Robot"}
 
 def format_table(results: dict[str, dict[str, dict]]) -> str:
     """Markdown table like the appendix: results[task][source] = dataset_smoothness(...)."""
-    lines = ["| Task | Data | LDLJ (higher smoother) | SPARC (higher smoother) | episodes |",
-             "|---|---|---|---|---|"]
+    lines = [
+        "| Task | Data | LDLJ (higher smoother) | SPARC (higher smoother) | episodes |",
+        "|---|---|---|---|---|",
+    ]
     per_source: dict[str, list[tuple[float, float]]] = {}
     for task, by_source in results.items():
         for source, r in by_source.items():

@@ -91,7 +91,9 @@ def resolve_task(task: str, specs: dict[str, TaskSpec], where: str = "") -> Task
     norm = task.strip().lower().replace("&", "and")
     for spec in specs.values():
         for cand in (spec.key, spec.name):
-            if cand.lower().replace("&", "and") == norm or cand.lower().replace(" ", "_") == norm.replace(" ", "_"):
+            if cand.lower().replace("&", "and") == norm or cand.lower().replace(
+                " ", "_"
+            ) == norm.replace(" ", "_"):
                 return spec
     raise KeyError(f"{where}: unknown task {task!r}; known: {sorted(specs)}")
 
@@ -112,7 +114,9 @@ class Trial:
 def tcs(reached: Sequence[bool], spec: TaskSpec, ordered: bool = False) -> float:
     """Sum of the weights of the completed milestones (prefix only with ordered=True)."""
     if len(reached) != len(spec.milestones):
-        raise ValueError(f"task {spec.key}: {len(reached)} milestone flags, expected {len(spec.milestones)}")
+        raise ValueError(
+            f"task {spec.key}: {len(reached)} milestone flags, expected {len(spec.milestones)}"
+        )
     total = 0.0
     for flag, m in zip(reached, spec.milestones):
         if flag:
@@ -148,12 +152,16 @@ def _reached(milestones: Any, spec: TaskSpec, where: str) -> tuple[bool, ...]:
     if isinstance(milestones, dict):
         unknown = set(milestones) - set(ids)
         if unknown:
-            raise ValueError(f"{where}: unknown milestones {sorted(unknown)} for task {spec.key}; known: {ids}")
+            raise ValueError(
+                f"{where}: unknown milestones {sorted(unknown)} for task {spec.key}; known: {ids}"
+            )
         return tuple(_flag(milestones.get(i, False), f"{where}: milestone {i!r}") for i in ids)
     milestones = list(milestones)
     if milestones and all(isinstance(m, bool) for m in milestones):
         if len(milestones) != len(ids):
-            raise ValueError(f"{where}: {len(milestones)} flags, task {spec.key} has {len(ids)} milestones")
+            raise ValueError(
+                f"{where}: {len(milestones)} flags, task {spec.key} has {len(ids)} milestones"
+            )
         return tuple(milestones)
     names = [str(m).strip() for m in milestones]
     unknown = [n for n in names if n not in ids]
@@ -162,7 +170,9 @@ def _reached(milestones: Any, spec: TaskSpec, where: str) -> tuple[bool, ...]:
     return tuple(i in names for i in ids)
 
 
-def make_trial(record: dict, specs: dict[str, TaskSpec], where: str, ordered: bool = False) -> Trial:
+def make_trial(
+    record: dict, specs: dict[str, TaskSpec], where: str, ordered: bool = False
+) -> Trial:
     for key in ("task", "strategy"):
         if key not in record or record[key] in (None, ""):
             raise KeyError(f"{where}: field {key!r} missing")
@@ -172,7 +182,9 @@ def make_trial(record: dict, specs: dict[str, TaskSpec], where: str, ordered: bo
     else:  # one column per milestone (CSV)
         missing = [i for i in spec.ids if i not in record]
         if missing:
-            raise KeyError(f"{where}: no 'milestones' field and milestone columns {missing} missing")
+            raise KeyError(
+                f"{where}: no 'milestones' field and milestone columns {missing} missing"
+            )
         reached = tuple(_flag(record[i], f"{where}: column {i!r}") for i in spec.ids)
     success_raw = record.get("success")
     if success_raw is None or (isinstance(success_raw, str) and not success_raw.strip()):
@@ -182,14 +194,21 @@ def make_trial(record: dict, specs: dict[str, TaskSpec], where: str, ordered: bo
     else:
         success = _flag(success_raw, f"{where}: field 'success'")
     return Trial(
-        spec.key, str(record["strategy"]), str(record.get("policy", "") or ""),
-        str(record.get("trial", "") or ""), reached, success, tcs(reached, spec, ordered), where,
+        spec.key,
+        str(record["strategy"]),
+        str(record.get("policy", "") or ""),
+        str(record.get("trial", "") or ""),
+        reached,
+        success,
+        tcs(reached, spec, ordered),
+        where,
     )
 
 
 # --------------------------------------------------------------------------- logs
-def read_logs(paths: Iterable[str | Path], specs: dict[str, TaskSpec] | None = None,
-              ordered: bool = False) -> list[Trial]:
+def read_logs(
+    paths: Iterable[str | Path], specs: dict[str, TaskSpec] | None = None, ordered: bool = False
+) -> list[Trial]:
     """Trials from JSON/CSV files or directories of them (searched recursively)."""
     specs = specs or load_task_specs()
     files: list[Path] = []
@@ -215,7 +234,11 @@ def read_logs(paths: Iterable[str | Path], specs: dict[str, TaskSpec] | None = N
         else:
             with f.open(newline="") as fh:
                 for line_no, row in enumerate(csv.DictReader(fh), start=2):
-                    row = {k.strip(): (v.strip() if isinstance(v, str) else v) for k, v in row.items() if k}
+                    row = {
+                        k.strip(): (v.strip() if isinstance(v, str) else v)
+                        for k, v in row.items()
+                        if k
+                    }
                     trials.append(make_trial(row, specs, f"{f}: line {line_no}", ordered))
     if not trials:
         raise ValueError(f"no rollout logs (*.json, *.csv) found in {[str(p) for p in paths]}")
@@ -240,19 +263,30 @@ def summarize(trials: Sequence[Trial]) -> list[dict]:
         sc = np.array([t.tcs for t in ts], dtype=np.float64)
         sr_m, sr_s, sr_e = _spread(sr)
         tc_m, tc_s, tc_e = _spread(sc)
-        rows.append({
-            "task": task, "policy": policy, "strategy": strategy, "trials": len(ts),
-            "sr": sr_m, "sr_std": sr_s, "sr_sem": sr_e,
-            "tcs": tc_m, "tcs_std": tc_s, "tcs_sem": tc_e,
-            "milestone_rates": np.mean([t.reached for t in ts], axis=0).round(4).tolist(),
-        })
+        rows.append(
+            {
+                "task": task,
+                "policy": policy,
+                "strategy": strategy,
+                "trials": len(ts),
+                "sr": sr_m,
+                "sr_std": sr_s,
+                "sr_sem": sr_e,
+                "tcs": tc_m,
+                "tcs_std": tc_s,
+                "tcs_sem": tc_e,
+                "milestone_rates": np.mean([t.reached for t in ts], axis=0).round(4).tolist(),
+            }
+        )
     return rows
 
 
 def format_table(rows: Sequence[dict], specs: dict[str, TaskSpec] | None = None) -> str:
     specs = specs or load_task_specs()
-    lines = ["| Task | Policy | Strategy | Trials | SR | TCS | milestone rates |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [
+        "| Task | Policy | Strategy | Trials | SR | TCS | milestone rates |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         name = specs[r["task"]].name if r["task"] in specs else r["task"]
         rates = " / ".join(f"{v:.2f}" for v in r["milestone_rates"])
@@ -266,7 +300,18 @@ def format_table(rows: Sequence[dict], specs: dict[str, TaskSpec] | None = None)
 def write_csv(rows: Sequence[dict], path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    keys = ["task", "policy", "strategy", "trials", "sr", "sr_std", "sr_sem", "tcs", "tcs_std", "tcs_sem"]
+    keys = [
+        "task",
+        "policy",
+        "strategy",
+        "trials",
+        "sr",
+        "sr_std",
+        "sr_sem",
+        "tcs",
+        "tcs_std",
+        "tcs_sem",
+    ]
     with path.open("w", newline="") as f:
         w = csv.writer(f)
         w.writerow(keys + ["milestone_rates"])
@@ -275,7 +320,9 @@ def write_csv(rows: Sequence[dict], path: str | Path) -> Path:
     return path
 
 
-def plot_bars(rows: Sequence[dict], path: str | Path, specs: dict[str, TaskSpec] | None = None) -> Path:
+def plot_bars(
+    rows: Sequence[dict], path: str | Path, specs: dict[str, TaskSpec] | None = None
+) -> Path:
     """Grouped bars like the paper's main figure: SR (left) and TCS (right) per task, one bar
     per strategy, error bars = std over trials; one figure row per policy."""
     plt = pyplot()
@@ -287,18 +334,28 @@ def plot_bars(rows: Sequence[dict], path: str | Path, specs: dict[str, TaskSpec]
     width = 0.8 / max(len(strategies), 1)
     x = np.arange(len(tasks))
     for pi, policy in enumerate(policies):
-        for ci, (metric, label, unit) in enumerate((("sr", "Success rate", "fraction of trials"),
-                                                     ("tcs", "Task completion score", "0-1"))):
+        for ci, (metric, label, unit) in enumerate(
+            (("sr", "Success rate", "fraction of trials"), ("tcs", "Task completion score", "0-1"))
+        ):
             ax = axes[pi, ci]
             for si, strategy in enumerate(strategies):
                 vals, errs = [], []
                 for task in tasks:
-                    match = [r for r in rows if r["task"] == task and r["policy"] == policy
-                             and r["strategy"] == strategy]
+                    match = [
+                        r
+                        for r in rows
+                        if r["task"] == task and r["policy"] == policy and r["strategy"] == strategy
+                    ]
                     vals.append(match[0][metric] if match else np.nan)
                     errs.append(match[0][metric + "_std"] if match else 0.0)
-                ax.bar(x + (si - (len(strategies) - 1) / 2) * width, vals, width, yerr=errs,
-                       capsize=2, label=strategy)
+                ax.bar(
+                    x + (si - (len(strategies) - 1) / 2) * width,
+                    vals,
+                    width,
+                    yerr=errs,
+                    capsize=2,
+                    label=strategy,
+                )
             ax.set_xticks(x, [specs[t].name for t in tasks], rotation=15, fontsize=8)
             ax.set_ylim(0, 1.05)
             ax.set_ylabel(f"{label} ({unit})")

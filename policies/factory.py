@@ -29,7 +29,9 @@ _BUILDERS: dict[str, tuple[str, str, str, str]] = {
 }
 
 
-def register_policy(policy_type: str, modeling: str, policy_cls: str, processor: str, factory: str) -> None:
+def register_policy(
+    policy_type: str, modeling: str, policy_cls: str, processor: str, factory: str
+) -> None:
     """Register another policy type (modules given as import paths)."""
     _BUILDERS[policy_type] = (modeling, policy_cls, processor, factory)
 

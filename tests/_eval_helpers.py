@@ -30,8 +30,14 @@ def joint_trajectory(rng: np.random.Generator, T: int, margin: float = 0.15) -> 
     return qa + (qb - qa) * s
 
 
-def make_episode(rng: np.random.Generator, T: int, source: str, task: str, speed: float = 1.0,
-                 image_hw: tuple[int, int] = (48, 64)) -> Episode:
+def make_episode(
+    rng: np.random.Generator,
+    T: int,
+    source: str,
+    task: str,
+    speed: float = 1.0,
+    image_hw: tuple[int, int] = (48, 64),
+) -> Episode:
     r = robot()
     q = joint_trajectory(rng, T)
     poses = {c: np.stack([r.fk(qt, c) for qt in q]) for c in rp.POSE_TARGETS}
@@ -43,9 +49,17 @@ def make_episode(rng: np.random.Generator, T: int, source: str, task: str, speed
     base = np.stack([speed * 0.3 * t, 0.05 * np.sin(t), 0.2 * t], axis=1)
     frames = np.full((T,) + image_hw + (3,), 100, dtype=np.uint8)
     return Episode(
-        timestamps=t, arm_left=poses["arm_left"], arm_right=poses["arm_right"], torso=poses["torso"],
-        hand_left=hands, hand_right=hands.copy(), head=head,
-        images={k: frames for k in layout.IMAGE_KEYS}, task=task, source=source, base_pose=base,
+        timestamps=t,
+        arm_left=poses["arm_left"],
+        arm_right=poses["arm_right"],
+        torso=poses["torso"],
+        hand_left=hands,
+        hand_right=hands.copy(),
+        head=head,
+        images={k: frames for k in layout.IMAGE_KEYS},
+        task=task,
+        source=source,
+        base_pose=base,
         name=f"{source}_{task}",
     )
 

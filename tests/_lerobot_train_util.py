@@ -20,8 +20,12 @@ REPO_ID = "local/dexroam_policy_test"
 FPS = 30
 
 
-def converted_dataset(root: Path, lengths: tuple[int, ...] = (20, 24), hw: tuple[int, int] = (48, 64),
-                      sources: tuple[str, ...] | None = None) -> Path:
+def converted_dataset(
+    root: Path,
+    lengths: tuple[int, ...] = (20, 24),
+    hw: tuple[int, int] = (48, 64),
+    sources: tuple[str, ...] | None = None,
+) -> Path:
     """`sources`: the source tag of each episode (default all "robot", as the public release)."""
     from dexroam_train.data_adapters.dexroam_hdf5 import DexRoamHDF5Reader, synthetic_dexroam_arrays
     from dexroam_train.data_adapters.lerobot_writer import write_lerobot_dataset
@@ -33,16 +37,26 @@ def converted_dataset(root: Path, lengths: tuple[int, ...] = (20, 24), hw: tuple
         path = root.parent / f"{root.name}_raw" / f"ep{i}.hdf5"
         path.parent.mkdir(parents=True, exist_ok=True)
         with h5py.File(path, "w") as f:
-            for key, value in synthetic_dexroam_arrays(T=length, height=hw[0], width=hw[1], seed=i).items():
+            for key, value in synthetic_dexroam_arrays(
+                T=length, height=hw[0], width=hw[1], seed=i
+            ).items():
                 f.create_dataset(key, data=value)
         episodes.extend(reader.read(path))
-    write_lerobot_dataset(episodes, root, repo_id=REPO_ID, fps=FPS, task="pick up the red cup",
-                          show_progress=False)
+    write_lerobot_dataset(
+        episodes, root, repo_id=REPO_ID, fps=FPS, task="pick up the red cup", show_progress=False
+    )
     return root
 
 
-def run_lerobot_train(dataset_root: Path, output_dir: Path, policy_args: list[str], *, steps: int = 2,
-                      batch_size: int = 2, timeout: int = 600) -> subprocess.CompletedProcess:
+def run_lerobot_train(
+    dataset_root: Path,
+    output_dir: Path,
+    policy_args: list[str],
+    *,
+    steps: int = 2,
+    batch_size: int = 2,
+    timeout: int = 600,
+) -> subprocess.CompletedProcess:
     # the console script of the interpreter running the tests (its venv need not be on PATH)
     beside = Path(sys.executable).parent / "lerobot-train"
     exe = str(beside) if beside.is_file() else shutil.which("lerobot-train")
@@ -66,4 +80,6 @@ def run_lerobot_train(dataset_root: Path, output_dir: Path, policy_args: list[st
         f"--output_dir={output_dir}",
     ]
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "offline", "OMP_NUM_THREADS": "1"}
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env, cwd=output_dir.parent)
+    return subprocess.run(
+        cmd, capture_output=True, text=True, timeout=timeout, env=env, cwd=output_dir.parent
+    )

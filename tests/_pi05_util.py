@@ -33,7 +33,9 @@ def randomize_adarms(policy: DexroamPi05Policy, seed: int = 0) -> None:
     with torch.no_grad():
         for module in policy.modules():
             if isinstance(module, AdaRMSNorm):
-                module.dense.weight.copy_(0.05 * torch.randn(module.dense.weight.shape, generator=g))
+                module.dense.weight.copy_(
+                    0.05 * torch.randn(module.dense.weight.shape, generator=g)
+                )
                 module.dense.bias.copy_(0.5 * torch.randn(module.dense.bias.shape, generator=g))
 
 

@@ -17,15 +17,24 @@ def stats(seed: int = 0, n: int = 400, loc: float = 0.0, scale: float = 1.0) -> 
     for key, dim in ((layout.STATE_KEY, layout.STATE_DIM), (layout.ACTION_KEY, layout.ACTION_DIM)):
         x = rng.normal(loc, scale, size=(n, dim)).astype(np.float32)
         out[key] = {
-            "min": x.min(0), "max": x.max(0), "mean": x.mean(0), "std": x.std(0),
-            "q01": np.quantile(x, 0.01, axis=0), "q99": np.quantile(x, 0.99, axis=0),
+            "min": x.min(0),
+            "max": x.max(0),
+            "mean": x.mean(0),
+            "std": x.std(0),
+            "q01": np.quantile(x, 0.01, axis=0),
+            "q99": np.quantile(x, 0.99, axis=0),
             "count": np.array([n]),
         }
     return out
 
 
-def raw_batch(batch_size: int = 2, horizon: int = 8, seed: int = 0, hw: tuple[int, int] = (48, 64),
-              source: list[int] | None = None) -> dict:
+def raw_batch(
+    batch_size: int = 2,
+    horizon: int = 8,
+    seed: int = 0,
+    hw: tuple[int, int] = (48, 64),
+    source: list[int] | None = None,
+) -> dict:
     """Both stereo views in [0, 1], state, action chunk, pad mask, task text (and source_id)."""
     g = torch.Generator().manual_seed(seed)
     batch = {key: torch.rand(batch_size, 3, *hw, generator=g) for key in layout.IMAGE_KEYS}

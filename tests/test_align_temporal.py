@@ -33,21 +33,33 @@ class IndexFrames:
         return np.full(self.hw + (3,), int(i) % 256, np.uint8)
 
 
-def make_episode(n: int = 40, fps: float = 30.0, yaw0: float = 2.8, yaw_rate: float = 0.05,
-                 task: str = "pick") -> Episode:
+def make_episode(
+    n: int = 40, fps: float = 30.0, yaw0: float = 2.8, yaw_rate: float = 0.05, task: str = "pick"
+) -> Episode:
     k = np.arange(n, dtype=float)
     # wrist: straight line in the root frame while rotating about z at a constant rate
     arm = geo.make_pose(geo.rot_z(0.03 * k), np.c_[0.3 + 0.01 * k, -0.2 + 0.005 * k, 1.0 + 0 * k])
-    torso = geo.make_pose(Rotation.from_rotvec(np.c_[0 * k, 0.01 * k, 0 * k]).as_matrix(),
-                          np.c_[0 * k, 0 * k, 1.3 + 0.002 * k])
+    torso = geo.make_pose(
+        Rotation.from_rotvec(np.c_[0 * k, 0.01 * k, 0 * k]).as_matrix(),
+        np.c_[0 * k, 0 * k, 1.3 + 0.002 * k],
+    )
     yaw = geo.wrap_angle(yaw0 + yaw_rate * k)  # recorded wrapped: jumps across +-pi
     base = np.c_[0.02 * k, -0.01 * k, yaw]
     hands = np.linspace(0.0, 1.0, n)[:, None] * np.ones(12)
     head = np.c_[np.linspace(-0.5, 0.5, n), np.linspace(0.2, -0.2, n)]
     return Episode(
-        timestamps=k / fps, arm_left=arm, arm_right=arm.copy(), torso=torso, hand_left=hands,
-        hand_right=1.0 - hands, head=head, images={LEFT_VIEW: IndexFrames(n), RIGHT_VIEW: IndexFrames(n)},
-        task=task, source="human", base_pose=base, metadata={"alignment": {"stage": "aligned"}},
+        timestamps=k / fps,
+        arm_left=arm,
+        arm_right=arm.copy(),
+        torso=torso,
+        hand_left=hands,
+        hand_right=1.0 - hands,
+        head=head,
+        images={LEFT_VIEW: IndexFrames(n), RIGHT_VIEW: IndexFrames(n)},
+        task=task,
+        source="human",
+        base_pose=base,
+        metadata={"alignment": {"stage": "aligned"}},
         name="test",
     )
 
@@ -70,7 +82,7 @@ def test_resampling_keeps_endpoints_and_the_path(n_r):
     # positions on the original straight line: residual of the line fit is zero
     p = out.arm_left[:, :3, 3]
     d = p - p[0]
-    direction = (ep.arm_left[-1, :3, 3] - ep.arm_left[0, :3, 3])
+    direction = ep.arm_left[-1, :3, 3] - ep.arm_left[0, :3, 3]
     direction /= np.linalg.norm(direction)
     assert np.allclose(d - np.outer(d @ direction, direction), 0.0, atol=1e-12)
     # evenly in progress: the wrist's arc length grows linearly
@@ -94,7 +106,9 @@ def test_base_yaw_across_pi_stays_continuous():
     out = resample_by_progress(ep, 100)
     yaw = out.base_pose[:, 2]
     assert np.allclose(np.diff(yaw), 0.02 * 59 / 99)  # continuous, unwrapped, uniform
-    assert np.allclose(yaw[0], 3.0) and np.allclose(geo.wrap_angle(yaw[-1]), geo.wrap_angle(3.0 + 0.02 * 59))
+    assert np.allclose(yaw[0], 3.0) and np.allclose(
+        geo.wrap_angle(yaw[-1]), geo.wrap_angle(3.0 + 0.02 * 59)
+    )
     deltas = sem.base_actions(out)[:-1]
     assert np.abs(deltas[:, 2]).max() < 0.02  # no spurious +-2pi turn in the base action
     # planar path is kept: the summed motion reaches the original end point
@@ -134,8 +148,9 @@ def write_robot_dataset(root, episodes: list[tuple[int, str]], fps: int = 30):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     features = {"observation.state": {"dtype": "float32", "shape": (2,), "names": ["a", "b"]}}
-    ds = LeRobotDataset.create(repo_id="test/robot", fps=fps, features=features, root=root,
-                               use_videos=False)
+    ds = LeRobotDataset.create(
+        repo_id="test/robot", fps=fps, features=features, root=root, use_videos=False
+    )
     for n, task in episodes:
         for _ in range(n):
             ds.add_frame({"observation.state": np.zeros(2, np.float32), "task": task})
@@ -202,7 +217,10 @@ def public_runs(tmp_path_factory):
 
     robot = write_robot_hdf5_dir(tmp_path_factory.mktemp("robot"))
     out = {}
-    for run, temporal in (("robotdir", {"robot_dir": str(robot)}), ("target30", {"target_length": 30})):
+    for run, temporal in (
+        ("robotdir", {"robot_dir": str(robot)}),
+        ("target30", {"target_length": 30}),
+    ):
         reader = HumanCaptureReader(default_task="t", temporal=temporal, image_size=(32, 24))
         out[run] = {name: reader.read(capture(name))[0] for name in EPISODES}
     return out

@@ -21,14 +21,14 @@ def raw_arrays(T: int = 24, seed: int = 0, height: int = 48, width: int = 64) ->
     return synthetic_dexroam_arrays(T=T, height=height, width=width, seed=seed)
 
 
-def write_h5(path: Path, arrays: dict, attrs: dict | None = None,
-             compress_images: bool = False) -> Path:
+def write_h5(
+    path: Path, arrays: dict, attrs: dict | None = None, compress_images: bool = False
+) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     with h5py.File(path, "w") as f:
         for key, value in arrays.items():
             if compress_images and np.ndim(value) == 4:  # several frames per gzip chunk
-                f.create_dataset(key, data=value, chunks=(8,) + value.shape[1:],
-                                 compression="gzip")
+                f.create_dataset(key, data=value, chunks=(8,) + value.shape[1:], compression="gzip")
             else:
                 f.create_dataset(key, data=value)
         for k, v in (attrs or {}).items():
@@ -39,6 +39,7 @@ def write_h5(path: Path, arrays: dict, attrs: dict | None = None,
 def expected_state_action(a: dict, action_mode: str = "relative") -> tuple[np.ndarray, np.ndarray]:
     """From raw HDF5 arrays: state = [3 x pose9 from state poses, hands (deg -> rad), head];
     action = [next hands, 3 x pose9 of the RECORDED relative poses, next head, recorded base]."""
+
     def nxt(x):
         return np.concatenate([x[1:], x[-1:]], axis=0)
 

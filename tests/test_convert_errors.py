@@ -108,8 +108,14 @@ def test_bad_input_names_file_key_frame_and_leaves_nothing(tmp_path, case):
     out, before = _existing_output(tmp_path)
     with pytest.raises(EpisodeReadError) as info:
         # overwrite=true: the existing dataset would be replaced only by a complete conversion
-        write_lerobot_dataset(DexRoamHDF5Reader(), out, inputs=[inputs], task=TASK,
-                              overwrite=True, show_progress=False)
+        write_lerobot_dataset(
+            DexRoamHDF5Reader(),
+            out,
+            inputs=[inputs],
+            task=TASK,
+            overwrite=True,
+            show_progress=False,
+        )
     msg = str(info.value)
     assert str(bad) in msg
     if case == "unreadable":
@@ -129,16 +135,26 @@ def test_existing_output_is_refused_and_untouched(tmp_path):
     write_h5(tmp_path / "in" / "a.hdf5", raw_arrays(T=T))
     out, before = _existing_output(tmp_path)
     with pytest.raises(OutputExistsError, match="already exists") as info:
-        write_lerobot_dataset(DexRoamHDF5Reader(), out, inputs=[tmp_path / "in"], task=TASK,
-                              show_progress=False)
+        write_lerobot_dataset(
+            DexRoamHDF5Reader(), out, inputs=[tmp_path / "in"], task=TASK, show_progress=False
+        )
     assert str(out) in str(info.value)
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     assert leftovers(tmp_path) == []
     # the CLI says the same and exits non-zero
     proc = subprocess.run(
-        [sys.executable, "-m", "dexroam_train.convert", f"input={tmp_path / 'in'}",
-         f"output={out}", f"task={TASK}"],
-        cwd=tmp_path, capture_output=True, text=True, timeout=300,
+        [
+            sys.executable,
+            "-m",
+            "dexroam_train.convert",
+            f"input={tmp_path / 'in'}",
+            f"output={out}",
+            f"task={TASK}",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
         env={**os.environ, "HF_HUB_OFFLINE": "1"},
     )
     assert proc.returncode == 1 and "already exists" in proc.stderr and str(out) in proc.stderr
@@ -147,8 +163,13 @@ def test_existing_output_is_refused_and_untouched(tmp_path):
 
 def test_missing_input_path(tmp_path):
     with pytest.raises(EpisodeReadError, match="does not exist"):
-        write_lerobot_dataset(DexRoamHDF5Reader(), tmp_path / "out", inputs=[tmp_path / "nope"],
-                              task=TASK, show_progress=False)
+        write_lerobot_dataset(
+            DexRoamHDF5Reader(),
+            tmp_path / "out",
+            inputs=[tmp_path / "nope"],
+            task=TASK,
+            show_progress=False,
+        )
     assert not (tmp_path / "out").exists() and leftovers(tmp_path) == []
 
 
@@ -175,9 +196,15 @@ def test_on_error_skip_converts_good_files_and_lists_bad(tmp_path):
     write_h5(tmp_path / "in" / "bad_nan.hdf5", nan)
     (tmp_path / "in" / "bad_unreadable.h5").write_bytes(b"\x00" * 64)
     out, _ = _existing_output(tmp_path)
-    summary = write_lerobot_dataset(DexRoamHDF5Reader(), out, inputs=[tmp_path / "in"],
-                                    task=TASK, on_error="skip", overwrite=True,
-                                    show_progress=False)
+    summary = write_lerobot_dataset(
+        DexRoamHDF5Reader(),
+        out,
+        inputs=[tmp_path / "in"],
+        task=TASK,
+        on_error="skip",
+        overwrite=True,
+        show_progress=False,
+    )
     assert summary.episodes == 2 and summary.frames == 2 * T
     skipped = dict(summary.skipped)
     assert set(Path(f).name for f in skipped) == {"bad_nan.hdf5", "bad_unreadable.h5"}
@@ -203,23 +230,30 @@ def test_skip_mid_video_read_failure_cleans_encoder_files(tmp_path):
     bad = reader.read(write_h5(tmp_path / "in" / "corrupt.hdf5", raw_arrays(T=T, seed=2)))[0]
     bad.images = {k: _FailingFrames(v) for k, v in bad.images.items()}
     out = tmp_path / "out"
-    summary = write_lerobot_dataset([good, bad], out, task=TASK, on_error="skip",
-                                    show_progress=False)
+    summary = write_lerobot_dataset(
+        [good, bad], out, task=TASK, on_error="skip", show_progress=False
+    )
     assert summary.episodes == 1
     ((name, reason),) = summary.skipped
     assert name.endswith("corrupt.hdf5") and "frame 5" in reason and LEFT_IMG in reason
     assert not list(out.glob("encode-*")) and leftovers(tmp_path) == []
     assert sorted(p.name for p in (out / "videos").iterdir()) == [
-        "observation.images.head_stereo_left", "observation.images.head_stereo_right"]
+        "observation.images.head_stereo_left",
+        "observation.images.head_stereo_right",
+    ]
 
 
 def test_skip_with_every_episode_failing_mid_encode_writes_nothing(tmp_path):
     """The first (and only) episode fails while its video is encoded: no empty dataset is
     published, the error lists the skipped file, nothing is left behind."""
-    bad = DexRoamHDF5Reader().read(write_h5(tmp_path / "in" / "corrupt.hdf5", raw_arrays(T=T, seed=2)))[0]
+    bad = DexRoamHDF5Reader().read(
+        write_h5(tmp_path / "in" / "corrupt.hdf5", raw_arrays(T=T, seed=2))
+    )[0]
     bad.images = {k: _FailingFrames(v) for k, v in bad.images.items()}
     out = tmp_path / "out"
-    with pytest.raises(ConversionError, match=r"no episode could be converted.*corrupt\.hdf5.*frame 5"):
+    with pytest.raises(
+        ConversionError, match=r"no episode could be converted.*corrupt\.hdf5.*frame 5"
+    ):
         write_lerobot_dataset([bad], out, task=TASK, on_error="skip", show_progress=False)
     assert not out.exists() and leftovers(tmp_path) == []
 
@@ -243,7 +277,13 @@ def test_failure_while_committing_is_not_skipped(tmp_path, monkeypatch):
     monkeypatch.setattr(writer, "_lerobot_columns", columns_then_disk_full)
     out = tmp_path / "out"
     with pytest.raises(writer.ConversionError, match="No space left") as info:
-        write_lerobot_dataset(DexRoamHDF5Reader(), out, inputs=[tmp_path / "in"], task=TASK,
-                              on_error="skip", show_progress=False)
+        write_lerobot_dataset(
+            DexRoamHDF5Reader(),
+            out,
+            inputs=[tmp_path / "in"],
+            task=TASK,
+            on_error="skip",
+            show_progress=False,
+        )
     assert "ep1.hdf5" in str(info.value)
     assert not out.exists() and leftovers(tmp_path) == []

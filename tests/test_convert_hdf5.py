@@ -34,16 +34,28 @@ TASK = "pick up the red cup"
 REPO = "local/dexroam_test"
 LENGTHS = (30, 40)
 # Isaac-GR00T's RotationType values (gr00t/data/schema.py); null = not a rotation-only field
-GR00T_ROTATION_TYPES = {None, "axis_angle", "quaternion", "rotation_6d", "matrix",
-                        "euler_angles_rpy", "euler_angles_ryp", "euler_angles_pry",
-                        "euler_angles_pyr", "euler_angles_yrp", "euler_angles_ypr"}
+GR00T_ROTATION_TYPES = {
+    None,
+    "axis_angle",
+    "quaternion",
+    "rotation_6d",
+    "matrix",
+    "euler_angles_rpy",
+    "euler_angles_ryp",
+    "euler_angles_pry",
+    "euler_angles_pyr",
+    "euler_angles_yrp",
+    "euler_angles_ypr",
+}
 
 
 def _load(root: Path):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     return LeRobotDataset(
-        REPO, root=root, video_backend="pyav",
+        REPO,
+        root=root,
+        video_backend="pyav",
         delta_timestamps={"action": [k / FPS for k in range(HORIZON)]},
     )
 
@@ -64,10 +76,22 @@ def cli_dataset(tmp_path_factory):
     cwd = base / "cwd"
     cwd.mkdir()
     proc = subprocess.run(
-        [sys.executable, "-m", "dexroam_train.convert", "source=dexroam_hdf5",
-         f"input={base / 'in'}", f"output={out}", f"task={TASK}", f"repo_id={REPO}",
-         f"fps={FPS}", "progress=false"],
-        cwd=cwd, capture_output=True, text=True, timeout=600,
+        [
+            sys.executable,
+            "-m",
+            "dexroam_train.convert",
+            "source=dexroam_hdf5",
+            f"input={base / 'in'}",
+            f"output={out}",
+            f"task={TASK}",
+            f"repo_id={REPO}",
+            f"fps={FPS}",
+            "progress=false",
+        ],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=600,
         env={**os.environ, "HF_HUB_OFFLINE": "1"},
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -89,8 +113,8 @@ def test_state_action_equal_hdf5_values(cli_dataset):
     offset = 0
     for a, T in zip(cli_dataset["raws"], LENGTHS):
         exp_state, exp_action = expected_state_action(a)
-        got_state = np.stack(hf["observation.state"][offset: offset + T])
-        got_action = np.stack(hf["action"][offset: offset + T])
+        got_state = np.stack(hf["observation.state"][offset : offset + T])
+        got_action = np.stack(hf["action"][offset : offset + T])
         np.testing.assert_allclose(got_state, exp_state, rtol=0, atol=1e-6)
         np.testing.assert_allclose(got_action, exp_action, rtol=0, atol=1e-6)
         offset += T
@@ -144,12 +168,23 @@ def test_metadata_files(cli_dataset):
 
     modality = json.loads((root / "meta/modality.json").read_text())
     # a pose component is two GR00T fields: xyz and the rot6d rotation (rotation_type rotation_6d)
-    assert modality["state"]["arm_left_pos"] == {**modality["state"]["arm_left_pos"], "start": 0, "end": 3,
-                                                 "rotation_type": None}
-    assert modality["state"]["arm_left_rot6d"] == {**modality["state"]["arm_left_rot6d"], "start": 3, "end": 9,
-                                                   "rotation_type": "rotation_6d"}
+    assert modality["state"]["arm_left_pos"] == {
+        **modality["state"]["arm_left_pos"],
+        "start": 0,
+        "end": 3,
+        "rotation_type": None,
+    }
+    assert modality["state"]["arm_left_rot6d"] == {
+        **modality["state"]["arm_left_rot6d"],
+        "start": 3,
+        "end": 9,
+        "rotation_type": "rotation_6d",
+    }
     assert [k for k, v in modality["action"].items() if v["rotation_type"] == "rotation_6d"] == [
-        "arm_left_rot6d", "arm_right_rot6d", "torso_rot6d"]
+        "arm_left_rot6d",
+        "arm_right_rot6d",
+        "torso_rot6d",
+    ]
     assert modality["state"]["head"] == {**modality["state"]["head"], "start": 51, "end": 53}
     assert modality["action"]["hand_left"]["start"] == 0
     assert (modality["action"]["base"]["start"], modality["action"]["base"]["end"]) == (53, 56)
@@ -162,15 +197,24 @@ def test_metadata_files(cli_dataset):
         assert slices == sorted(slices) and slices[0][0] == 0 and slices[-1][1] == comps[-1].stop
         assert all(a[1] == b[0] for a, b in zip(slices, slices[1:]))  # contiguous, no overlap
         for v in modality[part].values():  # Isaac-GR00T's LeRobotStateActionMetadata fields
-            assert set(v) <= {"start", "end", "original_key", "absolute", "rotation_type",
-                              "dtype", "range"}
+            assert set(v) <= {
+                "start",
+                "end",
+                "original_key",
+                "absolute",
+                "rotation_type",
+                "dtype",
+                "range",
+            }
             assert v["rotation_type"] in GR00T_ROTATION_TYPES, v
             # a rotation_type describes a rotation-only field of matching width
             width = {None: None, "rotation_6d": 6, "quaternion": 4, "axis_angle": 3}
             assert width.get(v["rotation_type"]) in (None, v["end"] - v["start"]), v
 
     dex = json.loads((root / "meta/dexroam.json").read_text())
-    assert dex["action_mode"] == "relative" and dex["layout"] == json.loads(json.dumps(layout.describe()))
+    assert dex["action_mode"] == "relative" and dex["layout"] == json.loads(
+        json.dumps(layout.describe())
+    )
     assert dex["converter_version"]
 
     rows = read_episode_metadata(root)
@@ -178,7 +222,9 @@ def test_metadata_files(cli_dataset):
     assert [r["source"] for r in rows] == ["robot", "robot"]
     assert [r["original_length"] for r in rows] == list(LENGTHS)
     assert rows[1]["source_file"].endswith("ep1.hdf5") and rows[1]["task"] == TASK
-    assert rows[0]["resample_factor"] == 1.0 and rows[0]["alignment"]["temporal_resampling"] is False
+    assert (
+        rows[0]["resample_factor"] == 1.0 and rows[0]["alignment"]["temporal_resampling"] is False
+    )
     episodes = pd.read_parquet(root / "meta/episodes/chunk-000/file-000.parquet")
     assert list(episodes["dexroam/source"]) == ["robot", "robot"]
     assert list(episodes["length"]) == list(LENGTHS)
@@ -190,12 +236,20 @@ def test_human_tag_absolute_actions_and_resize(tmp_path):
     robot_raw, human_raw = raw_arrays(T=20, seed=3), raw_arrays(T=25, seed=4)
     robot_path = write_h5(tmp_path / "robot" / "r.hdf5", robot_raw)
     human_path = write_h5(tmp_path / "human" / "h.h5", human_raw, compress_images=True)
-    episodes = [*DexRoamHDF5Reader("robot").read(robot_path),
-                *DexRoamHDF5Reader("human", demonstrator_id="p07").read(human_path)]
+    episodes = [
+        *DexRoamHDF5Reader("robot").read(robot_path),
+        *DexRoamHDF5Reader("human", demonstrator_id="p07").read(human_path),
+    ]
     out = tmp_path / "mixed"
     summary = write_lerobot_dataset(
-        episodes, out, repo_id=REPO, fps=FPS, task=TASK, action_mode="absolute",
-        image_size=(24, 32), show_progress=False,
+        episodes,
+        out,
+        repo_id=REPO,
+        fps=FPS,
+        task=TASK,
+        action_mode="absolute",
+        image_size=(24, 32),
+        show_progress=False,
     )
     assert summary.episodes == 2 and summary.frames == 45
     assert summary.sources == {"robot": 1, "human": 1}
@@ -226,20 +280,40 @@ def test_human_tag_absolute_actions_and_resize(tmp_path):
 def test_cli_help_and_cfg_job(tmp_path):
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
     run = [sys.executable, "-m", "dexroam_train.convert"]
-    help_out = subprocess.run(run + ["--help"], cwd=tmp_path, capture_output=True, text=True,
-                              env=env, timeout=300)
+    help_out = subprocess.run(
+        run + ["--help"], cwd=tmp_path, capture_output=True, text=True, env=env, timeout=300
+    )
     assert help_out.returncode == 0 and "source=dexroam_hdf5" in help_out.stdout
     cfg = subprocess.run(
-        run + ["--cfg", "job", "input=a.hdf5", "output=out", "fps=15", "action_mode=absolute",
-               "source.reader.source_tag=human", "resize=[480,640]"],
-        cwd=tmp_path, capture_output=True, text=True, env=env, timeout=300,
+        run
+        + [
+            "--cfg",
+            "job",
+            "input=a.hdf5",
+            "output=out",
+            "fps=15",
+            "action_mode=absolute",
+            "source.reader.source_tag=human",
+            "resize=[480,640]",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
     )
     assert cfg.returncode == 0, cfg.stderr
     assert "DexRoamHDF5Reader" in cfg.stdout and "source_tag: human" in cfg.stdout
     assert "fps: 15" in cfg.stdout and "action_mode: absolute" in cfg.stdout
     # forgetting input/output: one clear line, no traceback
-    bare = subprocess.run(run + [f"input={tmp_path / 'x'}"], cwd=tmp_path, capture_output=True,
-                          text=True, env=env, timeout=300)
+    bare = subprocess.run(
+        run + [f"input={tmp_path / 'x'}"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
     assert bare.returncode == 1 and "missing output=" in bare.stderr
     assert "Traceback" not in bare.stderr
     assert list(tmp_path.iterdir()) == []

@@ -23,7 +23,9 @@ def merged(tmp_path_factory):
     base = tmp_path_factory.mktemp("tools")
     robot = make_dataset(base / "robot", ["robot"] * 2, length=8, seed=1)
     human = make_dataset(base / "human", ["human"] * 2, length=8, seed=2)
-    parts = [LeRobotDataset(f"local/{p.name}", root=p, video_backend="pyav") for p in (robot, human)]
+    parts = [
+        LeRobotDataset(f"local/{p.name}", root=p, video_backend="pyav") for p in (robot, human)
+    ]
     merge_datasets(parts, output_repo_id="local/merged", output_dir=base / "merged")
     # LeRobot's tools do not copy this project's files; nothing below may need them
     assert not (base / "merged" / "meta" / "dexroam_episodes.jsonl").exists()
@@ -55,7 +57,10 @@ def test_sources_after_lerobot_delete_and_split(merged, tmp_path):
     assert {e.source_origin for e in meta.episodes} == {"frame feature"}
 
     parts = split_dataset(src, splits={"a": [0, 2], "b": [1, 3]}, output_dir=tmp_path / "split")
-    for name, expected in (("a", {"robot": [0], "human": [1]}), ("b", {"robot": [0], "human": [1]})):
+    for name, expected in (
+        ("a", {"robot": [0], "human": [1]}),
+        ("b", {"robot": [0], "human": [1]}),
+    ):
         assert DexroamDatasetMetadata(parts[name].root).episodes_by_source() == expected
 
 
@@ -63,12 +68,24 @@ def test_untagged_dataset_needs_to_be_listed_under_a_source(tmp_path):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     root = tmp_path / "plain"
-    ds = LeRobotDataset.create("local/plain", fps=30, root=root, use_videos=False,
-                               features={"observation.state": {"dtype": "float32", "shape": (53,), "names": None},
-                                         "action": {"dtype": "float32", "shape": (56,), "names": None}})
+    ds = LeRobotDataset.create(
+        "local/plain",
+        fps=30,
+        root=root,
+        use_videos=False,
+        features={
+            "observation.state": {"dtype": "float32", "shape": (53,), "names": None},
+            "action": {"dtype": "float32", "shape": (56,), "names": None},
+        },
+    )
     for _ in range(3):
-        ds.add_frame({"observation.state": np.zeros(53, np.float32), "action": np.zeros(56, np.float32),
-                      "task": "t"})
+        ds.add_frame(
+            {
+                "observation.state": np.zeros(53, np.float32),
+                "action": np.zeros(56, np.float32),
+                "task": "t",
+            }
+        )
     ds.save_episode()
     ds.finalize()
     with pytest.raises(DatasetMetadataError, match=r"episode 0 has no source.*data.robot.roots"):
@@ -82,12 +99,25 @@ def test_robot_only_training_on_a_merged_dataset_uses_its_robot_episodes(merged,
     from dexroam_train.training.recipes import run
 
     out = tmp_path / "run"
-    run(compose_train([
-        "policy=pi05_tiny", "recipe=robot_only", f"data.robot.roots=[{merged}]", "train.steps=1",
-        "data.robot.num_val_episodes=1", "data.horizon=4", "train.batch_size=2", "validation.max_batches=1",
-        "validation.batch_size=2", "wandb.mode=disabled", "train.progress=false", f"output_dir={out}",
-        f"pretrain.cache_dir={tmp_path / 'cache'}",
-    ]))
+    run(
+        compose_train(
+            [
+                "policy=pi05_tiny",
+                "recipe=robot_only",
+                f"data.robot.roots=[{merged}]",
+                "train.steps=1",
+                "data.robot.num_val_episodes=1",
+                "data.horizon=4",
+                "train.batch_size=2",
+                "validation.max_batches=1",
+                "validation.batch_size=2",
+                "wandb.mode=disabled",
+                "train.progress=false",
+                f"output_dir={out}",
+                f"pretrain.cache_dir={tmp_path / 'cache'}",
+            ]
+        )
+    )
     split = json.loads((out / "split.json").read_text())
     used = {int(k.split(":")[1]) for k in split["train"]["robot"] + split["val"]}
     assert used == {0, 1}  # the merged dataset's robot episodes only

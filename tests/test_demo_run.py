@@ -13,9 +13,17 @@ from dexroam_train.training.demo import DemoSettings, run_demo
 
 
 def test_demo_reduced_end_to_end(tmp_path, capsys):
-    s = DemoSettings(out=tmp_path / "demo", robot_episodes=3, human_episodes=2, robot_duration_s=1.2,
-                     steps=3, batch_size=2, horizon=4, wandb="disabled",
-                     overrides=("validation.max_batches=1", "validation.batch_size=2", "train.progress=false"))
+    s = DemoSettings(
+        out=tmp_path / "demo",
+        robot_episodes=3,
+        human_episodes=2,
+        robot_duration_s=1.2,
+        steps=3,
+        batch_size=2,
+        horizon=4,
+        wandb="disabled",
+        overrides=("validation.max_batches=1", "validation.batch_size=2", "train.progress=false"),
+    )
     summary = run_demo(s)
     out = capsys.readouterr().out
     assert "dexroam-train demo" in out and summary["checkpoint"] in out and "bundle" in out
@@ -23,7 +31,12 @@ def test_demo_reduced_end_to_end(tmp_path, capsys):
     robot = LeRobotDataset("demo/robot", root=summary["robot_dataset"], video_backend="pyav")
     human = LeRobotDataset("demo/human", root=summary["human_dataset"], video_backend="pyav")
     assert robot.meta.total_episodes == 3 and human.meta.total_episodes == 2
-    sources = {json.loads(x)["source"] for x in (Path(summary["human_dataset"]) / "meta" / "dexroam_episodes.jsonl").read_text().splitlines()}
+    sources = {
+        json.loads(x)["source"]
+        for x in (Path(summary["human_dataset"]) / "meta" / "dexroam_episodes.jsonl")
+        .read_text()
+        .splitlines()
+    }
     assert sources == {"human"}
     assert summary["episodes"] == {"robot": 2, "human": 2, "val": 1}
 

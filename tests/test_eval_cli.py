@@ -38,13 +38,29 @@ def test_distribution_command(datasets, capsys):
     assert rows["all tasks"]["stage0"]["n_per_source"] == 120
     for r in rows.values():
         assert r["aligned"]["mmd"] >= 0 and r["stage0"]["swd"] > 0
-    assert len(res["figures"]) == 5 and all((out / f).exists() for f in
-                                             ["pca_pick_chips_can.png", "pca_pour_water.png", "pca_all_tasks.png",
-                                              "pca_tasks.png", "mmd_swd_bars.png"])
+    assert len(res["figures"]) == 5 and all(
+        (out / f).exists()
+        for f in [
+            "pca_pick_chips_can.png",
+            "pca_pour_water.png",
+            "pca_all_tasks.png",
+            "pca_tasks.png",
+            "mmd_swd_bars.png",
+        ]
+    )
     # explicit stage-0 roots take the same path
-    rc = evaluate.main(["distribution", f"human={root}", f"robot={root}", f"human_stage0={root}",
-                        f"robot_stage0={root}", f"human_raw_relative={root}", "per_task=false",
-                        f"out_dir={out}/explicit"])
+    rc = evaluate.main(
+        [
+            "distribution",
+            f"human={root}",
+            f"robot={root}",
+            f"human_stage0={root}",
+            f"robot_stage0={root}",
+            f"human_raw_relative={root}",
+            "per_task=false",
+            f"out_dir={out}/explicit",
+        ]
+    )
     assert rc == 0
     text = capsys.readouterr().out
     assert "Raw relative (no temporal resampling" in text and "DERIVED" not in text
@@ -66,22 +82,38 @@ def test_smoothness_and_replay_commands(datasets, capsys):
     assert sm["pour_water"]["human"]["episodes_used"] == 2
     assert np.isfinite(sm["pour_water"]["robot"]["sparc"])
 
-    assert evaluate.main(["replay", f"dataset={root}", "sources=[human]", "max_episodes=1",
-                          f"out_dir={out}/rp"]) == 0
+    assert (
+        evaluate.main(
+            ["replay", f"dataset={root}", "sources=[human]", "max_episodes=1", f"out_dir={out}/rp"]
+        )
+        == 0
+    )
     text = capsys.readouterr().out
     assert "| Completed | | 1/1 | 1/1 | 2/2 |" in text
     rp = json.loads((out / "rp" / "replay.json").read_text())
     assert rp["all"]["ik_failures"] == 0 and rp["all"]["arm_left.position_mm_max"] < 1.0
-    assert evaluate.main(["replay", f"dataset={root}", "sources=[robot]", "max_episodes=1",
-                          "targets=actions_closed_loop", f"out_dir={out}/rp2"]) == 0
+    assert (
+        evaluate.main(
+            [
+                "replay",
+                f"dataset={root}",
+                "sources=[robot]",
+                "max_episodes=1",
+                "targets=actions_closed_loop",
+                f"out_dir={out}/rp2",
+            ]
+        )
+        == 0
+    )
 
 
 def test_tcs_command_and_usage_errors(tmp_path, capsys):
     logs = tmp_path / "logs"
     logs.mkdir()
     for i, reached in enumerate([5, 3, 0]):
-        (logs / f"t{i}.json").write_text(json.dumps(
-            {"task": "pick_chips_can", "strategy": "robot_only", "milestones": reached}))
+        (logs / f"t{i}.json").write_text(
+            json.dumps({"task": "pick_chips_can", "strategy": "robot_only", "milestones": reached})
+        )
     assert evaluate.main(["tcs", f"logs={logs}", f"out_dir={tmp_path}/out"]) == 0
     text = capsys.readouterr().out
     assert "| Pick Chips Can | - | robot_only | 3 | 0.33 ± 0.58 | 0.53 ± 0.50 |" in text
@@ -91,15 +123,24 @@ def test_tcs_command_and_usage_errors(tmp_path, capsys):
     assert evaluate.main(["distribution", "bogus=1"]) == 2
     assert "unknown keys ['bogus']" in capsys.readouterr().err
     assert evaluate.main(["frobnicate"]) == 2
-    assert evaluate.main(["distribution", f"human={tmp_path}", f"robot={tmp_path}", f"robot_stage0={tmp_path}"]) == 2
+    assert (
+        evaluate.main(
+            ["distribution", f"human={tmp_path}", f"robot={tmp_path}", f"robot_stage0={tmp_path}"]
+        )
+        == 2
+    )
     assert "robot_stage0 needs human_stage0" in capsys.readouterr().err
     assert evaluate.main(["smoothness", f"human={tmp_path}"]) == 2
     assert "not a LeRobot dataset (meta/info.json missing)" in capsys.readouterr().err
 
 
 def test_module_entry_point_help():
-    out = subprocess.run([sys.executable, "-m", "dexroam_train.evaluate", "--help"],
-                         capture_output=True, text=True, check=True).stdout
+    out = subprocess.run(
+        [sys.executable, "-m", "dexroam_train.evaluate", "--help"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
     assert "distribution human=<root> robot=<root>" in out
 
 
@@ -107,8 +148,9 @@ def test_replay_names_the_sources_to_pass_and_evaluations_show_progress(datasets
     """The replay default (sources=[human]) on a robot-only dataset says which sources to pass;
     the longer evaluations draw a progress bar (on stderr)."""
     rng = np.random.default_rng(1)
-    robot_only = H.write_dataset(tmp_path / "robot_only",
-                                 [H.make_episode(rng, 20, "robot", "pour_water") for _ in range(2)])
+    robot_only = H.write_dataset(
+        tmp_path / "robot_only", [H.make_episode(rng, 20, "robot", "pour_water") for _ in range(2)]
+    )
     assert evaluate.main(["replay", f"dataset={robot_only}", f"out_dir={tmp_path}/rp"]) == 2
     err = capsys.readouterr().err
     assert "no episodes of sources=['human']" in err
@@ -116,6 +158,16 @@ def test_replay_names_the_sources_to_pass_and_evaluations_show_progress(datasets
     root = str(datasets["mixed"])
     assert evaluate.main(["smoothness", f"robot={root}", f"out_dir={tmp_path}/sm"]) == 0
     assert "smoothness (robot)" in capsys.readouterr().err
-    assert evaluate.main(["distribution", f"human={root}", f"robot={root}", "per_task=false",
-                          f"out_dir={tmp_path}/dist"]) == 0
+    assert (
+        evaluate.main(
+            [
+                "distribution",
+                f"human={root}",
+                f"robot={root}",
+                "per_task=false",
+                f"out_dir={tmp_path}/dist",
+            ]
+        )
+        == 0
+    )
     assert "distribution (MMD, SWD, PCA)" in capsys.readouterr().err

@@ -9,6 +9,7 @@ from dexroam_train.eval import distribution as dist
 
 def naive_mmd(x, y, b):
     """Direct V-statistic from the appendix formula (scipy cdist, float64)."""
+
     def k(a, c):
         return np.exp(-cdist(a, c, "sqeuclidean") / (2 * b))
 
@@ -48,10 +49,14 @@ def test_median_bandwidth_exact_on_large_pooled_set():
     # N = 3000 pooled samples: 9M distances, large enough for the bracketed selection path.
     rng = np.random.default_rng(3)
     z = rng.standard_normal((3000, 5)) * np.array([1.0, 2.0, 0.5, 1.0, 3.0])
-    assert dist.median_sq_distance(z) == pytest.approx(np.median(pdist(z, "sqeuclidean")), rel=1e-12)
+    assert dist.median_sq_distance(z) == pytest.approx(
+        np.median(pdist(z, "sqeuclidean")), rel=1e-12
+    )
     # odd number of pairs too (N = 2 mod 4 gives an odd pair count)
     z = z[:2998]
-    assert dist.median_sq_distance(z) == pytest.approx(np.median(pdist(z, "sqeuclidean")), rel=1e-12)
+    assert dist.median_sq_distance(z) == pytest.approx(
+        np.median(pdist(z, "sqeuclidean")), rel=1e-12
+    )
 
 
 def test_swd_in_1d_equals_w1_between_sorted_samples():
@@ -121,7 +126,9 @@ def test_compare_sources_protocol_is_seeded_and_detects_alignment(tmp_path):
     again = dist.compare_sources(human_near, robot, "aligned", seed=1)
     # same seed, same samples and directions; the kernel sums may run on another thread count
     # (chosen from the load average), which moves the last bits only
-    assert near.mmd == pytest.approx(again.mmd, rel=1e-12) and near.swd == pytest.approx(again.swd, rel=1e-12)
+    assert near.mmd == pytest.approx(again.mmd, rel=1e-12) and near.swd == pytest.approx(
+        again.swd, rel=1e-12
+    )
     assert far.n_per_source == near.n_per_source == 1536  # min(6*256, 8*200)
     assert near.mmd < far.mmd and near.swd < far.swd
     assert dist.reduction_percent(far.mmd, near.mmd) > 0
@@ -130,13 +137,16 @@ def test_compare_sources_protocol_is_seeded_and_detects_alignment(tmp_path):
     pooled = np.concatenate([near.human, near.robot])
     assert np.allclose(np.median(pooled, axis=0), 0.0, atol=1e-9)
     # another stage's space (raw vs aligned relative): its normalization and kernel as given
-    shared = dist.compare_sources(human_far, robot, "raw", seed=2, bandwidth=near.bandwidth,
-                                  stats=near.stats, with_pca=False)
+    shared = dist.compare_sources(
+        human_far, robot, "raw", seed=2, bandwidth=near.bandwidth, stats=near.stats, with_pca=False
+    )
     assert shared.stats is near.stats and shared.bandwidth == near.bandwidth
     raw_rows = np.concatenate(human_far)
     back = shared.human * near.stats.scale + near.stats.median  # undo the aligned normalization
     assert np.abs(raw_rows[:, None, :] - back[None, :5, :]).max(axis=2).min(axis=0).max() < 1e-9
-    assert shared.mmd == pytest.approx(naive_mmd(shared.human, shared.robot, near.bandwidth), rel=1e-7)
+    assert shared.mmd == pytest.approx(
+        naive_mmd(shared.human, shared.robot, near.bandwidth), rel=1e-7
+    )
     png = dist.plot_pca([far, near], tmp_path / "pca.png")
     assert png.stat().st_size > 10_000
     table = dist.format_table([{"task": "t", "stage0": far, "aligned": near}])

@@ -8,8 +8,13 @@ from dexroam_train.eval import task_completion as tc
 
 def test_paper_tasks_and_weights_are_configured():
     specs = tc.load_task_specs()
-    assert list(specs) == ["pick_chips_can", "pour_water", "throw_trash", "deliver_fruit",
-                           "push_chair_close_laptop"]
+    assert list(specs) == [
+        "pick_chips_can",
+        "pour_water",
+        "throw_trash",
+        "deliver_fruit",
+        "push_chair_close_laptop",
+    ]
     assert [m.weight for m in specs["pour_water"].milestones] == [0.1, 0.2, 0.2, 0.2, 0.3]
     assert [m.weight for m in specs["throw_trash"].milestones] == [0.2, 0.2, 0.2, 0.3, 0.1]
     for s in specs.values():
@@ -20,23 +25,45 @@ def test_paper_tasks_and_weights_are_configured():
 def test_tcs_of_given_logs(tmp_path):
     specs = tc.load_task_specs()
     # Pour Water: reach (0.1) + grasp (0.2) + lift (0.2), no move, no pour -> 0.5, not success
-    (tmp_path / "a.json").write_text(json.dumps({
-        "task": "pour_water", "strategy": "cotrain", "policy": "groot", "trial": 1,
-        "milestones": ["reach_container", "stable_grasp", "lift_5cm"]}))
+    (tmp_path / "a.json").write_text(
+        json.dumps(
+            {
+                "task": "pour_water",
+                "strategy": "cotrain",
+                "policy": "groot",
+                "trial": 1,
+                "milestones": ["reach_container", "stable_grasp", "lift_5cm"],
+            }
+        )
+    )
     # Throw Trash by display name, flags mapping: all but the last milestone -> 0.9; success is
     # the last milestone by default, so not a success
-    (tmp_path / "b.json").write_text(json.dumps({
-        "task": "Throw Trash", "strategy": "cotrain", "policy": "groot",
-        "milestones": {"hand_in_envelope": True, "stable_grasp": True, "base_to_bin": True,
-                       "release_into_bin": True, "bin_undisturbed": False}}))
+    (tmp_path / "b.json").write_text(
+        json.dumps(
+            {
+                "task": "Throw Trash",
+                "strategy": "cotrain",
+                "policy": "groot",
+                "milestones": {
+                    "hand_in_envelope": True,
+                    "stable_grasp": True,
+                    "base_to_bin": True,
+                    "release_into_bin": True,
+                    "bin_undisturbed": False,
+                },
+            }
+        )
+    )
     # CSV with one 0/1 column per milestone + explicit success, and a ';' list row
     (tmp_path / "c.csv").write_text(
         "task,strategy,policy,trial,move_to_table,hand_in_envelope,stable_grasp,lift_and_hold,place_in_basket\n"
         "pick_chips_can,robot_only,groot,1,1,1,1,1,1\n"
-        "pick_chips_can,robot_only,groot,2,1,1,0,0,0\n")
+        "pick_chips_can,robot_only,groot,2,1,1,0,0,0\n"
+    )
     (tmp_path / "d.csv").write_text(
         "task,strategy,policy,milestones,success\n"
-        "pour_water,cotrain,groot,reach_container;stable_grasp;lift_5cm;move_to_target;pour,\n")
+        "pour_water,cotrain,groot,reach_container;stable_grasp;lift_5cm;move_to_target;pour,\n"
+    )
     trials = tc.read_logs([tmp_path], specs)
     by = {(t.task, t.trial, t.source.split("/")[-1][:1]): t for t in trials}
     assert by[("pour_water", "1", "a")].tcs == pytest.approx(0.5)
@@ -45,7 +72,10 @@ def test_tcs_of_given_logs(tmp_path):
     assert by[("pick_chips_can", "1", "c")].tcs == pytest.approx(1.0)
     assert by[("pick_chips_can", "1", "c")].success
     assert by[("pick_chips_can", "2", "c")].tcs == pytest.approx(0.4)
-    assert by[("pour_water", "", "d")].tcs == pytest.approx(1.0) and by[("pour_water", "", "d")].success
+    assert (
+        by[("pour_water", "", "d")].tcs == pytest.approx(1.0)
+        and by[("pour_water", "", "d")].success
+    )
 
     rows = {(r["task"], r["strategy"]): r for r in tc.summarize(trials)}
     pick = rows[("pick_chips_can", "robot_only")]
@@ -61,20 +91,31 @@ def test_tcs_of_given_logs(tmp_path):
 
 def test_ordered_scoring_and_explicit_success():
     specs = tc.load_task_specs()
-    rec = {"task": "deliver_fruit", "strategy": "s", "milestones": [True, False, True, True, True],
-           "success": "yes"}
+    rec = {
+        "task": "deliver_fruit",
+        "strategy": "s",
+        "milestones": [True, False, True, True, True],
+        "success": "yes",
+    }
     assert tc.make_trial(rec, specs, "x").tcs == pytest.approx(0.8)
     assert tc.make_trial(rec, specs, "x", ordered=True).tcs == pytest.approx(0.2)
     assert tc.make_trial(rec, specs, "x").success
-    assert tc.make_trial({**rec, "milestones": 3, "success": None}, specs, "x").tcs == pytest.approx(0.6)
+    assert tc.make_trial(
+        {**rec, "milestones": 3, "success": None}, specs, "x"
+    ).tcs == pytest.approx(0.6)
 
 
 def test_default_success_needs_every_milestone_up_to_the_goal():
     specs = tc.load_task_specs()
-    only_last = tc.make_trial({"task": "throw_trash", "strategy": "s", "milestones": ["bin_undisturbed"]}, specs, "x")
+    only_last = tc.make_trial(
+        {"task": "throw_trash", "strategy": "s", "milestones": ["bin_undisturbed"]}, specs, "x"
+    )
     assert only_last.tcs == pytest.approx(0.1) and not only_last.success
-    gap = tc.make_trial({"task": "deliver_fruit", "strategy": "s", "milestones": [True, False, True, True, True]},
-                        specs, "x")
+    gap = tc.make_trial(
+        {"task": "deliver_fruit", "strategy": "s", "milestones": [True, False, True, True, True]},
+        specs,
+        "x",
+    )
     assert not gap.success  # 0.8 TCS, but the basket was never lifted 5 cm
     full = tc.make_trial({"task": "throw_trash", "strategy": "s", "milestones": 5}, specs, "x")
     assert full.success and full.tcs == pytest.approx(1.0)

@@ -15,7 +15,9 @@ def random_poses(rng, shape):
 def test_inverse_compose_relative():
     rng = np.random.default_rng(1)
     A, B = random_poses(rng, (5, 3)), random_poses(rng, (5, 3))
-    np.testing.assert_allclose(geo.compose(A, geo.inverse(A)), np.broadcast_to(np.eye(4), A.shape), atol=1e-12)
+    np.testing.assert_allclose(
+        geo.compose(A, geo.inverse(A)), np.broadcast_to(np.eye(4), A.shape), atol=1e-12
+    )
     np.testing.assert_allclose(geo.inverse(A), np.linalg.inv(A), atol=1e-12)
     rel = geo.relative(A, B)
     np.testing.assert_allclose(geo.compose(A, rel), B, atol=1e-12)
@@ -36,7 +38,9 @@ def test_quaternion_xyzw_against_scipy_and_zero_norm():
     np.testing.assert_allclose(geo.quat_xyzw_to_matrix(np.zeros(4)), np.eye(3))
     # a wxyz quaternion read as xyzw would be a different rotation: the order matters
     w_first = np.array([np.cos(0.3), np.sin(0.3), 0, 0])
-    assert not np.allclose(geo.quat_xyzw_to_matrix(w_first), Rotation.from_rotvec([0.6, 0, 0]).as_matrix())
+    assert not np.allclose(
+        geo.quat_xyzw_to_matrix(w_first), Rotation.from_rotvec([0.6, 0, 0]).as_matrix()
+    )
     assert rng is not None
 
 
@@ -48,7 +52,9 @@ def test_rot6d_rows_convention_and_gram_schmidt():
     np.testing.assert_allclose(geo.rot6d_to_matrix(r6), R, atol=1e-12)
     noisy = r6 * 1.7 + np.random.default_rng(5).normal(scale=0.05, size=r6.shape)
     M = geo.rot6d_to_matrix(noisy)
-    np.testing.assert_allclose(M @ np.swapaxes(M, -1, -2), np.broadcast_to(np.eye(3), M.shape), atol=1e-10)
+    np.testing.assert_allclose(
+        M @ np.swapaxes(M, -1, -2), np.broadcast_to(np.eye(3), M.shape), atol=1e-10
+    )
     np.testing.assert_allclose(np.linalg.det(M), 1.0, atol=1e-10)
     # Gram-Schmidt keeps the direction of the first row
     first = noisy[:, :3] / np.linalg.norm(noisy[:, :3], axis=1, keepdims=True)

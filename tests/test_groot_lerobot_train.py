@@ -14,13 +14,18 @@ from dexroam_train import layout
 def test_lerobot_train_two_steps_cpu(tmp_path: Path) -> None:
     root = converted_dataset(tmp_path / "ds", lengths=(12, 12), sources=("robot", "human"))
     out = tmp_path / "train"
-    proc = run_lerobot_train(root, out, ["--policy.type=dexroam_groot", "--policy.chunk_size=8",
-                                         "--policy.n_action_steps=8"])
+    proc = run_lerobot_train(
+        root,
+        out,
+        ["--policy.type=dexroam_groot", "--policy.chunk_size=8", "--policy.n_action_steps=8"],
+    )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-5000:]
     assert "step:2" in proc.stdout + proc.stderr
     ckpt = out / "checkpoints" / "000002" / "pretrained_model"
     assert (ckpt / "model.safetensors").exists() and (ckpt / "config.json").exists()
-    assert (ckpt / "policy_preprocessor.json").exists() and (ckpt / "policy_postprocessor.json").exists()
+    assert (ckpt / "policy_preprocessor.json").exists() and (
+        ckpt / "policy_postprocessor.json"
+    ).exists()
 
     # the checkpoint loads with our classes and predicts a 56-D chunk
     from dexroam_train.policies.common.processing import load_pre_post_processors

@@ -18,12 +18,21 @@ def test_dimensions_and_contiguity():
 def test_slices_match_design_table():
     s, a = layout.STATE, layout.ACTION
     assert (s["arm_left"].slice, s["arm_right"].slice, s["torso"].slice) == (
-        slice(0, 9), slice(9, 18), slice(18, 27))
+        slice(0, 9),
+        slice(9, 18),
+        slice(18, 27),
+    )
     assert (s["hand_left"].slice, s["hand_right"].slice, s["head"].slice) == (
-        slice(27, 39), slice(39, 51), slice(51, 53))
+        slice(27, 39),
+        slice(39, 51),
+        slice(51, 53),
+    )
     assert (a["hand_left"].slice, a["hand_right"].slice) == (slice(0, 12), slice(12, 24))
     assert (a["arm_left"].slice, a["arm_right"].slice, a["torso"].slice) == (
-        slice(24, 33), slice(33, 42), slice(42, 51))
+        slice(24, 33),
+        slice(33, 42),
+        slice(42, 51),
+    )
     assert (a["head"].slice, a["base"].slice) == (slice(51, 53), slice(53, 56))
     assert a["arm_left"].semantics == "relative" and a["hand_left"].semantics == "absolute"
     assert a["base"].semantics == "relative" and s["torso"].semantics == "absolute"
@@ -48,13 +57,27 @@ def test_split_join_round_trip():
 def test_describe_is_consistent():
     d = layout.describe()
     assert d["action"]["components"]["base"] == {
-        "start": 53, "end": 56, "kind": "planar", "semantics": "relative",
-        "units": "m, m, rad", "names": ["dx", "dy", "dtheta"]}
-    assert d["action"]["components"]["arm_left"]["semantics"] == "relative" and d["action_mode"] == "relative"
+        "start": 53,
+        "end": 56,
+        "kind": "planar",
+        "semantics": "relative",
+        "units": "m, m, rad",
+        "names": ["dx", "dy", "dtheta"],
+    }
+    assert (
+        d["action"]["components"]["arm_left"]["semantics"] == "relative"
+        and d["action_mode"] == "relative"
+    )
     ab = layout.describe("absolute")  # the ablation: arm/torso slots hold the next absolute pose
     assert {n: c["semantics"] for n, c in ab["action"]["components"].items()} == {
-        "hand_left": "absolute", "hand_right": "absolute", "arm_left": "absolute", "arm_right": "absolute",
-        "torso": "absolute", "head": "absolute", "base": "relative"}
+        "hand_left": "absolute",
+        "hand_right": "absolute",
+        "arm_left": "absolute",
+        "arm_right": "absolute",
+        "torso": "absolute",
+        "head": "absolute",
+        "base": "relative",
+    }
     assert ab["state"] == d["state"]
     with pytest.raises(ValueError, match="action_mode"):
         layout.describe("delta")

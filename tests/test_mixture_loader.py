@@ -40,7 +40,9 @@ def test_catalog_splits_one_dataset_by_source_tag(catalog):
 
 def test_budgets_deterministic_nested_and_val_held_out(catalog):
     def train(n, seed):
-        return [e.key for e in mixture.split_episodes(catalog, {"robot": n}, 2, 0, seed).train["robot"]]
+        return [
+            e.key for e in mixture.split_episodes(catalog, {"robot": n}, 2, 0, seed).train["robot"]
+        ]
 
     val = [e.key for e in mixture.split_episodes(catalog, {"robot": 1}, 2, 0, 0).val]
     assert len(val) == 2
@@ -58,9 +60,16 @@ def test_budgets_deterministic_nested_and_val_held_out(catalog):
 
 def test_budgets_per_task(tmp_path):
     """budget_per_task: every count applies to each task (the paper's 50 human demos per task)."""
-    roots = {task: make_dataset(tmp_path / task.replace(" ", "_"), ["robot"] * 4 + ["human"] * 3, length=LEN,
-                                task=task, seed=i)
-             for i, task in enumerate(["pour water", "throw trash"])}
+    roots = {
+        task: make_dataset(
+            tmp_path / task.replace(" ", "_"),
+            ["robot"] * 4 + ["human"] * 3,
+            length=LEN,
+            task=task,
+            seed=i,
+        )
+        for i, task in enumerate(["pour water", "throw trash"])
+    }
     cat = mixture.build_catalog({}, mixed_roots=list(roots.values()), horizon=H)
 
     def tasks(eps):
@@ -72,9 +81,13 @@ def test_budgets_per_task(tmp_path):
     assert tasks(sp.train["human"]) == ["pour water", "throw trash"]
     assert not {e.key for e in sp.val} & {e.key for e in sp.train["robot"]}
     bigger = mixture.split_episodes(cat, {"robot": 3, "human": 2}, 1, 0, 0, per_task=True)
-    assert {e.key for e in sp.train["robot"]} <= {e.key for e in bigger.train["robot"]}  # nested per task
+    assert {e.key for e in sp.train["robot"]} <= {
+        e.key for e in bigger.train["robot"]
+    }  # nested per task
     assert [e.key for e in bigger.val] == [e.key for e in sp.val]
-    with pytest.raises(ValueError, match=r"data.human.num_episodes \(task 'pour water'\)=4 but only 3"):
+    with pytest.raises(
+        ValueError, match=r"data.human.num_episodes \(task 'pour water'\)=4 but only 3"
+    ):
         mixture.split_episodes(cat, {"human": 4}, 1, 0, 0, per_task=True)
     # without it the count is over all tasks
     flat = mixture.split_episodes(cat, {"robot": 2}, 1, 0, 0)
@@ -97,7 +110,11 @@ def test_sampler_weights_episodes_resume_and_ranks(catalog):
     assert list(itertools.islice(iter(sampler), 500)) == stream[1234:1734]
     sampler.start = 0
     full = list(itertools.islice(sampler.stream(8000), 400))
-    assert full == list(itertools.islice(mixture.MixtureSampler(frames, {"robot": 0.8, "human": 0.2}, 3).stream(0), 8000, 8400))
+    assert full == list(
+        itertools.islice(
+            mixture.MixtureSampler(frames, {"robot": 0.8, "human": 0.2}, 3).stream(0), 8000, 8400
+        )
+    )
     # DDP ranks take interleaved positions of the one global stream
     r0 = mixture.MixtureSampler(frames, {"robot": 0.8, "human": 0.2}, 3, rank=0, world_size=2)
     r1 = mixture.MixtureSampler(frames, {"robot": 0.8, "human": 0.2}, 3, rank=1, world_size=2)
@@ -130,7 +147,10 @@ def test_batch_contract_and_pad_masks(catalog):
     assert batch["action_is_pad"][0].tolist() == [False, False] + [True] * (H - 2)
     assert not batch["action_is_pad"][1].any()
     assert batch[layout.SOURCE_ID_KEY].dtype == torch.int64
-    assert batch[layout.SOURCE_ID_KEY].tolist() == [layout.source_id("robot"), layout.source_id("human")]
+    assert batch[layout.SOURCE_ID_KEY].tolist() == [
+        layout.source_id("robot"),
+        layout.source_id("human"),
+    ]
     assert batch["task"] == ["pick the can", "pick the can"]
     # padded steps repeat the episode's last action (LeRobot clamps the query index)
     assert torch.equal(batch[layout.ACTION_KEY][0, -1], batch[layout.ACTION_KEY][0, 1])
@@ -146,30 +166,43 @@ def test_stats_per_source_pooled_and_training_episodes_only(catalog, mixed_root)
     for source in ("robot", "human"):
         eps = {e.episode_index for e in sp.train[source]}
         actions = np.stack(df[df["episode_index"].isin(eps)]["action"].to_numpy())
-        np.testing.assert_allclose(per[source]["action"]["mean"], actions.mean(0), rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(
+            per[source]["action"]["mean"], actions.mean(0), rtol=1e-5, atol=1e-5
+        )
         assert int(per[source]["action"]["count"][0]) == len(actions)
         # quantiles of the training frames themselves (openpi), not averages of per-episode ones
         for name, q in (("q01", 0.01), ("q50", 0.5), ("q99", 0.99)):
-            np.testing.assert_allclose(per[source]["action"][name], np.quantile(actions, q, axis=0),
-                                       rtol=1e-6, atol=1e-6)
+            np.testing.assert_allclose(
+                per[source]["action"][name], np.quantile(actions, q, axis=0), rtol=1e-6, atol=1e-6
+            )
         states = np.stack(df[df["episode_index"].isin(eps)]["observation.state"].to_numpy())
-        np.testing.assert_allclose(per[source]["observation.state"]["q01"], np.quantile(states, 0.01, axis=0),
-                                   rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(
+            per[source]["observation.state"]["q01"],
+            np.quantile(states, 0.01, axis=0),
+            rtol=1e-6,
+            atol=1e-6,
+        )
     pooled = mixture.training_stats(catalog, sp, "pooled")
     train_eps = {e.episode_index for es in sp.train.values() for e in es}
     all_train = np.stack(df[df["episode_index"].isin(train_eps)]["action"].to_numpy())
-    np.testing.assert_allclose(pooled["action"]["q99"], np.quantile(all_train, 0.99, axis=0), rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(
+        pooled["action"]["q99"], np.quantile(all_train, 0.99, axis=0), rtol=1e-6, atol=1e-6
+    )
     assert int(pooled["action"]["count"][0]) == sum(len(v) for v in sp.train.values()) * LEN
     # a source without training episodes borrows the other's stats (robot-only stage-1 style)
     human_only = mixture.Split(train={"human": sp.train["human"]}, val=sp.val)
     borrowed = mixture.training_stats(catalog, human_only, "per_source")
-    np.testing.assert_allclose(borrowed["robot"]["action"]["mean"], borrowed["human"]["action"]["mean"])
+    np.testing.assert_allclose(
+        borrowed["robot"]["action"]["mean"], borrowed["human"]["action"]["mean"]
+    )
 
 
 def test_separate_roots_and_errors(tmp_path, mixed_root):
     robot = make_dataset(tmp_path / "robot", ["robot"] * 2, length=8)
     cat = mixture.build_catalog({"robot": [robot], "human": [mixed_root]}, horizon=H)
-    assert len(cat.of("robot")) == 2 and len(cat.of("human")) == 4  # mixed root: only its human episodes
+    assert (
+        len(cat.of("robot")) == 2 and len(cat.of("human")) == 4
+    )  # mixed root: only its human episodes
     assert len(cat.datasets) == 2
     with pytest.raises(FileNotFoundError, match="meta/info.json"):
         mixture.build_catalog({"robot": [tmp_path / "nope"]}, horizon=H)

@@ -14,8 +14,16 @@ import zipfile
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-SOURCES = ("pyproject.toml", "README.md", "dexroam_train", "data_adapters", "policies", "eval",
-           "conf", "client")
+SOURCES = (
+    "pyproject.toml",
+    "README.md",
+    "dexroam_train",
+    "data_adapters",
+    "policies",
+    "eval",
+    "conf",
+    "client",
+)
 GENERIC = ("policies", "eval", "data_adapters", "conf")
 
 
@@ -32,9 +40,21 @@ def _build_wheel(tmp_path: Path) -> Path:
             shutil.copy2(path, src / name)
     dist = tmp_path / "dist"
     proc = subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
-         "-w", str(dist), str(src)],
-        capture_output=True, text=True, timeout=600,
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--no-build-isolation",
+            "-q",
+            "-w",
+            str(dist),
+            str(src),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     (wheel,) = dist.glob("dexroam_train-*.whl")
@@ -62,12 +82,17 @@ def test_wheel_layout_and_imports_from_installed_copy(tmp_path):
         assert required in names, required
     # every config and asset ships (the yaml-only conf groups are data, not packages: setuptools
     # warns about them, so check that none is dropped)
-    for folder, installed in (("conf", "conf"), ("data_adapters/assets", "data_adapters/assets"),
-                              ("eval/assets", "eval/assets")):
+    for folder, installed in (
+        ("conf", "conf"),
+        ("data_adapters/assets", "data_adapters/assets"),
+        ("eval/assets", "eval/assets"),
+    ):
         for path in (REPO / folder).rglob("*"):
             if path.suffix in (".yaml", ".yml", ".urdf", ".json"):
                 rel = path.relative_to(REPO / folder).as_posix()
-                assert f"dexroam_train/{installed}/{rel}" in names, f"{folder}/{rel} not in the wheel"
+                assert f"dexroam_train/{installed}/{rel}" in names, (
+                    f"{folder}/{rel} not in the wheel"
+                )
 
     venv = _throwaway_venv(tmp_path, wheel)
     python = venv / "bin" / "python"
@@ -93,8 +118,14 @@ def test_wheel_layout_and_imports_from_installed_copy(tmp_path):
         "print(json.dumps(out))\n"
     )
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
-    run = subprocess.run([str(python), "-c", probe], cwd=tmp_path, env=env,
-                         capture_output=True, text=True, timeout=300)
+    run = subprocess.run(
+        [str(python), "-c", probe],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert run.returncode == 0, run.stderr[-3000:]
     files = json.loads(run.stdout.strip().splitlines()[-1])
     assert files.pop("yaml") is True
@@ -106,7 +137,11 @@ def test_wheel_layout_and_imports_from_installed_copy(tmp_path):
     # (pkg:// config path and the source group)
     cfg = subprocess.run(
         [str(venv / "bin" / "dexroam-convert"), "--cfg", "job", "input=x", "output=y"],
-        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300,
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     assert cfg.returncode == 0, cfg.stderr[-3000:]
     assert "DexRoamHDF5Reader" in cfg.stdout
@@ -120,14 +155,27 @@ def _throwaway_venv(tmp_path: Path, wheel: Path) -> Path:
     checkout's editable-install finder stays out and `dexroam_train` can only come from the
     wheel."""
     venv = tmp_path / "venv"
-    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True,
-                   timeout=300)
+    subprocess.run(
+        [sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True, timeout=300
+    )
     python = venv / "bin" / "python"
     # install before the dependency path exists: pip then sees (and touches) only the new venv
     proc = subprocess.run(
-        [sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps",
-         "--no-index", "-q", str(wheel)],
-        capture_output=True, text=True, timeout=600,
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "--python",
+            str(python),
+            "install",
+            "--no-deps",
+            "--no-index",
+            "-q",
+            str(wheel),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     deps = [p for p in site.getsitepackages() if Path(p).is_dir()]

@@ -373,5 +373,7 @@ def test_end_to_end_raw_frames_to_actions_equal_lerobots(
         theirs = lr_post(lerobot_policy.predict_action_chunk(lr_pre(dict(obs)), noise=noise))
         mine = post(ours.predict_action_chunk(pre(dict(obs)), noise=noise))
     assert mine.shape == theirs.shape == (B, SIZES.chunk, 32)
-    print(f"end to end: max diff {_max_diff(mine, theirs):.2e} of max |a| {float(theirs.abs().max()):.2f}")
+    print(
+        f"end to end: max diff {_max_diff(mine, theirs):.2e} of max |a| {float(theirs.abs().max()):.2f}"
+    )
     assert _max_diff(mine, theirs) <= TOL * max(1.0, float(theirs.abs().max()))

@@ -14,8 +14,13 @@ from dexroam_train.training.validation import METRICS
 
 def _write(d: Path, recipe: str, robot: int, seed: int, value: float | None) -> None:
     d.mkdir(parents=True)
-    r = {"recipe": recipe, "policy": "dexroam_groot", "budgets": {"robot": robot, "human": 50}, "seed": seed,
-         "episodes": {"robot": robot, "human": 50, "val": 2}}
+    r = {
+        "recipe": recipe,
+        "policy": "dexroam_groot",
+        "budgets": {"robot": robot, "human": 50},
+        "seed": seed,
+        "episodes": {"robot": robot, "human": 50, "val": 2},
+    }
     if value is None:
         r.update(status="not_applicable", reason="robot-only with 0 robot episodes")
     else:
@@ -33,7 +38,10 @@ def test_report_averages_seeds_and_marks_not_applicable(tmp_path):
     paths = make_report(sweep)
     rows = list(csv.DictReader(paths["csv"].open()))
     assert [(r["recipe"], r["robot_episodes"], r["runs"]) for r in rows] == [
-        ("robot_only", "0", "1"), ("robot_only", "10", "2"), ("pretrain_cotrain_ft", "10", "1")]
+        ("robot_only", "0", "1"),
+        ("robot_only", "10", "2"),
+        ("pretrain_cotrain_ft", "10", "1"),
+    ]
     assert rows[0][METRICS[0]] == "not applicable" and rows[0]["status"] == "not_applicable"
     assert float(rows[1][METRICS[0]]) == pytest.approx(15.0)
     assert float(rows[1][METRICS[3]]) == pytest.approx(18.0)

@@ -19,20 +19,40 @@ from dexroam_train.data_adapters.lerobot_writer import read_episode_metadata
 
 def test_convert_robot_teleop_and_read_back(tmp_path: Path):
     raw = tmp_path / "raw"
-    paths = st.generate_teleop_dataset(raw, ("pick_place", "pour_water"), episodes_per_task=1,
-                                       seed=2, sim=st.tiny_sim(duration_s=2.0))
+    paths = st.generate_teleop_dataset(
+        raw,
+        ("pick_place", "pour_water"),
+        episodes_per_task=1,
+        seed=2,
+        sim=st.tiny_sim(duration_s=2.0),
+    )
     out = tmp_path / "dataset"
-    cmd = [sys.executable, "-m", "dexroam_train.convert", "source=robot_teleop",
-           f"input={raw}", f"output={out}", "progress=false",
-           "source.reader.sbs_width=128", "source.reader.sbs_height=48",
-           "source.reader.view_width=null", "source.reader.view_height=null"]
-    res = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, HF_HUB_OFFLINE="1"))
+    cmd = [
+        sys.executable,
+        "-m",
+        "dexroam_train.convert",
+        "source=robot_teleop",
+        f"input={raw}",
+        f"output={out}",
+        "progress=false",
+        "source.reader.sbs_width=128",
+        "source.reader.sbs_height=48",
+        "source.reader.view_width=null",
+        "source.reader.view_height=null",
+    ]
+    res = subprocess.run(
+        cmd, capture_output=True, text=True, env=dict(os.environ, HF_HUB_OFFLINE="1")
+    )
     assert res.returncode == 0, res.stdout + res.stderr
 
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    ds = LeRobotDataset("local/dexroam", root=out, video_backend="pyav",
-                        delta_timestamps={"action": [k / 30 for k in range(4)]})
+    ds = LeRobotDataset(
+        "local/dexroam",
+        root=out,
+        video_backend="pyav",
+        delta_timestamps={"action": [k / 30 for k in range(4)]},
+    )
     reader = rt.RobotTeleopReader(sbs_width=128, sbs_height=48, view_width=None, view_height=None)
     episodes = [reader.read(p)[0] for p in sorted(paths)]
     assert ds.num_episodes == 2 and len(ds) == sum(len(e) for e in episodes)
@@ -41,7 +61,9 @@ def test_convert_robot_teleop_and_read_back(tmp_path: Path):
     for i in (0, 7, len(ds) - 1):
         item = ds[i]
         np.testing.assert_allclose(item[layout.STATE_KEY].numpy(), states[i], rtol=0, atol=1e-6)
-        np.testing.assert_allclose(item[layout.ACTION_KEY][0].numpy(), actions[i], rtol=0, atol=1e-6)
+        np.testing.assert_allclose(
+            item[layout.ACTION_KEY][0].numpy(), actions[i], rtol=0, atol=1e-6
+        )
         assert item[layout.IMAGE_KEYS[0]].shape == (3, 48, 64)
         assert item[layout.IMAGE_KEYS[1]].shape == (3, 48, 64)
     # decoded video is close to the JPEG's left half (lossy twice: JPEG then h264)

@@ -36,8 +36,9 @@ def tiny_reader(**kw) -> rt.RobotTeleopReader:
 
 @pytest.fixture(scope="module")
 def episode_dir(tmp_path_factory) -> Path:
-    path, _ = st.write_teleop_episode(tmp_path_factory.mktemp("tele") / "ep", "pick_place",
-                                      seed=3, sim=st.tiny_sim())
+    path, _ = st.write_teleop_episode(
+        tmp_path_factory.mktemp("tele") / "ep", "pick_place", seed=3, sim=st.tiny_sim()
+    )
     return path
 
 
@@ -55,8 +56,9 @@ def test_sync_linear_and_nearest_known_answers():
     t_src[0], t_src[-1] = 0.0, 1.0
     t_ref = np.linspace(0.0, 1.0, 31)
     values = np.stack([3 * t_src - 1, -2 * t_src], axis=-1)  # linear: interpolation is exact
-    np.testing.assert_allclose(rt.sync_linear(t_src, values, t_ref),
-                               np.stack([3 * t_ref - 1, -2 * t_ref], -1), atol=1e-12)
+    np.testing.assert_allclose(
+        rt.sync_linear(t_src, values, t_ref), np.stack([3 * t_ref - 1, -2 * t_ref], -1), atol=1e-12
+    )
     labels = np.arange(len(t_src))
     got = rt.sync_nearest(t_src, labels, t_ref)
     expected = np.argmin(np.abs(t_ref[:, None] - t_src[None, :]), axis=1)
@@ -92,7 +94,9 @@ def test_streams_match_ground_truth(episode_dir):
     assert abs(s.rates_hz["xhand"] - 39) < 3 and abs(s.rates_hz["manus"] - 39) < 3
     for name in rt.POSE_FIELDS:
         pos_err = np.linalg.norm(s.poses[name][:, :3, 3] - gt[name][:, :3, 3], axis=-1)
-        rot_err = geo.rotation_angle(np.swapaxes(s.poses[name][:, :3, :3], -1, -2) @ gt[name][:, :3, :3])
+        rot_err = geo.rotation_angle(
+            np.swapaxes(s.poses[name][:, :3, :3], -1, -2) @ gt[name][:, :3, :3]
+        )
         assert pos_err.max() < 1e-3, name
         assert np.degrees(rot_err.max()) < 0.1, name
     assert np.abs(s.head - gt["head"]).max() < 2e-3
@@ -104,8 +108,13 @@ def test_streams_match_ground_truth(episode_dir):
 
 
 def test_base_yaw_unwrapped_across_pi(tmp_path):
-    path, gt = st.write_teleop_episode(tmp_path / "yaw", "throw_trash", seed=5,
-                                       sim=st.tiny_sim(duration_s=3.0), start_pose=(0.0, 0.0, -3.0))
+    path, gt = st.write_teleop_episode(
+        tmp_path / "yaw",
+        "throw_trash",
+        seed=5,
+        sim=st.tiny_sim(duration_s=3.0),
+        start_pose=(0.0, 0.0, -3.0),
+    )
     logged = rt.read_table(path / rt.ROBOT_STATE, ["base_yaw"])[0].col("base_yaw")
     assert np.abs(np.diff(logged)).max() > np.pi  # the log wraps at +-pi ...
     ep = tiny_reader().read(path)[0]
@@ -126,7 +135,7 @@ def test_episode_images_and_actions(episode_dir):
     # left view = left half of the JPEG, right view = right half, RGB
     bgr = cv2.imread(str(episode_dir / "camera" / "000004.jpg"))
     np.testing.assert_array_equal(ep.images[LEFT_VIEW][4], bgr[:, : W // 2, ::-1])
-    np.testing.assert_array_equal(ep.images[RIGHT_VIEW][4], bgr[:, W // 2:, ::-1])
+    np.testing.assert_array_equal(ep.images[RIGHT_VIEW][4], bgr[:, W // 2 :, ::-1])
     assert len(ep.images[LEFT_VIEW]) == T
     # resize per view (e.g. 640x480 in production): here 32x24
     small = tiny_reader(view_width=32, view_height=24).read(episode_dir)[0]
@@ -163,7 +172,9 @@ def test_non_monotonic_timestamps(copy_ep):
     lines = f.read_text().splitlines()
     lines[10], lines[11] = lines[11], lines[10]  # file lines 11 and 12 swapped
     f.write_text("\n".join(lines) + "\n")
-    with pytest.raises(EpisodeReadError, match=r"robot_state\.csv.*'timestamp'.*line 12: non-monotonic"):
+    with pytest.raises(
+        EpisodeReadError, match=r"robot_state\.csv.*'timestamp'.*line 12: non-monotonic"
+    ):
         tiny_reader().read(copy_ep)
 
 
@@ -197,7 +208,9 @@ def test_stream_gap(copy_ep):
 
 
 def test_wrong_image_size(copy_ep, episode_dir):
-    with pytest.raises(EpisodeReadError, match=r"000000\.jpg.*frame 0.*128x48, expected side-by-side 1280x480"):
+    with pytest.raises(
+        EpisodeReadError, match=r"000000\.jpg.*frame 0.*128x48, expected side-by-side 1280x480"
+    ):
         rt.RobotTeleopReader().read(episode_dir)
     bad = np.zeros((H, W + 2, 3), np.uint8)
     cv2.imwrite(str(copy_ep / "camera" / "000009.jpg"), bad)
@@ -207,7 +220,10 @@ def test_wrong_image_size(copy_ep, episode_dir):
 
 def test_missing_files(copy_ep):
     (copy_ep / "camera" / "000003.jpg").unlink()
-    with pytest.raises(EpisodeReadError, match=r"timestamps\.csv.*frame 3.*line 5: image file '000003\.jpg' is missing"):
+    with pytest.raises(
+        EpisodeReadError,
+        match=r"timestamps\.csv.*frame 3.*line 5: image file '000003\.jpg' is missing",
+    ):
         tiny_reader().read(copy_ep)
     (copy_ep / rt.XHAND).unlink()
     shutil.copy(st.__file__, copy_ep / "camera" / "000003.jpg")  # not a JPEG either
@@ -224,12 +240,20 @@ def test_bad_values_name_line_and_column(copy_ep):
     f = copy_ep / rt.ROBOT_STATE
     header = f.read_text().splitlines()[0].split(",")
     k = header.index("head_pitch")
-    _edit_line(f, 20, lambda ln: ",".join(c if i != k else "abc" for i, c in enumerate(ln.split(","))))
-    with pytest.raises(EpisodeReadError, match=r"robot_state\.csv.*'head_pitch'.*line 20: value 'abc'"):
+    _edit_line(
+        f, 20, lambda ln: ",".join(c if i != k else "abc" for i, c in enumerate(ln.split(",")))
+    )
+    with pytest.raises(
+        EpisodeReadError, match=r"robot_state\.csv.*'head_pitch'.*line 20: value 'abc'"
+    ):
         tiny_reader().read(copy_ep)
-    _edit_line(f, 20, lambda ln: ",".join(c if i != k else "0.1" for i, c in enumerate(ln.split(","))))
+    _edit_line(
+        f, 20, lambda ln: ",".join(c if i != k else "0.1" for i, c in enumerate(ln.split(",")))
+    )
     qs = [header.index(f"torso_q{a}") for a in "xyzw"]
-    _edit_line(f, 33, lambda ln: ",".join(c if i not in qs else "0" for i, c in enumerate(ln.split(","))))
+    _edit_line(
+        f, 33, lambda ln: ",".join(c if i not in qs else "0" for i, c in enumerate(ln.split(",")))
+    )
     with pytest.raises(EpisodeReadError, match=r"robot_state\.csv.*line 33: zero-norm quaternion"):
         tiny_reader().read(copy_ep)
     f.write_text(f.read_text().replace("base_yaw", "base_heading", 1))
@@ -243,10 +267,16 @@ def test_xhand_logged_in_degrees_is_refused(copy_ep):
     header = lines[0].split(",")
     cols = [i for i, c in enumerate(header) if c != "timestamp"]
     # every hand column in degrees (the public release's XHand unit) instead of radians
-    lines[1:] = [",".join(c if i not in cols else str(float(c) * 57.2958) for i, c in enumerate(ln.split(",")))
-                 for ln in lines[1:]]
+    lines[1:] = [
+        ",".join(
+            c if i not in cols else str(float(c) * 57.2958) for i, c in enumerate(ln.split(","))
+        )
+        for ln in lines[1:]
+    ]
     f.write_text("\n".join(lines) + "\n")
-    with pytest.raises(EpisodeReadError, match=r"hand_(left|right).*degrees where radians are expected"):
+    with pytest.raises(
+        EpisodeReadError, match=r"hand_(left|right).*degrees where radians are expected"
+    ):
         tiny_reader().read(copy_ep)
 
 
@@ -255,8 +285,9 @@ def test_simulated_robot_is_slower_than_the_human():
 
     for task in ("pick_place", "carry_box"):
         human = simulate_task_motion(task, fps=50.0, params=MotionParams(jitter=0.1), rng=7)
-        robot = st.simulate_robot_motion(task, st.TeleopSimParams(dense_hz=50.0),
-                                         np.random.default_rng(7))
+        robot = st.simulate_robot_motion(
+            task, st.TeleopSimParams(dense_hz=50.0), np.random.default_rng(7)
+        )
         ratio = robot.timestamps[-1] / human.timestamps[-1]
         assert 1.5 <= ratio <= 2.0, (task, ratio)
     # recorded streams are jittered, not perfectly periodic

@@ -48,7 +48,10 @@ def test_converter_writes_exact_frame_quantiles_and_says_so(dataset):
         frames = _frames(dataset, feature)
         for name in ("q01", "q10", "q50", "q90", "q99"):
             np.testing.assert_allclose(
-                stats[feature][name], np.quantile(frames, QUANTILES[name], axis=0), rtol=1e-6, atol=1e-7
+                stats[feature][name],
+                np.quantile(frames, QUANTILES[name], axis=0),
+                rtol=1e-6,
+                atol=1e-7,
             )
         assert stats[feature]["count"] == [len(frames)]
     for key in layout.IMAGE_KEYS:  # LeRobot's own image stats are kept
@@ -65,19 +68,22 @@ def test_stats_cli_recomputes_after_lerobot_deletes_an_episode(dataset, tmp_path
     edited = tmp_path / "edited"
     delete_episodes(src, [0], output_dir=edited, repo_id="local/stats_edited")
     (edited / "meta" / "dexroam.json").write_text((dataset / "meta" / "dexroam.json").read_text())
-    run = subprocess.run([sys.executable, "-m", "dexroam_train.stats", str(edited)],
-                         capture_output=True, text=True)
+    run = subprocess.run(
+        [sys.executable, "-m", "dexroam_train.stats", str(edited)], capture_output=True, text=True
+    )
     assert run.returncode == 0, run.stderr
     assert "over" in run.stdout and str(edited) in run.stdout
     stats = json.loads((edited / "meta" / "stats.json").read_text())
     frames = _frames(edited, layout.ACTION_KEY)
     assert stats[layout.ACTION_KEY]["count"] == [len(frames)]
-    np.testing.assert_allclose(stats[layout.ACTION_KEY]["q99"], np.quantile(frames, 0.99, axis=0),
-                               rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(
+        stats[layout.ACTION_KEY]["q99"], np.quantile(frames, 0.99, axis=0), rtol=1e-6, atol=1e-7
+    )
 
 
 def test_stats_cli_on_a_directory_that_is_no_dataset(tmp_path):
-    run = subprocess.run([sys.executable, "-m", "dexroam_train.stats", str(tmp_path)],
-                         capture_output=True, text=True)
+    run = subprocess.run(
+        [sys.executable, "-m", "dexroam_train.stats", str(tmp_path)], capture_output=True, text=True
+    )
     assert run.returncode == 2
     assert run.stderr.strip().startswith("error:") and "Traceback" not in run.stderr

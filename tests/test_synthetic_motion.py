@@ -80,6 +80,7 @@ def test_both_arms_move_and_rotate_in_every_task(task):
 
 def test_demonstrator_parameters_shape_the_motion():
     """Height, arm length, walking/reaching speed and tracking noise each change what is emitted."""
+
     def run(**kw):
         return simulate_task_motion("throw_trash", params=MotionParams(jitter=0.0, **kw), rng=0)
 
@@ -110,7 +111,9 @@ def test_duration_seed_and_slower_performer():
     ratio = robot.metadata["natural_duration_s"] / human.metadata["natural_duration_s"]
     assert 1.5 <= ratio <= 2.0
     # same task, same path: the end pose agrees when the start pose agrees
-    assert np.allclose(robot.base_pose[-1], robot.base_pose[0] + (human.base_pose[-1] - human.base_pose[0]))
+    assert np.allclose(
+        robot.base_pose[-1], robot.base_pose[0] + (human.base_pose[-1] - human.base_pose[0])
+    )
     fixed = simulate_task_motion("carry_box", duration_s=4.0, fps=10.0, rng=2)
     assert len(fixed) == 41 and fixed.timestamps[-1] == pytest.approx(4.0)
     a = simulate_task_motion("throw_trash", rng=5)
@@ -146,8 +149,16 @@ def test_hand_joints_follow_the_webxr_convention():
 
 def test_generator_writes_the_recorder_schema(tmp_path):
     params = DemonstratorParams(dropout_rate=2.0)
-    paths = generate_human_captures(tmp_path, num_episodes=2, task="pour_water", seed=0,
-                                    image_size=(384, 108), fps=10.0, duration_s=2.0, params=params)
+    paths = generate_human_captures(
+        tmp_path,
+        num_episodes=2,
+        task="pour_water",
+        seed=0,
+        image_size=(384, 108),
+        fps=10.0,
+        duration_s=2.0,
+        params=params,
+    )
     assert [p.name for p in paths] == ["episode0001.h5", "episode0002.h5"]
     with h5py.File(paths[0]) as f:
         meta = dict(f["meta"].attrs)
@@ -155,7 +166,12 @@ def test_generator_writes_the_recorder_schema(tmp_path):
         assert (meta["frame_width"], meta["frame_height"]) == (384, 108)
         names = [n.decode() for n in f["body/joint_names"][()]]
         assert len(names) == 33 and names[0] == "hips" and names[11] == "left-hand-wrist-twist"
-        assert f["head/matrix_f32"].shape == (21, 4, 4) and f["body/matrices_f32"].shape == (21, 33, 4, 4)
+        assert f["head/matrix_f32"].shape == (21, 4, 4) and f["body/matrices_f32"].shape == (
+            21,
+            33,
+            4,
+            4,
+        )
         assert f["body/left_hand_matrices_f32"].shape == (21, 25, 4, 4)
         assert np.array_equal(f["head/sample_wall_ns"][()], f["body/sample_wall_ns"][()])
         assert (np.diff(f["body/sample_wall_ns"][()]) > 0).all()

@@ -28,11 +28,20 @@ def _policy(cfg):
     ],
 )
 def test_paper_tables(experiment, policy_type, steps, per_gpu, lr, wd, warmup, betas, min_ratio):
-    cfg = compose_train([f"+experiment={experiment}", "data.robot.roots=[/d/robot]", "data.human.roots=[/d/human]"])
+    cfg = compose_train(
+        [f"+experiment={experiment}", "data.robot.roots=[/d/robot]", "data.human.roots=[/d/human]"]
+    )
     t = cfg.train
-    assert (t.steps, t.batch_size, t.grad_accum_steps, cfg.pretrain.steps) == (steps, per_gpu, 1, steps)
+    assert (t.steps, t.batch_size, t.grad_accum_steps, cfg.pretrain.steps) == (
+        steps,
+        per_gpu,
+        1,
+        steps,
+    )
     assert warmup_steps_for(t.steps, t.warmup_steps, t.warmup_ratio) == warmup
-    assert abs(t.warmup_ratio * steps - warmup) <= 0.01 * steps  # the table's ratio agrees with its steps
+    assert (
+        abs(t.warmup_ratio * steps - warmup) <= 0.01 * steps
+    )  # the table's ratio agrees with its steps
     assert t.mixed_precision == "bf16" and cfg.data.horizon == 32 and t.min_lr_ratio == min_ratio
     policy = _policy(cfg)
     assert policy.type == policy_type and policy.chunk_size == 32
@@ -49,10 +58,15 @@ def test_lr_precedence_policy_preset_then_train_then_pretrain():
     assert optim["lr"] == policy.optimizer_lr == 1e-3 and origin["lr"] == "policy.optimizer_lr"
     assert optim["weight_decay"] == policy.optimizer_weight_decay
 
-    cfg = compose_train(["policy=groot_tiny", "train.lr=5e-4", "pretrain.lr=7e-4", "train.grad_clip_norm=0"])
+    cfg = compose_train(
+        ["policy=groot_tiny", "train.lr=5e-4", "pretrain.lr=7e-4", "train.grad_clip_norm=0"]
+    )
     optim, origin = optimizer_settings(cfg, _policy(cfg))
     assert optim["lr"] == 5e-4 and origin["lr"] == "train.lr"
     assert optim["grad_clip_norm"] is None  # 0 disables clipping
     stage1, origin1 = optimizer_settings(cfg, _policy(cfg), "stage1")
     assert stage1["lr"] == 7e-4 and origin1["lr"] == "pretrain.lr"
-    assert stage1["weight_decay"] == 1e-5 and origin1["weight_decay"] == "policy.optimizer_weight_decay"
+    assert (
+        stage1["weight_decay"] == 1e-5
+        and origin1["weight_decay"] == "policy.optimizer_weight_decay"
+    )

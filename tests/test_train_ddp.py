@@ -36,14 +36,38 @@ def test_accelerate_launch_two_cpu_processes(tmp_path):
     # device=cpu makes every rank a CPU process (gloo), so this runs without GPUs
     acc_cfg = tmp_path / "accelerate.yaml"
     acc_cfg.write_text(ACCELERATE_CONFIG)
-    cmd = [sys.executable, "-m", "accelerate.commands.launch", "--config_file", str(acc_cfg),
-           "-m", "dexroam_train", "device=cpu", "policy=groot_tiny", "recipe=cotrain",
-           f"data.mixed_roots=[{root}]", "data.robot.num_val_episodes=1", "train.steps=2", "train.log_every=1",
-           "train.batch_size=2", "data.horizon=4", "validation.max_batches=1", "validation.batch_size=2",
-           "wandb.mode=disabled", "train.progress=false", f"output_dir={out}",
-           f"pretrain.cache_dir={tmp_path / 'cache'}"]
-    proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600,
-                          env={**os.environ, "OMP_NUM_THREADS": "1"})
+    cmd = [
+        sys.executable,
+        "-m",
+        "accelerate.commands.launch",
+        "--config_file",
+        str(acc_cfg),
+        "-m",
+        "dexroam_train",
+        "device=cpu",
+        "policy=groot_tiny",
+        "recipe=cotrain",
+        f"data.mixed_roots=[{root}]",
+        "data.robot.num_val_episodes=1",
+        "train.steps=2",
+        "train.log_every=1",
+        "train.batch_size=2",
+        "data.horizon=4",
+        "validation.max_batches=1",
+        "validation.batch_size=2",
+        "wandb.mode=disabled",
+        "train.progress=false",
+        f"output_dir={out}",
+        f"pretrain.cache_dir={tmp_path / 'cache'}",
+    ]
+    proc = subprocess.run(
+        cmd,
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert proc.stdout.count("[dexroam_train] cotrain done") == 1  # one summary, from rank 0
     # the entry point's console filters (training/console.py) hold in every rank
@@ -51,17 +75,23 @@ def test_accelerate_launch_two_cpu_processes(tmp_path):
     assert "torchvision are deprecated" not in console and "Using video codec" not in console
     result = json.loads((out / "results.json").read_text())
     assert result["status"] == "ok" and result["steps"] == 2
-    lines = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines() if '"loss"' in x]
+    lines = [
+        json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines() if '"loss"' in x
+    ]
     assert [x["step"] for x in lines] == [1, 2]  # written once (rank 0), not once per rank
     # global batch = 2 per rank x 2 ranks
     assert all(abs(x["samples_per_s"] / x["steps_per_s"] - 4) < 1e-6 for x in lines)
-    state = json.loads((out / "checkpoints" / "last" / "training_state" / "sampler_state.json").read_text())
+    state = json.loads(
+        (out / "checkpoints" / "last" / "training_state" / "sampler_state.json").read_text()
+    )
     assert state["consumed"] == 8
     # one set of random generators per rank, and they differ (seed + rank): a resumed rank 1
     # continues its own noise stream instead of rank 0's
     import torch
 
-    rng = torch.load(out / "checkpoints" / "last" / "training_state" / "rng_state.pt", weights_only=False)
+    rng = torch.load(
+        out / "checkpoints" / "last" / "training_state" / "rng_state.pt", weights_only=False
+    )
     assert len(rng["per_rank"]) == 2
     assert not torch.equal(rng["per_rank"][0]["torch"], rng["per_rank"][1]["torch"])
 
@@ -73,14 +103,38 @@ def test_pi05_ddp_needs_no_unused_parameter_detection(tmp_path):
     acc_cfg = tmp_path / "accelerate.yaml"
     acc_cfg.write_text(ACCELERATE_CONFIG.replace("29533", "29534"))
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "accelerate.commands.launch", "--config_file", str(acc_cfg),
-           "-m", "dexroam_train", "device=cpu", "policy=pi05_tiny", "recipe=cotrain",
-           "train.find_unused_parameters=false", f"data.mixed_roots=[{root}]", "data.robot.num_val_episodes=1",
-           "train.steps=2", "train.batch_size=2", "data.horizon=4", "validation.max_batches=1",
-           "validation.batch_size=2", "wandb.mode=disabled", "train.progress=false", f"output_dir={out}",
-           f"pretrain.cache_dir={tmp_path / 'cache'}"]
-    proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600,
-                          env={**os.environ, "OMP_NUM_THREADS": "1"})
+    cmd = [
+        sys.executable,
+        "-m",
+        "accelerate.commands.launch",
+        "--config_file",
+        str(acc_cfg),
+        "-m",
+        "dexroam_train",
+        "device=cpu",
+        "policy=pi05_tiny",
+        "recipe=cotrain",
+        "train.find_unused_parameters=false",
+        f"data.mixed_roots=[{root}]",
+        "data.robot.num_val_episodes=1",
+        "train.steps=2",
+        "train.batch_size=2",
+        "data.horizon=4",
+        "validation.max_batches=1",
+        "validation.batch_size=2",
+        "wandb.mode=disabled",
+        "train.progress=false",
+        f"output_dir={out}",
+        f"pretrain.cache_dir={tmp_path / 'cache'}",
+    ]
+    proc = subprocess.run(
+        cmd,
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     result = json.loads((out / "results.json").read_text())
     assert result["status"] == "ok" and result["steps"] == 2

@@ -24,18 +24,48 @@ from test_train_ddp import ACCELERATE_CONFIG
 STEPS = 4
 
 
-def _launch(tmp_path: Path, root: Path, out: Path, port: str, *extra: str) -> subprocess.CompletedProcess:
+def _launch(
+    tmp_path: Path, root: Path, out: Path, port: str, *extra: str
+) -> subprocess.CompletedProcess:
     acc_cfg = tmp_path / f"accelerate-{port}.yaml"
     acc_cfg.write_text(ACCELERATE_CONFIG.replace("29533", port))
-    cmd = [sys.executable, "-m", "accelerate.commands.launch", "--config_file", str(acc_cfg),
-           "-m", "dexroam_train", "device=cpu", "policy=pi05_tiny", "recipe=robot_only", "train.fsdp=true",
-           f"data.mixed_roots=[{root}]", "data.robot.num_val_episodes=1", f"train.steps={STEPS}",
-           "train.save_every=2", "train.keep_last=null", "train.batch_size=2", "data.horizon=4",
-           "train.lr=3e-3", "train.warmup_steps=1", "validation.max_batches=1", "validation.batch_size=2",
-           "wandb.mode=disabled", "train.progress=false", f"output_dir={out}",
-           f"pretrain.cache_dir={tmp_path / 'cache'}", *extra]
-    return subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=900,
-                          env={**os.environ, "OMP_NUM_THREADS": "1"})
+    cmd = [
+        sys.executable,
+        "-m",
+        "accelerate.commands.launch",
+        "--config_file",
+        str(acc_cfg),
+        "-m",
+        "dexroam_train",
+        "device=cpu",
+        "policy=pi05_tiny",
+        "recipe=robot_only",
+        "train.fsdp=true",
+        f"data.mixed_roots=[{root}]",
+        "data.robot.num_val_episodes=1",
+        f"train.steps={STEPS}",
+        "train.save_every=2",
+        "train.keep_last=null",
+        "train.batch_size=2",
+        "data.horizon=4",
+        "train.lr=3e-3",
+        "train.warmup_steps=1",
+        "validation.max_batches=1",
+        "validation.batch_size=2",
+        "wandb.mode=disabled",
+        "train.progress=false",
+        f"output_dir={out}",
+        f"pretrain.cache_dir={tmp_path / 'cache'}",
+        *extra,
+    ]
+    return subprocess.run(
+        cmd,
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=900,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
 
 
 def test_fsdp_two_cpu_processes_checkpoint_layout_and_exact_resume(tmp_path):
@@ -71,9 +101,17 @@ def test_fsdp_two_cpu_processes_checkpoint_layout_and_exact_resume(tmp_path):
     (resumed / "results.json").unlink()
     proc = _launch(tmp_path, root, resumed, "29542", "resume=true")
     assert proc.returncode == 0, proc.stderr[-3000:]
-    again = load_file(str(resumed / "checkpoints" / f"{STEPS:06d}" / "pretrained_model" / "model.safetensors"))
+    again = load_file(
+        str(resumed / "checkpoints" / f"{STEPS:06d}" / "pretrained_model" / "model.safetensors")
+    )
     assert set(again) == set(weights)
     for key in weights:
-        torch.testing.assert_close(again[key], weights[key], rtol=0, atol=1e-6, msg=f"{key} differs after resume")
-    before = load_file(str(straight / "checkpoints" / f"{2:06d}" / "pretrained_model" / "model.safetensors"))
-    assert any(not torch.equal(before[k], weights[k]) for k in weights)  # training moved the weights
+        torch.testing.assert_close(
+            again[key], weights[key], rtol=0, atol=1e-6, msg=f"{key} differs after resume"
+        )
+    before = load_file(
+        str(straight / "checkpoints" / f"{2:06d}" / "pretrained_model" / "model.safetensors")
+    )
+    assert any(
+        not torch.equal(before[k], weights[k]) for k in weights
+    )  # training moved the weights

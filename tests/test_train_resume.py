@@ -21,12 +21,28 @@ STEPS = 10
 
 
 def _overrides(robot: Path, human: Path, out: Path, cache: Path) -> list[str]:
-    return ["policy=pi05_tiny", "recipe=cotrain", f"data.robot.roots=[{robot}]", f"data.human.roots=[{human}]",
-            f"train.steps={STEPS}", "train.save_every=2", "train.keep_last=null", "train.log_every=1",
-            "validation.every=3", "wandb.mode=disabled", "data.horizon=4", "train.batch_size=2",
-            "validation.max_batches=1", "validation.batch_size=2", "train.progress=false",
-            "data.robot.num_val_episodes=1", "train.lr=3e-3", "train.warmup_steps=2",
-            f"output_dir={out}", f"pretrain.cache_dir={cache}"]
+    return [
+        "policy=pi05_tiny",
+        "recipe=cotrain",
+        f"data.robot.roots=[{robot}]",
+        f"data.human.roots=[{human}]",
+        f"train.steps={STEPS}",
+        "train.save_every=2",
+        "train.keep_last=null",
+        "train.log_every=1",
+        "validation.every=3",
+        "wandb.mode=disabled",
+        "data.horizon=4",
+        "train.batch_size=2",
+        "validation.max_batches=1",
+        "validation.batch_size=2",
+        "train.progress=false",
+        "data.robot.num_val_episodes=1",
+        "train.lr=3e-3",
+        "train.warmup_steps=2",
+        f"output_dir={out}",
+        f"pretrain.cache_dir={cache}",
+    ]
 
 
 def test_sigkill_resume_matches_uninterrupted(tmp_path):
@@ -49,7 +65,9 @@ def test_sigkill_resume_matches_uninterrupted(tmp_path):
     assert target.exists(), "the run ended before its step-4 checkpoint"
     assert not (killed / "results.json").exists()
     assert not (killed / "checkpoints" / f"{STEPS:06d}").exists()  # really interrupted mid-way
-    step_killed = json.loads((killed / "checkpoints" / "last" / "training_state" / "training_step.json").read_text())["step"]
+    step_killed = json.loads(
+        (killed / "checkpoints" / "last" / "training_state" / "training_step.json").read_text()
+    )["step"]
     assert 4 <= step_killed < STEPS
 
     resumed = run(compose_train(_overrides(robot, human, killed, tmp_path / "c") + ["resume=true"]))
@@ -57,12 +75,25 @@ def test_sigkill_resume_matches_uninterrupted(tmp_path):
     assert resumed["steps"] == reference["steps"] == STEPS
 
     a = load_file(str(killed / "checkpoints" / "last" / "pretrained_model" / "model.safetensors"))
-    b = load_file(str(tmp_path / "straight" / "checkpoints" / "last" / "pretrained_model" / "model.safetensors"))
-    init = load_file(str(killed / "checkpoints" / "000002" / "pretrained_model" / "model.safetensors"))
+    b = load_file(
+        str(
+            tmp_path
+            / "straight"
+            / "checkpoints"
+            / "last"
+            / "pretrained_model"
+            / "model.safetensors"
+        )
+    )
+    init = load_file(
+        str(killed / "checkpoints" / "000002" / "pretrained_model" / "model.safetensors")
+    )
     assert set(a) == set(b)
     for k in a:
         torch.testing.assert_close(a[k], b[k], rtol=0, atol=1e-6, msg=f"{k} differs after resume")
-    assert any(not torch.equal(a[k], init[k]) for k in a)  # training after the kill changed the weights
+    assert any(
+        not torch.equal(a[k], init[k]) for k in a
+    )  # training after the kill changed the weights
     assert abs(resumed["final_loss"] - reference["final_loss"]) < 1e-5
     events = [json.loads(x) for x in (killed / "metrics.jsonl").read_text().splitlines()]
     assert any(e.get("event") == "resumed" and e["step"] == step_killed for e in events)

@@ -180,8 +180,11 @@ ROBOT_LENGTH_DATASETS = (
     "dex_hand_dict/right/state",
     "fk_poses_dict_from_state/astribot_torso",
 )
-ROBOT_IMAGE_GROUPS = ("images_dict/head_rgbd/color", "images_dict/head_stereo/color",
-                      "images_dict/head/color")
+ROBOT_IMAGE_GROUPS = (
+    "images_dict/head_rgbd/color",
+    "images_dict/head_stereo/color",
+    "images_dict/head/color",
+)
 
 
 def robot_hdf5_length(path: str | Path) -> int:
@@ -198,12 +201,17 @@ def robot_hdf5_length(path: str | Path) -> int:
             g = f.get(group)
             if g is None or not hasattr(g, "keys"):
                 continue
-            total = sum(int(g[k].shape[0]) for k in g
-                        if k.startswith("timestamp_") and hasattr(g[k], "shape") and g[k].shape)
+            total = sum(
+                int(g[k].shape[0])
+                for k in g
+                if k.startswith("timestamp_") and hasattr(g[k], "shape") and g[k].shape
+            )
             if total > 0:
                 return total
-    raise ValueError(f"{path}: no robot episode length found (looked for {ROBOT_LENGTH_DATASETS} "
-                     f"and timestamp_<n> under {ROBOT_IMAGE_GROUPS})")
+    raise ValueError(
+        f"{path}: no robot episode length found (looked for {ROBOT_LENGTH_DATASETS} "
+        f"and timestamp_<n> under {ROBOT_IMAGE_GROUPS})"
+    )
 
 
 def robot_dir_length(root: str | Path) -> tuple[int, list[int]]:
@@ -212,7 +220,9 @@ def robot_dir_length(root: str | Path) -> tuple[int, list[int]]:
     root = Path(root).expanduser()
     if not root.is_dir():
         raise FileNotFoundError(f"temporal.robot_dir {root}: not a directory")
-    files = sorted(p for p in root.rglob("*") if p.is_file() and p.suffix.lower() in (".hdf5", ".h5"))
+    files = sorted(
+        p for p in root.rglob("*") if p.is_file() and p.suffix.lower() in (".hdf5", ".h5")
+    )
     if not files:
         raise FileNotFoundError(f"temporal.robot_dir {root}: no .hdf5/.h5 robot episodes")
     lengths = [robot_hdf5_length(p) for p in files]
@@ -230,7 +240,7 @@ def robot_task_lengths(root: str | Path) -> tuple[dict[str, float], float]:
     per_task: dict[str, list[int]] = {}
     episodes = meta.episodes
     for tasks, length in zip(episodes["tasks"], episodes["length"]):
-        for task in (tasks if isinstance(tasks, (list, tuple)) else [tasks]):
+        for task in tasks if isinstance(tasks, (list, tuple)) else [tasks]:
             per_task.setdefault(str(task), []).append(int(length))
     return {t: float(np.mean(v)) for t, v in per_task.items()}, float(meta.fps)
 

@@ -204,8 +204,17 @@ def last_checkpoint(output_dir: Path) -> Path | None:
         return link.resolve()
     if not root.is_dir():
         return None
-    steps = sorted((p for p in root.iterdir() if p.is_dir() and not p.is_symlink() and p.name.isdigit()
-                    and (p / TRAINING_STATE_DIR / TRAINING_STEP).is_file()), key=lambda p: int(p.name))
+    steps = sorted(
+        (
+            p
+            for p in root.iterdir()
+            if p.is_dir()
+            and not p.is_symlink()
+            and p.name.isdigit()
+            and (p / TRAINING_STATE_DIR / TRAINING_STEP).is_file()
+        ),
+        key=lambda p: int(p.name),
+    )
     return steps[-1].resolve() if steps else None
 
 
@@ -214,7 +223,9 @@ def prune(output_dir: Path, keep_last: int | None, protect: tuple[str, ...] = ()
     if keep_last is None:
         return
     root = checkpoints_dir(output_dir)
-    steps = sorted(p for p in root.iterdir() if p.is_dir() and not p.is_symlink() and p.name.isdigit())
+    steps = sorted(
+        p for p in root.iterdir() if p.is_dir() and not p.is_symlink() and p.name.isdigit()
+    )
     current = last_checkpoint(output_dir)
     for p in steps[: max(len(steps) - keep_last, 0)]:
         if p.name in protect or (current is not None and p.resolve() == current):
@@ -223,7 +234,11 @@ def prune(output_dir: Path, keep_last: int | None, protect: tuple[str, ...] = ()
 
 
 def load_training_state(
-    ckpt: Path, optimizer: torch.optim.Optimizer, scheduler: Any | None, rank: int = 0, world_size: int = 1,
+    ckpt: Path,
+    optimizer: torch.optim.Optimizer,
+    scheduler: Any | None,
+    rank: int = 0,
+    world_size: int = 1,
     load_optimizer: Callable[[dict[str, Any]], None] | None = None,
 ) -> tuple[int, dict[str, Any] | None]:
     """Restore optimizer, scheduler and this rank's RNG from `ckpt/training_state`; returns
@@ -247,8 +262,11 @@ def load_training_state(
     if own is not None:
         set_rng_state(own)
     else:
-        logger.warning("%s: saved by another number of processes; random generators not restored "
-                       "(data order is, from the sampler state)", ckpt)
+        logger.warning(
+            "%s: saved by another number of processes; random generators not restored "
+            "(data order is, from the sampler state)",
+            ckpt,
+        )
     sampler = state_dir / SAMPLER_STATE
     return step, (json.loads(sampler.read_text()) if sampler.exists() else None)
 

@@ -18,7 +18,9 @@ from __future__ import annotations
 import logging
 import warnings
 
-TORCHVISION_VIDEO_DEPRECATION = r"The video decoding and encoding capabilities of torchvision are deprecated"
+TORCHVISION_VIDEO_DEPRECATION = (
+    r"The video decoding and encoding capabilities of torchvision are deprecated"
+)
 DROPPED_ROOT_RECORDS = (  # (level, message prefix) of LeRobot's root-logger records
     (logging.WARNING, "No accelerated backend detected"),
     (logging.INFO, "Using video codec: "),
@@ -28,7 +30,9 @@ DROPPED_ROOT_RECORDS = (  # (level, message prefix) of LeRobot's root-logger rec
 class _DropKnownLeRobotRecords(logging.Filter):
     def filter(self, record: logging.LogRecord) -> bool:
         msg = str(record.msg)
-        return not any(record.levelno == lvl and msg.startswith(prefix) for lvl, prefix in DROPPED_ROOT_RECORDS)
+        return not any(
+            record.levelno == lvl and msg.startswith(prefix) for lvl, prefix in DROPPED_ROOT_RECORDS
+        )
 
 
 _FILTER = _DropKnownLeRobotRecords()

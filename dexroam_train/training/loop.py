@@ -110,7 +110,14 @@ def build_policy(shared: Shared, stats: dict[str, Any]) -> tuple[Any, Any, Any]:
 class MetricsLog:
     """metrics.jsonl (always) + wandb (offline by default) on the main process."""
 
-    def __init__(self, path: Path, wandb_cfg: dict[str, Any], run_name: str, config: dict | None, enabled: bool):
+    def __init__(
+        self,
+        path: Path,
+        wandb_cfg: dict[str, Any],
+        run_name: str,
+        config: dict | None,
+        enabled: bool,
+    ):
         self.enabled = enabled
         self.path = path
         self.run = None
@@ -173,7 +180,9 @@ def train_stage(spec: StageSpec, shared: Shared) -> dict[str, Any]:
     if acc.is_main_process:
         stale = ckpt_io.remove_stale(spec.output_dir)
         if stale:
-            logger.info("%s: removed unfinished checkpoint files of a killed run: %s", spec.name, stale)
+            logger.info(
+                "%s: removed unfinished checkpoint files of a killed run: %s", spec.name, stale
+            )
     acc.wait_for_everyone()
     last = ckpt_io.last_checkpoint(spec.output_dir) if spec.resume else None
     if last is not None:
@@ -184,7 +193,9 @@ def train_stage(spec: StageSpec, shared: Shared) -> dict[str, Any]:
         sharding.shard(policy, acc.device, str(acc.mixed_precision), shared.fsdp_wrap_modules)
 
     # the policy decides what is trainable (GR00T: frozen VLM); param groups pass through as given
-    params = list(policy.get_optim_params() if hasattr(policy, "get_optim_params") else policy.parameters())
+    params = list(
+        policy.get_optim_params() if hasattr(policy, "get_optim_params") else policy.parameters()
+    )
     if params and not isinstance(params[0], dict):
         params = [p for p in params if p.requires_grad]
     optimizer = torch.optim.AdamW(
@@ -194,7 +205,10 @@ def train_stage(spec: StageSpec, shared: Shared) -> dict[str, Any]:
         optimizer, lr_lambda(spec.warmup_steps, spec.steps, spec.min_lr_ratio)
     )
 
-    frames = {s: shared.dataset.global_indices(eps, shared.drop_last_frames) for s, eps in train_eps.items()}
+    frames = {
+        s: shared.dataset.global_indices(eps, shared.drop_last_frames)
+        for s, eps in train_eps.items()
+    }
     sampler = mixture.MixtureSampler(
         frames, spec.weights, seed=spec.seed, rank=acc.process_index, world_size=acc.num_processes
     )
@@ -202,32 +216,52 @@ def train_stage(spec: StageSpec, shared: Shared) -> dict[str, Any]:
     if last is not None:
         load_optimizer = None
         if shared.fsdp:
+
             def load_optimizer(state):
                 sharding.load_full_optimizer_state(policy, optimizer, state)
-        step, sampler_state = ckpt_io.load_training_state(last, optimizer, scheduler, rank=acc.process_index,
-                                                          world_size=acc.num_processes,
-                                                          load_optimizer=load_optimizer)
+
+        step, sampler_state = ckpt_io.load_training_state(
+            last,
+            optimizer,
+            scheduler,
+            rank=acc.process_index,
+            world_size=acc.num_processes,
+            load_optimizer=load_optimizer,
+        )
         logger.info("%s: resumed from %s (step %d)", spec.name, last, step)
     samples_per_step = spec.batch_size * spec.grad_accum_steps * acc.num_processes
     sampler.start = step * samples_per_step
     if last is not None and sampler_state is not None:
-        sampler.load_state_dict(sampler_state)  # the data position as saved (even if the batch changed)
+        sampler.load_state_dict(
+            sampler_state
+        )  # the data position as saved (even if the batch changed)
 
     # sharded: the policy is already distributed (FSDP2); otherwise accelerate wraps it (DDP)
     model, optimizer = (policy, optimizer) if shared.fsdp else acc.prepare(policy, optimizer)
     loader = mixture.make_train_loader(
-        shared.dataset, sampler, spec.batch_size, spec.num_workers, pin_memory=acc.device.type == "cuda"
+        shared.dataset,
+        sampler,
+        spec.batch_size,
+        spec.num_workers,
+        pin_memory=acc.device.type == "cuda",
     )
     val_loader = mixture.make_val_loader(
         shared.dataset,
-        mixture.validation_indices(shared.dataset, shared.split.val, spec.val_batches * spec.val_batch_size),
+        mixture.validation_indices(
+            shared.dataset, shared.split.val, spec.val_batches * spec.val_batch_size
+        ),
         spec.val_batch_size,
     )
     from omegaconf import OmegaConf
 
-    run_config = OmegaConf.to_container(OmegaConf.create(spec.config_yaml)) if spec.config_yaml else None
+    run_config = (
+        OmegaConf.to_container(OmegaConf.create(spec.config_yaml)) if spec.config_yaml else None
+    )
     log = MetricsLog(
-        spec.output_dir / "metrics.jsonl", spec.wandb, f"{spec.output_dir.name}-{spec.name}", run_config,
+        spec.output_dir / "metrics.jsonl",
+        spec.wandb,
+        f"{spec.output_dir.name}-{spec.name}",
+        run_config,
         enabled=acc.is_main_process,
     )
     if last is not None:
@@ -238,7 +272,9 @@ def train_stage(spec: StageSpec, shared: Shared) -> dict[str, Any]:
         if not shared.split.val:
             return {}
         with acc.autocast():
-            metrics = validate(unwrapped, pre, post, val_loader, seed=spec.val_seed, device=acc.device)
+            metrics = validate(
+                unwrapped, pre, post, val_loader, seed=spec.val_seed, device=acc.device
+            )
         return metrics
 
     def save(at_step: int) -> Path:
@@ -256,11 +292,20 @@ def train_stage(spec: StageSpec, shared: Shared) -> dict[str, Any]:
             optimizer_state = sharding.full_optimizer_state(model, optimizer)
         if acc.is_main_process:
             path = ckpt_io.save_checkpoint(
-                spec.output_dir, at_step, spec.steps, acc.unwrap_model(model), pre, post,
-                optimizer.optimizer if hasattr(optimizer, "optimizer") else optimizer, scheduler,
-                sampler.state_dict(consumed), spec.config_yaml,
-                extra={"stage": spec.name, "samples_consumed": consumed}, rng_states=rng_states,
-                model_state=model_state, optimizer_state=optimizer_state,
+                spec.output_dir,
+                at_step,
+                spec.steps,
+                acc.unwrap_model(model),
+                pre,
+                post,
+                optimizer.optimizer if hasattr(optimizer, "optimizer") else optimizer,
+                scheduler,
+                sampler.state_dict(consumed),
+                spec.config_yaml,
+                extra={"stage": spec.name, "samples_consumed": consumed},
+                rng_states=rng_states,
+                model_state=model_state,
+                optimizer_state=optimizer_state,
             )
             ckpt_io.prune(spec.output_dir, spec.keep_last)
         acc.wait_for_everyone()
@@ -311,9 +356,16 @@ def train_stage(spec: StageSpec, shared: Shared) -> dict[str, Any]:
             now = time.perf_counter()
             sps = (step - step_last) / max(now - t_last, 1e-9)
             t_last, step_last = now, step
-            rec = {"step": step, "stage": spec.name, "loss": loss_value, "lr": lr_used,
-                   "grad_norm": float(grad_norm) if grad_norm is not None else None,
-                   "steps_per_s": sps, "samples_per_s": sps * samples_per_step, "human_frac": human_frac}
+            rec = {
+                "step": step,
+                "stage": spec.name,
+                "loss": loss_value,
+                "lr": lr_used,
+                "grad_norm": float(grad_norm) if grad_norm is not None else None,
+                "steps_per_s": sps,
+                "samples_per_s": sps * samples_per_step,
+                "human_frac": human_frac,
+            }
             log.log(rec)
             if bar is not None:
                 bar.set_postfix(loss=f"{loss_value:.4f}", steps_s=f"{sps:.2f}")
@@ -321,14 +373,27 @@ def train_stage(spec: StageSpec, shared: Shared) -> dict[str, Any]:
             bar.update(1)
         if spec.val_every and step % spec.val_every == 0 and step != spec.steps:
             val_metrics = run_validation()
-            log.log({"step": step, "stage": spec.name, **{f"val/{k}": v for k, v in val_metrics.items()}})
+            log.log(
+                {
+                    "step": step,
+                    "stage": spec.name,
+                    **{f"val/{k}": v for k, v in val_metrics.items()},
+                }
+            )
         if step % spec.save_every == 0 and step != spec.steps:
             save(step)
     if bar is not None:
         bar.close()
 
     val_metrics = run_validation()
-    log.log({"step": step, "stage": spec.name, "final": True, **{f"val/{k}": v for k, v in val_metrics.items()}})
+    log.log(
+        {
+            "step": step,
+            "stage": spec.name,
+            "final": True,
+            **{f"val/{k}": v for k, v in val_metrics.items()},
+        }
+    )
     final = save(step)
     log.close()
     # the Accelerator keeps every prepared model/optimizer: release this stage's before the next

@@ -80,7 +80,9 @@ def open_dataset(root: Path, horizon: int, video_backend: str = "pyav") -> Any:
     meta = LeRobotDatasetMetadata(repo_id=f"local/{root.name}", root=root)
     for key in (layout.STATE_KEY, layout.ACTION_KEY):
         if key not in meta.features:
-            raise KeyError(f"{root}/meta/info.json: feature {key!r} missing (have {sorted(meta.features)})")
+            raise KeyError(
+                f"{root}/meta/info.json: feature {key!r} missing (have {sorted(meta.features)})"
+            )
     delta = {layout.ACTION_KEY: [k / meta.fps for k in range(horizon)]}
     return LeRobotDataset(
         repo_id=f"local/{root.name}", root=root, delta_timestamps=delta, video_backend=video_backend
@@ -118,13 +120,17 @@ def build_catalog(
     for d, root in enumerate(order):
         sources = wanted[root]
         # a dataset listed under one source only says what its untagged episodes are
-        meta = DexroamDatasetMetadata(root, default_source=next(iter(sources)) if len(sources) == 1 else None)
+        meta = DexroamDatasetMetadata(
+            root, default_source=next(iter(sources)) if len(sources) == 1 else None
+        )
         episodes = meta.episodes  # every episode's source, or an error naming the episode
         cat.datasets.append(open_dataset(root, horizon, video_backend))
         cat.roots.append(root)
         for ep in episodes:
             if ep.source in sources:
-                cat.episodes[ep.source].append(EpisodeRef(d, ep.index, ep.source, ep.start, ep.stop, ep.task))
+                cat.episodes[ep.source].append(
+                    EpisodeRef(d, ep.index, ep.source, ep.start, ep.stop, ep.task)
+                )
     return cat
 
 
@@ -161,13 +167,18 @@ def _task_seed(seed: int, task: str) -> int:
     return seed * 7919 + int.from_bytes(hashlib.sha256(task.encode()).digest()[:4], "little")
 
 
-def _take_per_task(episodes: list[EpisodeRef], n: int | None, seed: int, what: str) -> list[EpisodeRef]:
+def _take_per_task(
+    episodes: list[EpisodeRef], n: int | None, seed: int, what: str
+) -> list[EpisodeRef]:
     """`_take` within each task (n per task; nested and deterministic per task), catalog order."""
     by_task: dict[str, list[EpisodeRef]] = {}
     for e in episodes:
         by_task.setdefault(e.task, []).append(e)
-    keep = {e.key for task, eps in by_task.items()
-            for e in _take(eps, n, _task_seed(seed, task), f"{what} (task {task!r})")}
+    keep = {
+        e.key
+        for task, eps in by_task.items()
+        for e in _take(eps, n, _task_seed(seed, task), f"{what} (task {task!r})")
+    }
     return [e for e in episodes if e.key in keep]
 
 
@@ -191,10 +202,15 @@ def split_episodes(
         )
     val = take(robot, num_val_episodes, val_seed, "data.robot.num_val_episodes")
     val_keys = {e.key for e in val}
-    pool = {"robot": [e for e in robot if e.key not in val_keys], "human": list(catalog.of("human"))}
+    pool = {
+        "robot": [e for e in robot if e.key not in val_keys],
+        "human": list(catalog.of("human")),
+    }
     # Each source gets its own stream of the seed so that changing one budget leaves the other alone.
     train = {
-        s: take(pool[s], budgets.get(s), seed * 1009 + layout.source_id(s), f"data.{s}.num_episodes")
+        s: take(
+            pool[s], budgets.get(s), seed * 1009 + layout.source_id(s), f"data.{s}.num_episodes"
+        )
         for s in layout.SOURCES
     }
     return Split(train=train, val=val)
@@ -223,7 +239,8 @@ class MixtureDataset(Dataset):
     def global_indices(self, episodes: Sequence[EpisodeRef], drop_last: int = 0) -> np.ndarray:
         """Window starts of `episodes` (optionally skipping the last `drop_last` frames of each)."""
         parts = [
-            np.arange(e.start, max(e.start + 1, e.stop - drop_last), dtype=np.int64) + self.offsets[e.dataset]
+            np.arange(e.start, max(e.start + 1, e.stop - drop_last), dtype=np.int64)
+            + self.offsets[e.dataset]
             for e in episodes
         ]
         return np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
@@ -237,7 +254,9 @@ class MixtureDataset(Dataset):
         item = self.datasets[d][frame]
         sid = int(self._source[d][frame])
         if sid < 0:
-            raise IndexError(f"{self.catalog.roots[d]}: frame {frame} belongs to no selected episode")
+            raise IndexError(
+                f"{self.catalog.roots[d]}: frame {frame} belongs to no selected episode"
+            )
         item[layout.SOURCE_ID_KEY] = torch.tensor(sid, dtype=torch.int64)
         return item
 
@@ -263,9 +282,13 @@ class MixtureSampler(Sampler[int]):
         active = [s for s in layout.SOURCES if weights.get(s, 0) > 0]
         for s in active:
             if len(frames_by_source.get(s, [])) == 0:
-                raise ValueError(f"source {s!r} has sampling weight {weights[s]} but no training frames")
+                raise ValueError(
+                    f"source {s!r} has sampling weight {weights[s]} but no training frames"
+                )
         if not active:
-            raise ValueError(f"no source with a positive weight and frames (weights {dict(weights)})")
+            raise ValueError(
+                f"no source with a positive weight and frames (weights {dict(weights)})"
+            )
         self.sources = active
         self.frames = [np.asarray(frames_by_source[s], dtype=np.int64) for s in active]
         w = np.array([float(weights[s]) for s in active])
@@ -288,10 +311,14 @@ class MixtureSampler(Sampler[int]):
         mine = self.state_dict(0)
         for key in ("seed", "sources", "num_frames"):
             if state[key] != mine[key]:
-                raise ValueError(f"sampler state mismatch on {key!r}: checkpoint {state[key]} vs run {mine[key]}")
+                raise ValueError(
+                    f"sampler state mismatch on {key!r}: checkpoint {state[key]} vs run {mine[key]}"
+                )
         if "probs" in state and not np.allclose(state["probs"], mine["probs"], rtol=0, atol=1e-9):
-            raise ValueError(f"sampler state mismatch on the mixture weights: checkpoint {state['probs']} vs run "
-                             f"{mine['probs']} (resuming would change the data stream; start a new run)")
+            raise ValueError(
+                f"sampler state mismatch on the mixture weights: checkpoint {state['probs']} vs run "
+                f"{mine['probs']} (resuming would change the data stream; start a new run)"
+            )
         self.start = int(state["consumed"])
 
     # --- stream ------------------------------------------------------------------------------
@@ -336,7 +363,9 @@ class MixtureSampler(Sampler[int]):
 # ----------------------------------------------------------------------------------------------
 # Normalization stats over the training episodes
 # ----------------------------------------------------------------------------------------------
-def training_stats(catalog: EpisodeCatalog, split: Split, mode: str = "per_source") -> dict[str, Any]:
+def training_stats(
+    catalog: EpisodeCatalog, split: Split, mode: str = "per_source"
+) -> dict[str, Any]:
     """Stats for the policy processors: `{"robot": stats, "human": stats}` (per_source) or one
     pooled LeRobot-style stats dict, computed from the frames of the training episodes only
     (validation excluded): exact quantiles, as openpi's norm stats (`dexroam_train.stats`).
@@ -396,7 +425,9 @@ def make_train_loader(
     )
 
 
-def validation_indices(dataset: MixtureDataset, episodes: Sequence[EpisodeRef], max_samples: int) -> list[int]:
+def validation_indices(
+    dataset: MixtureDataset, episodes: Sequence[EpisodeRef], max_samples: int
+) -> list[int]:
     """Evenly spaced window starts over the validation episodes (deterministic, no shuffling)."""
     frames = dataset.global_indices(episodes)
     if len(frames) <= max_samples:
@@ -405,6 +436,8 @@ def validation_indices(dataset: MixtureDataset, episodes: Sequence[EpisodeRef], 
     return frames[pick].tolist()
 
 
-def make_val_loader(dataset: MixtureDataset, indices: list[int], batch_size: int) -> torch.utils.data.DataLoader:
+def make_val_loader(
+    dataset: MixtureDataset, indices: list[int], batch_size: int
+) -> torch.utils.data.DataLoader:
     subset = torch.utils.data.Subset(dataset, indices)
     return torch.utils.data.DataLoader(subset, batch_size=batch_size, shuffle=False, num_workers=0)

@@ -38,9 +38,11 @@ def wrap_units(model: nn.Module, class_names: list[str] | None = None) -> list[n
     gathers a unit's parameters in its forward hook."""
     names = set(class_names or getattr(type(model), "_fsdp_wrap_modules", None) or ())
     if not names:
-        logger.warning("fsdp: %s declares no _fsdp_wrap_modules; sharding the root only "
-                       "(gradients and optimizer state sharded, parameters gathered per step)",
-                       type(model).__name__)
+        logger.warning(
+            "fsdp: %s declares no _fsdp_wrap_modules; sharding the root only "
+            "(gradients and optimizer state sharded, parameters gathered per step)",
+            type(model).__name__,
+        )
     units = [m for m in model.modules() if m is not model and type(m).__name__ in names]
     depth = {id(m): 0 for m in units}
     for m in units:
@@ -65,12 +67,19 @@ def tied_duplicates(model: nn.Module) -> list[str]:
 
 
 def shard(
-    model: nn.Module, device: torch.device, mixed_precision: str = "no", class_names: list[str] | None = None
+    model: nn.Module,
+    device: torch.device,
+    mixed_precision: str = "no",
+    class_names: list[str] | None = None,
 ) -> nn.Module:
     """Shard `model` in place over all ranks of the default process group (1-D mesh)."""
     import torch.distributed as dist
     from torch.distributed.device_mesh import init_device_mesh
-    from torch.distributed.fsdp import MixedPrecisionPolicy, fully_shard, register_fsdp_forward_method
+    from torch.distributed.fsdp import (
+        MixedPrecisionPolicy,
+        fully_shard,
+        register_fsdp_forward_method,
+    )
 
     if not dist.is_initialized():
         raise RuntimeError("train.fsdp needs a multi-process launch (accelerate launch / torchrun)")
@@ -94,9 +103,16 @@ def shard(
     for method in INFERENCE_METHODS:
         if callable(getattr(model, method, None)):
             register_fsdp_forward_method(model, method)
-    local = sum(p.to_local().numel() if hasattr(p, "to_local") else p.numel() for p in model.parameters())
-    logger.info("fsdp: rank %d holds %d of %d parameters (%d units + root)",
-                dist.get_rank(), local, total, len(units))
+    local = sum(
+        p.to_local().numel() if hasattr(p, "to_local") else p.numel() for p in model.parameters()
+    )
+    logger.info(
+        "fsdp: rank %d holds %d of %d parameters (%d units + root)",
+        dist.get_rank(),
+        local,
+        total,
+        len(units),
+    )
     return model
 
 
@@ -128,11 +144,16 @@ def load_full_optimizer_state(
     from torch.distributed.checkpoint.state_dict import StateDictOptions, set_optimizer_state_dict
 
     set_optimizer_state_dict(
-        model, optimizer, optim_state_dict=dict(state), options=StateDictOptions(full_state_dict=True)
+        model,
+        optimizer,
+        optim_state_dict=dict(state),
+        options=StateDictOptions(full_state_dict=True),
     )
 
 
 def clip_grad_norm(model: nn.Module, max_norm: float) -> float:
     """Clip over all shards; the returned norm is the global one."""
-    norm = torch.nn.utils.clip_grad_norm_([p for p in model.parameters() if p.grad is not None], max_norm)
+    norm = torch.nn.utils.clip_grad_norm_(
+        [p for p in model.parameters() if p.grad is not None], max_norm
+    )
     return float(norm.full_tensor() if hasattr(norm, "full_tensor") else norm)

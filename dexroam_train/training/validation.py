@@ -48,7 +48,9 @@ def per_step_errors(pred: Any, target: Any) -> dict[str, np.ndarray]:
     """Errors of every (..., 56) action: {metric: (...)} without any reduction."""
     p, t = _as_numpy(pred), _as_numpy(target)
     if p.shape != t.shape or p.shape[-1] != layout.ACTION_DIM:
-        raise ValueError(f"pred {p.shape} and target {t.shape} must match with last dim {layout.ACTION_DIM}")
+        raise ValueError(
+            f"pred {p.shape} and target {t.shape} must match with last dim {layout.ACTION_DIM}"
+        )
     parts_p, parts_t = layout.split_action(p), layout.split_action(t)
     out: dict[str, np.ndarray] = {}
     for c in layout.ACTION_COMPONENTS:
@@ -73,7 +75,9 @@ def _valid_mask(errs: dict[str, np.ndarray], is_pad: Any | None) -> np.ndarray:
     return valid
 
 
-def _masked_sums(errs: dict[str, np.ndarray], valid: np.ndarray, axis: int | None = None) -> dict[str, Any]:
+def _masked_sums(
+    errs: dict[str, np.ndarray], valid: np.ndarray, axis: int | None = None
+) -> dict[str, Any]:
     return {k: np.where(valid, v, 0.0).sum(axis=axis) for k, v in errs.items()}
 
 
@@ -134,7 +138,11 @@ def validate(
         for batch in batches:
             target = batch[layout.ACTION_KEY]
             is_pad = batch.get(f"{layout.ACTION_KEY}_is_pad")
-            obs = {k: v for k, v in batch.items() if k not in (layout.ACTION_KEY, f"{layout.ACTION_KEY}_is_pad")}
+            obs = {
+                k: v
+                for k, v in batch.items()
+                if k not in (layout.ACTION_KEY, f"{layout.ACTION_KEY}_is_pad")
+            }
             obs = preprocessor(obs)
             chunk = policy.predict_action_chunk(obs)
             chunk = postprocessor(chunk)

@@ -70,7 +70,9 @@ def pool_source_stats(per_source: Mapping[str, Mapping[str, Mapping[str, Any]]])
         st = {f: {k: np.asarray(v) for k, v in s.items()} for f, s in st.items()}
         for f, s in st.items():
             if "count" not in s:
-                raise ValueError(f"pooling per-source stats needs 'count' (source {source!r}, feature {f!r})")
+                raise ValueError(
+                    f"pooling per-source stats needs 'count' (source {source!r}, feature {f!r})"
+                )
         stats_list.append(st)
     return aggregate_stats(stats_list)
 
@@ -160,15 +162,21 @@ class Normalizer:
                 raise KeyError(f"per-source stats lack sources {missing} (have {sorted(stats)})")
             return dict(stats)
         if self.per_source:
-            logger.warning("per-source normalization requested but only pooled stats given: "
-                           "every source uses the pooled stats")
+            logger.warning(
+                "per-source normalization requested but only pooled stats given: "
+                "every source uses the pooled stats"
+            )
         return {s: stats for s in self.sources}
 
-    def _affine(self, mode: NormalizationMode, st: Mapping[str, Any], *, where: str) -> tuple[Tensor, Tensor]:
+    def _affine(
+        self, mode: NormalizationMode, st: Mapping[str, Any], *, where: str
+    ) -> tuple[Tensor, Tensor]:
         lo_name, hi_name = REQUIRED_STATS[mode]
         for name in (lo_name, hi_name):
             if name not in st:
-                raise KeyError(f"{mode.value} normalization needs stat {name!r} for {where} (have {sorted(st)})")
+                raise KeyError(
+                    f"{mode.value} normalization needs stat {name!r} for {where} (have {sorted(st)})"
+                )
         lo = _to_tensor(st[lo_name], where=f"{where}/{lo_name}")
         hi = _to_tensor(st[hi_name], where=f"{where}/{hi_name}")
         if mode is NormalizationMode.MEAN_STD:
@@ -181,15 +189,23 @@ class Normalizer:
         off = self.offset[key].to(device=x.device, dtype=x.dtype)
         sc = self.scale[key].to(device=x.device, dtype=x.dtype)
         if x.shape[-1] != off.shape[-1]:
-            raise ValueError(f"feature {key!r}: stats have dim {off.shape[-1]}, tensor {tuple(x.shape)}")
+            raise ValueError(
+                f"feature {key!r}: stats have dim {off.shape[-1]}, tensor {tuple(x.shape)}"
+            )
         if not self.per_source:
             return off[0], sc[0]
         if source_id is None or x.ndim == 1:
-            idx = layout.source_id("robot") if source_id is None else int(torch.as_tensor(source_id).reshape(-1)[0])
+            idx = (
+                layout.source_id("robot")
+                if source_id is None
+                else int(torch.as_tensor(source_id).reshape(-1)[0])
+            )
             return off[idx], sc[idx]
         sid = torch.as_tensor(source_id, device=x.device).long().reshape(-1)
         if sid.numel() != x.shape[0]:
-            raise ValueError(f"source_id has {sid.numel()} entries for a batch of {x.shape[0]} ({key!r})")
+            raise ValueError(
+                f"source_id has {sid.numel()} entries for a batch of {x.shape[0]} ({key!r})"
+            )
         if (sid < 0).any() or (sid >= len(self.sources)).any():
             raise ValueError(f"source_id out of range [0, {len(self.sources)}): {sid.tolist()}")
         shape = (x.shape[0],) + (1,) * (x.ndim - 2) + (x.shape[-1],)
@@ -257,7 +273,9 @@ class _NormalizerStepBase(ProcessorStep):
 
     def __post_init__(self) -> None:
         self.modes = {k: as_mode(v).value for k, v in self.modes.items()}
-        self.normalizer = Normalizer(self.modes, self.stats, per_source=self.per_source, eps=self.eps)
+        self.normalizer = Normalizer(
+            self.modes, self.stats, per_source=self.per_source, eps=self.eps
+        )
         self._stats_explicit = bool(self.stats)
         self.stats = None  # stats live in the state dict (safetensors), not in the json config
 
@@ -296,7 +314,9 @@ class DexroamNormalizerProcessorStep(_NormalizerStepBase):
             transition[TransitionKey.OBSERVATION] = obs
         action = transition.get(TransitionKey.ACTION)
         if isinstance(action, Tensor):
-            transition[TransitionKey.ACTION] = self.normalizer.normalize(layout.ACTION_KEY, action, sid)
+            transition[TransitionKey.ACTION] = self.normalizer.normalize(
+                layout.ACTION_KEY, action, sid
+            )
         return transition
 
 
@@ -315,8 +335,12 @@ class DexroamUnnormalizerProcessorStep(_NormalizerStepBase):
         transition = transition.copy()
         action = transition.get(TransitionKey.ACTION)
         if isinstance(action, Tensor):
-            sid = torch.full((action.shape[0],) if action.ndim > 1 else (1,), layout.source_id(self.source))
-            transition[TransitionKey.ACTION] = self.normalizer.unnormalize(layout.ACTION_KEY, action, sid)
+            sid = torch.full(
+                (action.shape[0],) if action.ndim > 1 else (1,), layout.source_id(self.source)
+            )
+            transition[TransitionKey.ACTION] = self.normalizer.unnormalize(
+                layout.ACTION_KEY, action, sid
+            )
         return transition
 
 
@@ -337,13 +361,17 @@ def make_normalizer_steps(
         if features[k].type is not FeatureType.VISUAL
     }
     stats = dict(dataset_stats) if dataset_stats else None
-    if stats and not is_per_source(stats):  # keep only what we normalize (stats.json has images too)
+    if stats and not is_per_source(
+        stats
+    ):  # keep only what we normalize (stats.json has images too)
         stats = {k: v for k, v in stats.items() if k in modes}
     pre = DexroamNormalizerProcessorStep(modes=modes, stats=stats, per_source=per_source)
     out_modes = {k: v for k, v in modes.items() if features[k].type is FeatureType.ACTION}
     post = DexroamUnnormalizerProcessorStep(
         modes=out_modes,
-        stats={k: v for k, v in stats.items() if k in out_modes} if stats and not is_per_source(stats) else stats,
+        stats={k: v for k, v in stats.items() if k in out_modes}
+        if stats and not is_per_source(stats)
+        else stats,
         per_source=per_source,
         source=output_source,
     )

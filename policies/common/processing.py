@@ -44,7 +44,9 @@ def batch_to_transition_with_source(batch: dict[str, Any]) -> EnvTransition:
     return transition
 
 
-def normalizer_steps_for(config: Any, dataset_stats: dict[str, Any] | None) -> tuple[ProcessorStep, ProcessorStep]:
+def normalizer_steps_for(
+    config: Any, dataset_stats: dict[str, Any] | None
+) -> tuple[ProcessorStep, ProcessorStep]:
     """The (normalize, unnormalize) steps of a policy config: its features, its
     `normalization_mapping` and `per_source_stats`, from the dataset stats."""
     config.validate_features()
@@ -82,7 +84,9 @@ class PromptTokensStep(ProcessorStep):
         return features
 
 
-def make_pipelines(input_steps: list, output_steps: list) -> tuple[PolicyProcessorPipeline, PolicyProcessorPipeline]:
+def make_pipelines(
+    input_steps: list, output_steps: list
+) -> tuple[PolicyProcessorPipeline, PolicyProcessorPipeline]:
     """(preprocessor, postprocessor) with LeRobot's default names and our source-keeping input."""
     pre = PolicyProcessorPipeline[dict[str, Any], dict[str, Any]](
         steps=input_steps,

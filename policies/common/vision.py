@@ -89,6 +89,26 @@ def normalize_image(images: Tensor, mode: ImageNorm) -> Tensor:
     raise ValueError(f"unknown image normalization {mode!r}")
 
 
+def batch_view(batch: Mapping[str, Tensor], key: str) -> Tensor:
+    """One camera view of a batch as (B, 3, H, W): a 3-D single image gains a batch dim, a
+    (B, T, C, H, W) history keeps its last step (n_obs_steps=1), channels-last frames (as LeRobot
+    may hand them) are permuted. Raises naming the key if the view is absent or not RGB."""
+    if key not in batch:
+        raise KeyError(
+            f"batch lacks image {key!r} (have {sorted(k for k in batch if 'image' in k)})"
+        )
+    img = batch[key]
+    if img.ndim == 3:
+        img = img.unsqueeze(0)
+    if img.ndim == 5:
+        img = img[:, -1]
+    if img.ndim == 4 and img.shape[1] != 3 and img.shape[-1] == 3:
+        img = img.permute(0, 3, 1, 2)
+    if img.ndim != 4 or img.shape[1] != 3:
+        raise ValueError(f"image {key!r} must be (B, 3, H, W), got {tuple(img.shape)}")
+    return img
+
+
 def prepare_views(
     batch: Mapping[str, Tensor],
     resolution: tuple[int, int],
@@ -104,17 +124,7 @@ def prepare_views(
     Raises naming the missing key if a view is absent; a 3-D single image gains a batch dim."""
     views = []
     for key in image_keys:
-        if key not in batch:
-            raise KeyError(
-                f"batch lacks image {key!r} (have {sorted(k for k in batch if 'image' in k)})"
-            )
-        img = batch[key]
-        if img.ndim == 3:
-            img = img.unsqueeze(0)
-        if img.ndim == 5:  # (B, T, C, H, W) with n_obs_steps=1
-            img = img[:, -1]
-        if img.shape[1] != 3:
-            raise ValueError(f"image {key!r} must be (B, 3, H, W), got {tuple(img.shape)}")
+        img = batch_view(batch, key)
         if transform == "n1d7":
             img = groot_n1d7_resize(img, resolution, crop).float() / 255.0
         else:

@@ -15,6 +15,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from dexroam_train.policies.common.vision import batch_view
+
 
 def resize_with_pad(images: Tensor, height: int, width: int) -> Tensor:
     """(B, C, h, w) float in [0, 1] -> (B, C, height, width), aspect kept, centred black bars."""
@@ -41,21 +43,7 @@ def prepare_images(
     images (B, V, 3, size, size) in [-1, 1] float32 and their masks (B, V) bool."""
     views = []
     for key in image_keys:
-        if key not in batch:
-            raise KeyError(
-                f"batch lacks image {key!r} (have {sorted(k for k in batch if 'image' in k)})"
-            )
-        img = batch[key]
-        if img.ndim == 3:
-            img = img.unsqueeze(0)
-        if img.ndim == 5:  # (B, T, C, H, W) with n_obs_steps=1
-            img = img[:, -1]
-        if img.ndim == 4 and img.shape[1] != 3 and img.shape[-1] == 3:  # channels-last, as LeRobot
-            img = img.permute(0, 3, 1, 2)
-        if img.ndim != 4 or img.shape[1] != 3:
-            raise ValueError(
-                f"image {key!r} must be (B, 3, H, W) in [0, 1], got {tuple(img.shape)}"
-            )
+        img = batch_view(batch, key)
         img = img.to(device=device, dtype=torch.float32)
         views.append(resize_with_pad(img, size, size) * 2.0 - 1.0)
     b = views[0].shape[0]
