@@ -235,7 +235,7 @@ def bench_pi05(args: argparse.Namespace) -> None:
     cpu = torch.device("cpu")
     load = os.getloadavg()[0]
     print(
-        f"CPU load average (1 min) at start: {load:.1f} on {os.cpu_count()} cores (shared machine: times scale with it)"
+        f"CPU load average (1 min) at start: {load:.1f} on {os.cpu_count()} cores (times scale with the load)"
     )
     tiny = DexroamPi05Config.tiny(chunk_size=32, n_action_steps=32, device="cpu")
     r = _pi05_measure(tiny, cpu, train_batch=args.cpu_batch, repeats=args.repeats, warmup=2)
@@ -661,7 +661,7 @@ def main() -> None:
     parser.add_argument("--policy", choices=sorted(BENCHES), required=True)
     parser.add_argument("--repeats", type=int, default=10)
     parser.add_argument(
-        "--threads", type=int, default=1, help="CPU intra-op threads (shared machine: 1)"
+        "--threads", type=int, default=1, help="CPU intra-op threads (1: steadier timings on a busy machine)"
     )
     parser.add_argument("--cpu-batch", type=int, default=4)
     parser.add_argument("--gpu-batch", type=int, default=2, help="paper: per-GPU batch 2 (pi0.5)")

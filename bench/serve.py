@@ -14,7 +14,7 @@ Measured in one run, on the same bundle and a two-view observation, over loopbac
    serving path, no inference) and (b) the real policy: the round trip, and the transport
    overhead of each request = its round trip minus the in-process inference time the server
    measured for that very request, against the target.
-Fixed seeds, so every path computes the same chunk. On a small shared machine (b) also contains
+Fixed seeds, so every path computes the same chunk. On a small busy machine (b) also contains
 the scheduling delays of waking the I/O threads after a burst of inference: compare with (a).
 """
 
@@ -280,7 +280,7 @@ def main(argv: list[str] | None = None) -> None:
                 gr00t.close()
             print(line(f"zmq (Isaac-GR00T), {label}: rtt", rtts))
             print(line(f"zmq (Isaac-GR00T), {label}: overhead", over, verdict(over)))
-        again = timed(lambda: policy.infer(obs, seed=0), n)  # load drift check on a shared machine
+        again = timed(lambda: policy.infer(obs, seed=0), n)  # load drift check on a busy machine
         print(
             line(
                 "direct again (drift check)",

@@ -1,4 +1,4 @@
-"""Reader for the public DexRoam HDF5 episodes (DESIGN 3.1), one episode per file -> `Episode`.
+"""Reader for the public DexRoam HDF5 episodes, one episode per file -> `Episode`.
 
 Schema (T frames):
   /time                                              (T,)      seconds, strictly increasing

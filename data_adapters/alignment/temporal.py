@@ -1,4 +1,4 @@
-"""Temporal alignment (paper section 3.2, "Temporal Alignment"; DESIGN section 4).
+"""Temporal alignment (paper section 3.2, "Temporal Alignment").
 
 Humans finish a task in fewer steps than the robot. Each retargeted human trajectory is resampled
 to N_r = mean robot episode length of the same task, evenly spaced in normalized task progress:
