@@ -661,7 +661,10 @@ def main() -> None:
     parser.add_argument("--policy", choices=sorted(BENCHES), required=True)
     parser.add_argument("--repeats", type=int, default=10)
     parser.add_argument(
-        "--threads", type=int, default=1, help="CPU intra-op threads (1: steadier timings on a busy machine)"
+        "--threads",
+        type=int,
+        default=1,
+        help="CPU intra-op threads (1: steadier timings on a busy machine)",
     )
     parser.add_argument("--cpu-batch", type=int, default=4)
     parser.add_argument("--gpu-batch", type=int, default=2, help="paper: per-GPU batch 2 (pi0.5)")
