@@ -6,67 +6,24 @@ completes."""
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).parent))
+import torch
+
 from _train_data import make_dataset
 
-ACCELERATE_CONFIG = """\
-compute_environment: LOCAL_MACHINE
-distributed_type: MULTI_GPU
-num_machines: 1
-machine_rank: 0
-num_processes: 2
-main_process_port: 29533
-mixed_precision: 'no'
-use_cpu: false
-gpu_ids: all
-rdzv_backend: static
-same_network: true
-"""
 
-
-def test_accelerate_launch_two_cpu_processes(tmp_path):
+def test_accelerate_launch_two_cpu_processes(tmp_path, launch_two_processes):
     root = make_dataset(tmp_path / "mixed", ["robot"] * 3 + ["human"] * 2, length=8)
     out = tmp_path / "run"
-    # accelerate's own config file, as `accelerate config` writes it for one machine with 2 GPUs;
-    # device=cpu makes every rank a CPU process (gloo), so this runs without GPUs
-    acc_cfg = tmp_path / "accelerate.yaml"
-    acc_cfg.write_text(ACCELERATE_CONFIG)
-    cmd = [
-        sys.executable,
-        "-m",
-        "accelerate.commands.launch",
-        "--config_file",
-        str(acc_cfg),
-        "-m",
-        "dexroam_train",
-        "device=cpu",
+    proc = launch_two_processes(
         "policy=groot_tiny",
         "recipe=cotrain",
         f"data.mixed_roots=[{root}]",
         "data.robot.num_val_episodes=1",
         "train.steps=2",
         "train.log_every=1",
-        "train.batch_size=2",
-        "data.horizon=4",
-        "validation.max_batches=1",
-        "validation.batch_size=2",
-        "wandb.mode=disabled",
-        "train.progress=false",
         f"output_dir={out}",
         f"pretrain.cache_dir={tmp_path / 'cache'}",
-    ]
-    proc = subprocess.run(
-        cmd,
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=600,
-        env={**os.environ, "OMP_NUM_THREADS": "1"},
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert proc.stdout.count("[dexroam_train] cotrain done") == 1  # one summary, from rank 0
@@ -87,8 +44,6 @@ def test_accelerate_launch_two_cpu_processes(tmp_path):
     assert state["consumed"] == 8
     # one set of random generators per rank, and they differ (seed + rank): a resumed rank 1
     # continues its own noise stream instead of rank 0's
-    import torch
-
     rng = torch.load(
         out / "checkpoints" / "last" / "training_state" / "rng_state.pt", weights_only=False
     )
@@ -96,44 +51,20 @@ def test_accelerate_launch_two_cpu_processes(tmp_path):
     assert not torch.equal(rng["per_rank"][0]["torch"], rng["per_rank"][1]["torch"])
 
 
-def test_pi05_ddp_needs_no_unused_parameter_detection(tmp_path):
+def test_pi05_ddp_needs_no_unused_parameter_detection(tmp_path, launch_two_processes):
     """Every trainable pi0.5 parameter reaches the loss (the prefix-output-only ones are frozen),
     so DDP with find_unused_parameters=false, PyTorch's default and the fast path, runs."""
     root = make_dataset(tmp_path / "mixed", ["robot"] * 3 + ["human"] * 2, length=8)
-    acc_cfg = tmp_path / "accelerate.yaml"
-    acc_cfg.write_text(ACCELERATE_CONFIG.replace("29533", "29534"))
     out = tmp_path / "run"
-    cmd = [
-        sys.executable,
-        "-m",
-        "accelerate.commands.launch",
-        "--config_file",
-        str(acc_cfg),
-        "-m",
-        "dexroam_train",
-        "device=cpu",
+    proc = launch_two_processes(
         "policy=pi05_tiny",
         "recipe=cotrain",
         "train.find_unused_parameters=false",
         f"data.mixed_roots=[{root}]",
         "data.robot.num_val_episodes=1",
         "train.steps=2",
-        "train.batch_size=2",
-        "data.horizon=4",
-        "validation.max_batches=1",
-        "validation.batch_size=2",
-        "wandb.mode=disabled",
-        "train.progress=false",
         f"output_dir={out}",
         f"pretrain.cache_dir={tmp_path / 'cache'}",
-    ]
-    proc = subprocess.run(
-        cmd,
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=600,
-        env={**os.environ, "OMP_NUM_THREADS": "1"},
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     result = json.loads((out / "results.json").read_text())

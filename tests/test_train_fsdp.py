@@ -7,37 +7,20 @@ one does."""
 from __future__ import annotations
 
 import json
-import os
 import re
 import shutil
-import subprocess
-import sys
-from pathlib import Path
 
 import torch
 from safetensors.torch import load_file
 
 from _train_data import make_dataset
 from dexroam_train.training import checkpoints as ckpt_io
-from test_train_ddp import ACCELERATE_CONFIG
 
 STEPS = 4
 
 
-def _launch(
-    tmp_path: Path, root: Path, out: Path, port: str, *extra: str
-) -> subprocess.CompletedProcess:
-    acc_cfg = tmp_path / f"accelerate-{port}.yaml"
-    acc_cfg.write_text(ACCELERATE_CONFIG.replace("29533", port))
-    cmd = [
-        sys.executable,
-        "-m",
-        "accelerate.commands.launch",
-        "--config_file",
-        str(acc_cfg),
-        "-m",
-        "dexroam_train",
-        "device=cpu",
+def _fsdp_run(root, out, tmp_path, *extra: str) -> tuple[str, ...]:
+    return (
         "policy=pi05_tiny",
         "recipe=robot_only",
         "train.fsdp=true",
@@ -46,32 +29,18 @@ def _launch(
         f"train.steps={STEPS}",
         "train.save_every=2",
         "train.keep_last=null",
-        "train.batch_size=2",
-        "data.horizon=4",
         "train.lr=3e-3",
         "train.warmup_steps=1",
-        "validation.max_batches=1",
-        "validation.batch_size=2",
-        "wandb.mode=disabled",
-        "train.progress=false",
         f"output_dir={out}",
         f"pretrain.cache_dir={tmp_path / 'cache'}",
         *extra,
-    ]
-    return subprocess.run(
-        cmd,
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=900,
-        env={**os.environ, "OMP_NUM_THREADS": "1"},
     )
 
 
-def test_fsdp_two_cpu_processes_checkpoint_layout_and_exact_resume(tmp_path):
+def test_fsdp_two_cpu_processes_checkpoint_layout_and_exact_resume(tmp_path, launch_two_processes):
     root = make_dataset(tmp_path / "robot", ["robot"] * 4, length=8)
     straight = tmp_path / "straight"
-    proc = _launch(tmp_path, root, straight, "29541")
+    proc = launch_two_processes(*_fsdp_run(root, straight, tmp_path))
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert json.loads((straight / "results.json").read_text())["status"] == "ok"
     held = re.findall(r"fsdp: rank (\d) holds (\d+) of (\d+) parameters", proc.stdout + proc.stderr)
@@ -99,7 +68,7 @@ def test_fsdp_two_cpu_processes_checkpoint_layout_and_exact_resume(tmp_path):
     shutil.rmtree(resumed / "checkpoints" / f"{STEPS:06d}")
     ckpt_io.update_last(resumed / "checkpoints", f"{2:06d}")
     (resumed / "results.json").unlink()
-    proc = _launch(tmp_path, root, resumed, "29542", "resume=true")
+    proc = launch_two_processes(*_fsdp_run(root, resumed, tmp_path, "resume=true"))
     assert proc.returncode == 0, proc.stderr[-3000:]
     again = load_file(
         str(resumed / "checkpoints" / f"{STEPS:06d}" / "pretrained_model" / "model.safetensors")
