@@ -168,6 +168,80 @@ def echo_round_trips(payload: bytes, n: int) -> dict[str, list[float]]:
     return out
 
 
+def _echo_child(kind: str, conn) -> None:
+    """A bare library echo server (small reply) in this process, for the floor."""
+    import threading
+
+    if kind == "websocket":
+        from websockets.sync.server import serve
+
+        def handler(ws) -> None:
+            for _ in ws:
+                ws.send(b"ok")
+
+        with serve(handler, "127.0.0.1", 0, compression=None, max_size=None) as srv:
+            threading.Thread(target=srv.serve_forever, daemon=True).start()
+            conn.send(srv.socket.getsockname()[1])
+            conn.recv()
+            srv.shutdown()
+        return
+    import zmq
+
+    ctx = zmq.Context()
+    rep = ctx.socket(zmq.REP)
+    conn.send(rep.bind_to_random_port("tcp://127.0.0.1"))
+    while not conn.poll(0):
+        if rep.poll(50):
+            rep.recv()
+            rep.send(b"ok")
+    rep.close(0)
+    ctx.term()
+
+
+def _policy_child(kind: str, bundle_dir: str, precomputed: bool, hw: tuple, threads: int, conn):
+    """A policy server in this process, as deployed (the client runs in another process)."""
+    os.environ["OMP_NUM_THREADS"] = str(threads)
+    import torch
+
+    torch.set_num_threads(threads)
+    from dexroam_train.deploy.runtime import load_policy
+    from dexroam_train.deploy.websocket_server import WebsocketPolicyServer
+    from dexroam_train.deploy.zmq_server import ZmqPolicyServer
+
+    policy = load_policy(bundle_dir, device="cpu")
+    policy.infer(policy.dummy_observation(*hw), seed=0)  # warm-up
+    served = policy
+    if precomputed:
+        served = PrecomputedPolicy(policy, policy.infer(policy.dummy_observation(*hw), seed=0))
+    server_cls = WebsocketPolicyServer if kind == "websocket" else ZmqPolicyServer
+    with server_cls(served, "127.0.0.1", 0) as server:
+        conn.send(server.port)
+        conn.recv()  # until the bench is done with it
+
+
+class ChildServer:
+    """Runs `target(*args, conn)` in a spawned process; `port` is what it reports."""
+
+    def __init__(self, target, *args):
+        import multiprocessing as mp
+
+        ctx = mp.get_context("spawn")  # no fork after torch/OpenMP ran in this process
+        self._conn, child_conn = ctx.Pipe()
+        self._proc = ctx.Process(target=target, args=(*args, child_conn), daemon=True)
+
+    def __enter__(self) -> int:
+        self._proc.start()
+        if not self._conn.poll(300):
+            raise RuntimeError("benchmark server process did not start")
+        return self._conn.recv()
+
+    def __exit__(self, *exc) -> None:
+        self._conn.send("stop")
+        self._proc.join(30)
+        if self._proc.is_alive():
+            self._proc.kill()
+
+
 def measure_transport(client_call, n: int) -> tuple[list[float], list[float]]:
     """(round trips, overheads) in ms; client_call() -> server-measured inference ms."""
     client_call()  # warm the connection
@@ -255,10 +329,61 @@ def main(argv: list[str] | None = None) -> None:
             )
             print(line(f"codec only ({layout_name})", codec_ms))
 
+        # As deployed: the server in its own process, the client here (no shared GIL).
+        print("  -- server in its own process (as deployed) --")
+        for kind in ("websocket", "zmq"):
+            with ChildServer(_echo_child, kind) as port:
+                if kind == "websocket":
+                    from websockets.sync.client import connect
+
+                    payload = codec.packb(openpi_obs)
+                    with connect(f"ws://127.0.0.1:{port}", compression=None, max_size=None) as ws:
+                        ws.send(payload)
+                        ws.recv()
+                        floor = timed(lambda: (ws.send(payload), ws.recv()), n)
+                else:
+                    import zmq
+
+                    payload = codec.packb(gr00t_obs, "msgpack_numpy")
+                    zctx = zmq.Context()
+                    req = zctx.socket(zmq.REQ)
+                    req.connect(f"tcp://127.0.0.1:{port}")
+                    req.send(payload)
+                    req.recv()
+                    floor = timed(lambda: (req.send(payload), req.recv()), n)
+                    req.close(0)
+                    zctx.term()
+            print(line(f"{kind} library echo (floor)", floor))
+        hw = (args.height, args.width)
+        for label, precomputed in (("no inference", True), ("real policy", False)):
+            with ChildServer(
+                _policy_child, "websocket", str(bundle_dir), precomputed, hw, args.threads
+            ) as port:
+                client = OpenpiClient("127.0.0.1", port, timeout_s=300)
+                rtts, over = measure_transport(
+                    lambda c=client: c.infer(openpi_obs)["policy_timing"]["infer_ms"], n
+                )
+                client.close()
+            print(line(f"websocket (openpi), {label}: overhead", over, verdict(over)))
+            with ChildServer(
+                _policy_child, "zmq", str(bundle_dir), precomputed, hw, args.threads
+            ) as port:
+                gr00t = Gr00tClient("127.0.0.1", port, timeout_ms=300_000)
+                rtts, over = measure_transport(
+                    lambda g=gr00t: g.get_action(gr00t_obs, {"seed": 0})[1]["server_timing"][
+                        "infer_ms"
+                    ],
+                    n,
+                )
+                gr00t.close()
+            print(line(f"zmq (Isaac-GR00T), {label}: overhead", over, verdict(over)))
+
+        # In one process (client and server threads share the GIL): the serving code's own cost
+        # under the worst scheduling, for comparison.
+        print("  -- server and client in one process --")
         echo = echo_round_trips(codec.packb(openpi_obs), n)
         print(line("websocket library echo (floor)", echo["websocket"]))
         print(line("zmq library echo (floor)", echo["zmq"]))
-
         cached = PrecomputedPolicy(policy, reply)
         for label, served in (("no inference", cached), ("real policy", policy)):
             with WebsocketPolicyServer(served, "127.0.0.1", 0) as server:
