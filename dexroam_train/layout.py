@@ -148,6 +148,21 @@ def action_names() -> list[str]:
     return [n for c in ACTION_COMPONENTS for n in c.names]
 
 
+def dim_unit(component: Component, dim_name: str) -> str:
+    """The unit of one named dimension of `component` ("m", "rad", or "" for rot6d entries)."""
+    if component.kind == "pose9":
+        return "m" if dim_name in ("x", "y", "z") else ""
+    if component.kind == "planar":
+        return "rad" if dim_name == "dtheta" else "m"
+    return component.units
+
+
+def action_dim_unit(name: str) -> str:
+    """Unit of an action dimension named as in `action_names()`, e.g. "arm_left.x" -> "m"."""
+    component, dim_name = name.split(".", 1)
+    return dim_unit(ACTION[component], dim_name)
+
+
 def state_slice(name: str) -> slice:
     return STATE[name].slice
 

@@ -132,7 +132,8 @@ def plot_trajectories(
                 alpha=0.7,
                 label="predicted" if i == 0 else None,
             )
-        ax.set_ylabel(name, fontsize=8)
+        unit = layout.action_dim_unit(name)
+        ax.set_ylabel(f"{name} ({unit})" if unit else name, fontsize=8)
     axes[0, 0].legend(fontsize=8, loc="upper right")
     axes[-1, 0].set_xlabel("frame")
     if title:

@@ -83,3 +83,15 @@ def test_describe_is_consistent():
         layout.describe("delta")
     assert layout.XHAND_LIMITS.shape == (12, 2)
     assert (layout.XHAND_LIMITS[:, 0] < layout.XHAND_LIMITS[:, 1]).all()
+
+
+def test_action_dimension_units():
+    assert layout.action_dim_unit("arm_left.x") == "m"
+    assert layout.action_dim_unit("arm_left." + layout.ROT6D_NAMES[0]) == ""
+    assert layout.action_dim_unit("hand_right.index_joint1") == "rad"
+    assert layout.action_dim_unit("head.yaw") == "rad"
+    assert [layout.action_dim_unit(f"base.{d}") for d in ("dx", "dy", "dtheta")] == [
+        "m",
+        "m",
+        "rad",
+    ]
