@@ -312,13 +312,16 @@ def test_concurrent_leaving_stalled_and_oversize_clients(policy, server):
 
 def test_stop_ends_the_server(policy):
     srv = ZmqPolicyServer(policy, "127.0.0.1", 0).start()
-    client = Gr00tWireClient(srv.port, timeout_ms=2000)
+    client = Gr00tWireClient(srv.port)  # a reply is expected: the long default timeout
     assert client.call("ping", requires_input=False)["status"] == "ok"
+    client.close()
     srv.stop()
     assert not srv._thread.is_alive() and srv.stopped.is_set()
+    # no reply can come any more (the short timeout only bounds the wait for nothing)
+    after = Gr00tWireClient(srv.port, timeout_ms=2000)
     with pytest.raises(zmq.error.Again):
-        client.call("ping", requires_input=False)
-    client.close()
+        after.call("ping", requires_input=False)
+    after.close()
 
 
 # ---------------------------------------------------------------------------- Isaac-GR00T N1.5
