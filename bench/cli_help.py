@@ -17,15 +17,8 @@ import subprocess
 import sys
 import time
 
-ENTRY_POINTS = (
-    "dexroam_train",
-    "dexroam_train.convert",
-    "dexroam_train.evaluate",
-    "dexroam_train.report",
-    "dexroam_train.export",
-    "dexroam_train.serve",
-    "dexroam_train.stats",
-)
+from dexroam_train.__main__ import ENTRY_MODULES as ENTRY_POINTS
+
 HEAVY = ("torch", "lerobot", "transformers")
 TARGET_S = 2.0
 

@@ -8,15 +8,8 @@ import sys
 
 import pytest
 
-ENTRY_POINTS = (
-    "dexroam_train",
-    "dexroam_train.convert",
-    "dexroam_train.evaluate",
-    "dexroam_train.report",
-    "dexroam_train.export",
-    "dexroam_train.serve",
-    "dexroam_train.stats",
-)
+from dexroam_train.__main__ import ENTRY_MODULES as ENTRY_POINTS
+
 HEAVY = ("torch", "lerobot", "transformers")
 
 
