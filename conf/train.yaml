@@ -85,10 +85,10 @@ hydra:
         python -m dexroam_train.convert       DexRoam HDF5 / human capture / robot teleop -> LeRobot v3.0
         python -m dexroam_train.report        sweep directory -> CSV + markdown + PNG
         python -m dexroam_train.export        checkpoint -> deployment bundle
-        python -m dexroam_train.serve         serve a bundle over websocket / ZMQ
+        python -m dexroam_train.serve         serve a bundle: openpi protocol (websocket) / Isaac-GR00T (ZMQ)
         python -m dexroam_train.evaluate      distribution / smoothness / replay / TCS / offline metrics
         python -m dexroam_train.stats         recompute a dataset's meta/stats.json after it was edited
-        accelerate launch -m dexroam_train    multi-GPU / multi-node DDP
+        accelerate launch -m dexroam_train    multi-GPU / multi-node DDP, or FSDP with train.fsdp=true
     footer: |
       Examples:
         python -m dexroam_train policy=pi05 recipe=pretrain_cotrain_ft data.human.roots=[/d/human] data.robot.roots=[/d/robot]

@@ -17,19 +17,16 @@ import sys
 import hydra
 from omegaconf import DictConfig
 
-ENTRY_POINTS = {
-    "python -m dexroam_train": "train (Hydra, conf/train.yaml); the bundled demo with no arguments",
-    "python -m dexroam_train.convert": "convert DexRoam HDF5 / human capture / robot teleop to LeRobot v3.0",
-    "python -m dexroam_train.report": "sweep directory -> CSV + markdown table + PNG plot",
-    "python -m dexroam_train.export": "checkpoint -> deployment bundle",
-    "python -m dexroam_train.serve": "serve a bundle: openpi protocol (websocket) / Isaac-GR00T protocol (ZMQ)",
-    "python -m dexroam_train.evaluate": "distribution / smoothness / replay / TCS / offline metrics",
-    "python -m dexroam_train.stats": "recompute a dataset's meta/stats.json after it was edited",
-    "accelerate launch -m dexroam_train": "multi-GPU / multi-node DDP or FSDP training",
-}
-# the modules behind them (bench/cli_help.py and the tests time and check each one's --help)
-ENTRY_MODULES = tuple(
-    k.removeprefix("python -m ") for k in ENTRY_POINTS if k.startswith("python -m ")
+# The modules behind the entry points the help lists (conf/train.yaml hydra.help); bench/cli_help.py
+# and tests/test_cli_help.py time and check each one's --help.
+ENTRY_MODULES = (
+    "dexroam_train",
+    "dexroam_train.convert",
+    "dexroam_train.report",
+    "dexroam_train.export",
+    "dexroam_train.serve",
+    "dexroam_train.evaluate",
+    "dexroam_train.stats",
 )
 
 logger = logging.getLogger("dexroam_train")
