@@ -26,13 +26,18 @@ def _compose_policy(name: str, horizon: int):
 
     GlobalHydra.instance().clear()
     with initialize_config_module(config_module="dexroam_train.conf", version_base="1.3"):
-        cfg = compose(config_name="train", overrides=[f"policy={name}"])
+        cfg = compose(
+            config_name="train",
+            overrides=[
+                f"policy={name}",
+                f"policy.chunk_size={horizon}",
+                "policy.per_source_stats=false",
+            ],
+        )
     # an explicit device: LeRobot otherwise warns that it auto-selects one
     config = instantiate(
         cfg.policy, _convert_="all", device="cuda" if torch.cuda.is_available() else "cpu"
     )
-    config.chunk_size = horizon
-    config.n_action_steps = min(config.n_action_steps, horizon)
     return config
 
 

@@ -2,12 +2,19 @@
 # Override anything on the command line, e.g.
 #   python -m dexroam_train policy=groot recipe=pretrain_cotrain_ft \
 #     data.human.roots=[/data/human] data.robot.roots=[/data/robot] data.robot.num_episodes=25
-# Every value below (and of the data/recipe groups) is checked before training starts
-# (dexroam_train/training/preflight.py): one out of range exits with code 2 naming its key.
+# The config is typed (dexroam_train/training/config.py: dataclasses in Hydra's ConfigStore): an
+# unknown key or a value of the wrong type, or one out of its declared range, exits with code 2
+# naming its key, before anything is built. Each setting has one owner: the action chunk is
+# policy.chunk_size, normalization policy.per_source_stats, the optimizer the `optimizer` node,
+# the learning-rate schedule the `scheduler` node (both `_target_` nodes, e.g. optimizer.lr=3e-4,
+# scheduler=policy_preset).
 defaults:
+  - train_schema
   - policy: groot_tiny
   - recipe: cotrain
   - data: default
+  - optimizer: adamw
+  - scheduler: warmup_cosine
   - _self_
 
 seed: 1000
@@ -20,17 +27,7 @@ train:
   steps: 1000
   batch_size: 8               # per process; global batch = batch_size * processes * grad_accum
   grad_accum_steps: 1
-  # AdamW. null: the policy config's LeRobot preset (policy.optimizer_lr, optimizer_weight_decay,
-  # optimizer_betas, optimizer_eps, optimizer_grad_clip_norm); a value here (or on the command
-  # line / in an experiment) wins. results.json `optimizer_from` says where each value came from.
-  lr: null
-  weight_decay: null
-  betas: null
-  eps: null
-  warmup_ratio: 0.05          # used when warmup_steps is null
-  warmup_steps: null
-  min_lr_ratio: 0.0           # cosine decays to lr * min_lr_ratio
-  grad_clip_norm: null          # null: policy.optimizer_grad_clip_norm; 0 disables clipping
+  grad_clip_norm: ${policy.optimizer_grad_clip_norm}   # 0 or null disables clipping
   mixed_precision: "no"       # no | bf16 | fp16
   num_workers: 0
   find_unused_parameters: false  # DDP: every trainable parameter of both policies reaches the loss (tested); true for custom policies that leave some out
@@ -41,12 +38,13 @@ train:
   keep_last: 2                # checkpoints kept besides the final one (null: keep all)
   progress: true
 
-# Stage 1 (human pretrain) of the two-stage recipes. null entries inherit from `train`.
+# Stage 1 (human pretrain) of the two-stage recipes. null entries are as stage 2 (train.*, the
+# optimizer and scheduler nodes).
 pretrain:
   steps: ${train.steps}
   batch_size: null
-  lr: null                    # null: the stage-2 lr (train.lr, else policy.optimizer_lr)
-  warmup_ratio: null
+  lr: null                    # null: optimizer.lr
+  warmup_ratio: null          # null: the scheduler's (scheduler=warmup_cosine)
   warmup_steps: null
   # Finished stage-1 checkpoints are shared across runs, keyed by a hash of their config.
   cache_dir: ${hydra:runtime.cwd}/outputs/stage1_cache

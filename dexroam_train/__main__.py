@@ -30,10 +30,13 @@ ENTRY_MODULES = (
 )
 
 logger = logging.getLogger("dexroam_train")
+_task_started = False  # False while Hydra composes: its exit code 1 then means a config error
 
 
 @hydra.main(config_path="pkg://dexroam_train.conf", config_name="train", version_base="1.3")
 def train(cfg: DictConfig) -> dict:
+    global _task_started
+    _task_started = True
     from accelerate import PartialState
 
     from dexroam_train.training.recipes import run
@@ -72,7 +75,22 @@ def main() -> None:
 
         demo_main()
         return
-    train()
+    from dexroam_train.training.config import PreflightError, moved_key_problems
+
+    moved = moved_key_problems(sys.argv[1:])
+    if moved:
+        print(
+            f"[dexroam_train] error: {PreflightError('invalid settings', moved)}", file=sys.stderr
+        )
+        sys.exit(2)
+    try:
+        train()
+    except SystemExit as exc:
+        # Hydra reports a bad override (unknown key, wrong type: the typed config) and exits 1
+        # before the task starts: a settings error, exit code 2 as for every other one
+        if exc.code == 1 and not _task_started:
+            sys.exit(2)
+        raise
 
 
 if __name__ == "__main__":

@@ -156,25 +156,29 @@ def held_out_episodes(checkpoint: str | Path, dataset: str | Path) -> list[int]:
     """The robot validation episodes the training run held out, inside `dataset`: rebuilt from
     the checkpoint's train_config.yaml (data roots, data.robot.num_val_episodes, val_seed) with
     the training's own catalog and split (dexroam_train.training.mixture)."""
-    from omegaconf import OmegaConf
-
     from dexroam_train.training import mixture
+    from dexroam_train.training.config import load_train_config
 
     path = pretrained_dir(checkpoint) / "train_config.yaml"
     if not path.is_file():
         raise FileNotFoundError(
             f"{path}: no training config to rebuild the split; pass episodes=[...]"
         )
-    cfg = OmegaConf.load(path)
+    cfg = load_train_config(path)  # typed: a malformed file is an error naming it and the key
+    data = cfg.data
     try:
-        data = cfg.data
         catalog = mixture.build_catalog(
-            {"robot": list(data.robot.roots or []), "human": list(data.human.roots or [])},
-            mixed_roots=list(data.get("mixed_roots") or []),
+            {"robot": data.robot.roots, "human": data.human.roots},
+            mixed_roots=data.mixed_roots,
             horizon=1,
         )
         split = mixture.split_episodes(
-            catalog, {}, int(data.robot.num_val_episodes), int(data.robot.val_seed), int(cfg.seed)
+            catalog,
+            {},
+            data.robot.num_val_episodes,
+            data.robot.val_seed,
+            cfg.seed,
+            per_task=data.budget_per_task,
         )
     except Exception as exc:  # name the file whose content did not rebuild
         raise ValueError(f"{path}: cannot rebuild the validation split: {exc}") from exc

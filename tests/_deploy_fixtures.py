@@ -121,29 +121,28 @@ def reference_actions(policy: Any, pre: Any, post: Any, obs: dict, seed: int) ->
     return chunk[0].float().numpy()
 
 
-def train_config(dataset_root: Path, policy_type: str) -> dict:
-    """The shape of the composed Hydra training config (conf/train.yaml) the loop saves."""
-    return {
-        "seed": 7,
-        "policy": {"type": policy_type, "variant": "tiny", "chunk_size": HORIZON},
-        "recipe": {
-            "name": "pretrain_cotrain_ft",
-            "stage1": {"human": 1.0},
-            "stage2": {"robot": 0.5, "human": 0.5},
-        },
-        "data": {
-            "normalization": "per_source",
-            "robot": {"roots": [str(dataset_root)], "num_episodes": 10},
-            "human": {"roots": [], "num_episodes": None},
-        },
-        "train": {
-            "steps": 10,
-            "batch_size": 2,
-            "lr": 1e-4,
-            "weight_decay": 1e-5,
-            "warmup_ratio": 0.05,
-        },
-    }
+def train_config(dataset_root: Path, policy_type: str) -> str:
+    """A training config as the trainer saves it (train_config.yaml: the typed TrainConfig)."""
+    from dexroam_train.training.config import (
+        AdamWConfig,
+        RecipeConfig,
+        TrainConfig,
+        WarmupCosineConfig,
+    )
+
+    config = TrainConfig(
+        policy={"type": policy_type, "variant": "tiny", "chunk_size": HORIZON},
+        recipe=RecipeConfig(
+            name="pretrain_cotrain_ft", stage1={"human": 1.0}, stage2={"robot": 0.5, "human": 0.5}
+        ),
+        optimizer=AdamWConfig(lr=1e-4, betas=[0.9, 0.95], weight_decay=1e-5),
+        scheduler=WarmupCosineConfig(warmup_ratio=0.05),
+        seed=7,
+    )
+    config.data.robot.roots = [str(dataset_root)]
+    config.data.robot.num_episodes = 10
+    config.train.steps, config.train.batch_size = 10, 2
+    return config.to_yaml()
 
 
 def checkpoint(policy_type: str = "dexroam_pi05", action_mode: str = "absolute") -> dict:
@@ -153,8 +152,6 @@ def checkpoint(policy_type: str = "dexroam_pi05", action_mode: str = "absolute")
 
 @functools.cache
 def _checkpoint(policy_type: str, action_mode: str) -> dict:
-    import yaml
-
     from dexroam_train.policies.factory import make_policy_and_processors
     from dexroam_train.training.checkpoints import save_checkpoint
 
@@ -180,7 +177,7 @@ def _checkpoint(policy_type: str, action_mode: str) -> dict:
         optimizer=None,
         scheduler=None,
         sampler_state=None,
-        config_yaml=yaml.safe_dump(train_config(ds, policy_type)),
+        config_yaml=train_config(ds, policy_type),
     )
     return {"run_dir": run, "policy": policy, "pre": pre, "post": post}
 

@@ -32,7 +32,7 @@ same_network: true
 # what every multi-process test run of the trainer shares: tiny batches and validation, quiet
 QUICK_TRAIN = (
     "train.batch_size=2",
-    "data.horizon=4",
+    "policy.chunk_size=4",
     "validation.max_batches=1",
     "validation.batch_size=2",
     "wandb.mode=disabled",

@@ -20,7 +20,7 @@ def test_demo_reduced_end_to_end(tmp_path, capsys):
         robot_duration_s=1.2,
         steps=3,
         batch_size=2,
-        horizon=4,
+        chunk_size=4,
         wandb="disabled",
         overrides=("validation.max_batches=1", "validation.batch_size=2", "train.progress=false"),
     )

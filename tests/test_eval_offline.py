@@ -125,14 +125,13 @@ def test_offline_evaluation_of_a_saved_checkpoint(tmp_path, held_out):
     # episodes=val: the run's own validation split, rebuilt from its train_config.yaml
     import shutil
 
-    import yaml
+    from omegaconf import OmegaConf
 
     copy = tmp_path / "ckpt"
     shutil.copytree(model_dir, copy)
-    cfg = F.train_config(root, "dexroam_pi05")
-    cfg["data"]["robot"].update({"num_val_episodes": 1, "val_seed": 3})
-    cfg["data"]["mixed_roots"] = []
-    (copy / "train_config.yaml").write_text(yaml.safe_dump(cfg))
+    cfg = OmegaConf.create(F.train_config(root, "dexroam_pi05"))
+    cfg.data.robot.num_val_episodes, cfg.data.robot.val_seed = 1, 3
+    (copy / "train_config.yaml").write_text(OmegaConf.to_yaml(cfg))
     from dexroam_train.training import mixture
 
     cat = mixture.build_catalog({"robot": [root], "human": []}, horizon=1)

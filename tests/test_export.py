@@ -8,6 +8,7 @@ import json
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import _deploy_fixtures as fx
 import numpy as np
@@ -112,8 +113,11 @@ def test_bundle_contents_and_model_card():
     )
     assert "absolute (action_mode=absolute)" in card and "robot_dataset" in card
     assert "python -m dexroam_train.serve" in card
+    assert "- optimizer: `torch.optim.AdamW` lr=`0.0001`" in card  # from the typed config
+    assert "- steps: `10` (stage 1: `1000`)" in card
     train_cfg = json.loads((out / "train_config.json").read_text())
     assert train_cfg["recipe"]["name"] == "pretrain_cotrain_ft"
+    assert json.loads((out / "bundle.json").read_text())["trained_with"] == "dexroam-train"
 
 
 def test_load_path_imports_neither_hydra_nor_training(tmp_path):
@@ -293,28 +297,31 @@ def test_bundle_is_self_contained_with_a_local_tokenizer(tmp_path):
 
 
 def test_action_mode_resolution():
+    from dexroam_train.deploy.training_record import TrainingRecord
     from dexroam_train.export import resolve_action_mode
 
     # the policy config's typed field (config.json) is where the trainer puts the mode
+    def recorded(mode):  # a checkpoint's training record (train_config.yaml's data.action_mode)
+        return TrainingRecord(Path("train_config.yaml"), "dexroam-train", {}, mode)
+
     policy_cfg = {"type": "dexroam_pi05", "action_mode": "absolute"}
-    assert resolve_action_mode(None, policy_cfg, {"data": {"action_mode": "relative"}}) == (
+    assert resolve_action_mode(None, policy_cfg, recorded("relative")) == (
         "absolute",
         "policy config (config.json)",
     )
     assert resolve_action_mode("relative", policy_cfg, None) == ("relative", "command line")
     # fallback for checkpoints saved before the field existed: train_config's data.action_mode
-    assert resolve_action_mode(None, {}, {"data": {"action_mode": "absolute"}}) == (
+    assert resolve_action_mode(None, {}, recorded("absolute")) == (
         "absolute",
         "training config (data.action_mode)",
     )
-    # nothing is searched for: a key elsewhere in the training config is not the mode
     with pytest.raises(BundleError, match="no action_mode is recorded.*--action-mode"):
-        resolve_action_mode(None, {}, {"x": {"action_mode": "absolute"}})
+        resolve_action_mode(None, {}, recorded(None))
     with pytest.raises(BundleError, match="no action_mode is recorded"):
         resolve_action_mode(None, {}, None)  # never guessed: absolute decoded as relative is wrong
     assert resolve_action_mode("absolute", {}, None) == ("absolute", "command line")
     with pytest.raises(BundleError, match=r"training config \(data.action_mode\): .*'delta'"):
-        resolve_action_mode(None, {}, {"data": {"action_mode": "delta"}})
+        resolve_action_mode(None, {}, recorded("delta"))
     with pytest.raises(BundleError, match=r"policy config \(config.json\): .*'delta'"):
         resolve_action_mode(None, {"action_mode": "delta"}, None)
 

@@ -46,7 +46,9 @@ def test_config_defaults_and_lerobot_registration() -> None:
     assert cfg.chunk_size == 32 and cfg.n_action_steps == 32 and cfg.num_inference_steps == 4
     assert cfg.action_delta_indices == list(range(32))
     assert PreTrainedConfig.get_choice_class("dexroam_groot") is DexroamGrootConfig
-    assert DexroamGrootConfig(horizon=16).chunk_size == 16
+    assert DexroamGrootConfig(chunk_size=16, n_action_steps=16).chunk_size == 16
+    with pytest.raises(TypeError, match="horizon"):  # chunk_size is the one owner of the chunk
+        DexroamGrootConfig(horizon=16)
     with pytest.raises(ValueError, match="embodiment"):
         DexroamGrootConfig(embodiment_of_source=[0, 5])
 

@@ -19,7 +19,7 @@ from dexroam_train import layout
 
 COMMON = [
     "policy=pi05_tiny",
-    "data.horizon=4",
+    "policy.chunk_size=4",
     "train.batch_size=2",
     "train.steps=2",
     "validation.every=0",
@@ -159,6 +159,12 @@ def test_budget_larger_than_the_data_is_named(roots, tmp_path):
     "case, overrides, named",
     [
         ("negative steps", ["train.steps=-3"], "train.steps: expected an integer >= 1; found -3"),
+        ("moved key", ["data.horizon=4"], "data.horizon: expected policy.chunk_size"),
+        (
+            "stage-1 warmup with the policy's schedule",
+            ["recipe=pretrain_ft", "scheduler=policy_preset", "pretrain.warmup_steps=3"],
+            "pretrain.warmup_steps / pretrain.warmup_ratio: expected null with this scheduler",
+        ),
         (
             "negative weight",
             ["recipe.stage2.robot=-1.0"],
@@ -190,26 +196,51 @@ def test_settings_checked_together(roots):
     """Several bad settings: each one named, in one list (no CLI: the config as composed)."""
     from test_train_recipes import compose_train
 
-    from dexroam_train.training.preflight import PreflightError, check_run
+    from dexroam_train.training.config import from_hydra
+    from dexroam_train.training.preflight import PreflightError
 
     cfg = compose_train(
         [
             "train.steps=0",
-            "train.warmup_ratio=1.5",
-            "data.normalization=zscore",
+            "scheduler.warmup_ratio=1.5",
+            "optimizer.betas=[0.9,1.5]",
+            "data.video_backend=ffmpeg",
             "recipe.stage2.robot=nan",
             f"data.robot.roots=[{roots['robot']}]",
+            "output_dir=out",
+            "pretrain.cache_dir=cache",
         ]
     )
     with pytest.raises(PreflightError) as info:
-        check_run(cfg)
+        from_hydra(cfg)
     keys = [p.feature for p in info.value.problems]
     assert keys == [
-        "train.steps",
-        "train.warmup_ratio",
-        "data.normalization",
         "recipe.stage2.robot",
+        "data.video_backend",
+        "optimizer.betas",
+        "scheduler.warmup_ratio",
+        "train.steps",
     ]
+
+
+@pytest.mark.parametrize(
+    "override, named",
+    [
+        ("train.steps=abc", "full_key: train.steps"),  # the typed config: not an integer
+        ("train.stpes=3", "'train.stpes'"),  # not a key of the schema
+        ("optimizer.lr=fast", "full_key: optimizer.lr"),
+    ],
+)
+def test_config_type_errors_exit_2_naming_the_key(roots, tmp_path, override, named):
+    """Hydra refuses these while composing the typed config (before the trainer starts); the
+    exit code is 2 as for every settings error, the key is named, no traceback."""
+    proc = train_cli(
+        tmp_path, "recipe=robot_only", f"data.robot.roots=[{roots['robot']}]", override
+    )
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 2, out[-3000:]
+    assert "Traceback" not in out and named in out, out[-3000:]
+    assert not (tmp_path / "run").exists()
 
 
 def test_action_mode_and_budgets_per_task(roots, tmp_path):

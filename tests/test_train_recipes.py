@@ -20,7 +20,7 @@ from _train_data import make_dataset
 from dexroam_train.training.validation import METRICS
 
 TINY = [
-    "data.horizon=4",
+    "policy.chunk_size=4",
     "train.batch_size=2",
     "validation.max_batches=1",
     "validation.batch_size=2",
@@ -169,7 +169,7 @@ def test_cotrain_grad_accum_bf16_wandb_offline(roots, tmp_path):
             "wandb.mode=offline",
             "recipe.stage2.robot=0.75",
             "recipe.stage2.human=0.25",
-            "data.normalization=pooled",
+            "policy.per_source_stats=false",
             f"output_dir={out}",
             f"pretrain.cache_dir={tmp_path / 'cache'}",
             *TINY,
@@ -187,7 +187,7 @@ def test_cotrain_grad_accum_bf16_wandb_offline(roots, tmp_path):
     assert [x["step"] for x in train_lines] == [1, 2, 3]
     assert train_lines[0]["samples_per_s"] > 0
     # the logged lr is the one each update used: warmup (ceil(0.05 * 3) = 0 steps here), then cosine
-    from dexroam_train.training.loop import lr_lambda
+    from dexroam_train.training.schedules import lr_lambda
 
     base = result["optimizer"]["lr"]
     expected = [base * lr_lambda(0, 3, 0.0)(k) for k in range(3)]
@@ -219,8 +219,8 @@ def test_stage2_starts_from_the_stage1_weights(roots, tmp_path):
             "pretrain.lr=1e-2",
             "pretrain.warmup_steps=0",
             "train.steps=1",
-            "train.lr=1e-9",
-            "train.warmup_steps=0",
+            "optimizer.lr=1e-9",
+            "scheduler.warmup_steps=0",
             "validation.every=0",
             "wandb.mode=disabled",
             f"output_dir={out}",
@@ -244,6 +244,7 @@ def test_stage2_starts_from_the_stage1_weights(roots, tmp_path):
 
 def test_stage1_cache_key_changes_with_what_changes_stage1(roots, tmp_path):
     from dexroam_train.training import mixture
+    from dexroam_train.training.config import from_hydra
     from dexroam_train.training.recipes import _stage_spec, stage1_key
 
     def key(overrides: list[str], num_processes: int = 1, human_root: Path = roots["human"]) -> str:
@@ -270,8 +271,9 @@ def test_stage1_cache_key_changes_with_what_changes_stage1(roots, tmp_path):
         split = mixture.split_episodes(
             catalog, budgets, 1, int(cfg.data.robot.val_seed), int(cfg.seed)
         )
-        spec = _stage_spec(cfg, "stage1", tmp_path, {"human": 1.0}, None)
-        return stage1_key(cfg, spec, catalog, split, num_processes)
+        config = from_hydra(cfg)
+        spec = _stage_spec(config, "stage1", tmp_path, {"human": 1.0}, None)
+        return stage1_key(config, spec, catalog, split, num_processes)
 
     base = key([])
     assert key(["data.robot.num_episodes=1"]) == base  # stage 2's robot budget: same stage 1
@@ -308,16 +310,21 @@ def test_datasets_must_agree_on_action_mode(tmp_path):
 def test_the_datasets_mode_is_a_typed_policy_config_field_saved_in_config_json(policy, tmp_path):
     from lerobot.configs.policies import PreTrainedConfig
 
+    from dexroam_train.training.config import from_hydra
     from dexroam_train.training.recipes import policy_config_factory
 
-    cfg = compose_train([f"policy={policy}", "device=cpu"])
-    config = policy_config_factory(cfg, 4, "absolute")()
+    cfg = from_hydra(
+        compose_train(
+            [f"policy={policy}", "device=cpu", f"output_dir={tmp_path}", "pretrain.cache_dir=c"]
+        )
+    )
+    config = policy_config_factory(cfg, "absolute")()
     assert (
         config.action_mode == "absolute" and config.action_space.absolute_components[-1] == "head"
     )
     config._save_pretrained(tmp_path)
     assert json.loads((tmp_path / "config.json").read_text())["action_mode"] == "absolute"
     assert PreTrainedConfig.from_pretrained(tmp_path).action_mode == "absolute"
-    assert policy_config_factory(cfg, 4)().action_mode == "relative"  # the field's default
+    assert policy_config_factory(cfg)().action_mode == "relative"  # the field's default
     with pytest.raises(ValueError, match="training datasets: action_mode must be one of"):
-        policy_config_factory(cfg, 4, "delta")()
+        policy_config_factory(cfg, "delta")()

@@ -9,7 +9,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from dexroam_train import geometry, layout
-from dexroam_train.training.loop import lr_lambda, warmup_steps_for
+from dexroam_train.training.schedules import lr_lambda, warmup_steps_for
 from dexroam_train.training.validation import METRICS, ErrorAccumulator, component_errors
 
 

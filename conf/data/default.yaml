@@ -2,9 +2,8 @@
 # split by its episodes' source) goes once in `mixed_roots`; a root in two lists is refused.
 # Every dataset is checked before training (widths, cameras, image sizes, fps, action mode,
 # tasks, episodes for the validation hold-out and the budgets): all problems in one error.
-horizon: null                   # action-chunk length (delta_timestamps); null: the policy's chunk_size
+# The action chunk is the policy's (policy.chunk_size), normalization too (policy.per_source_stats).
 video_backend: pyav
-normalization: per_source       # per_source | pooled
 drop_last_frames: 0             # episode-aware sampling: skip windows starting in the last N frames
 budget_per_task: false          # true: num_episodes / num_val_episodes count per task (multi-task data)
 mixed_roots: []

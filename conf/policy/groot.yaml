@@ -9,11 +9,11 @@
 # Set the local directories below (no hub access).
 _target_: dexroam_train.policies.groot.configuration_groot.DexroamGrootConfig
 preset: n1d7
-chunk_size: 32
-n_action_steps: 32
+chunk_size: 32                    # the action chunk (the one owner: the datasets' delta_timestamps follow it)
+n_action_steps: ${.chunk_size}   # actions executed per chunk (default: all of it)
 num_inference_steps: 4
 embodiment_of_source: [10, 10]    # robot, human -> NEW_EMBODIMENT (slot 10 of the release's table)
-per_source_stats: false
+per_source_stats: false           # pooled stats over robot + human, as DexRoam trained (true: per source)
 normalization_mapping: {VISUAL: IDENTITY, STATE: QUANTILES, ACTION: QUANTILES}   # use_percentiles
 state_dropout_prob: 0.2
 image_size: [256, 256]
@@ -34,6 +34,9 @@ pretrained_strict: true           # unused / fresh tensors outside the lists bel
 pretrained_allow_unused: []
 pretrained_allow_missing: []
 optimizer_lr: 1.0e-4
+optimizer_betas: [0.95, 0.999]
+optimizer_eps: 1.0e-8
+optimizer_grad_clip_norm: 1.0
 optimizer_weight_decay: 1.0e-5
 scheduler_warmup_ratio: 0.05
 scheduler_decay_steps: 40000

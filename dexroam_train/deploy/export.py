@@ -31,7 +31,6 @@ import json
 import logging
 import os
 import shutil
-import sys
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -57,10 +56,13 @@ from dexroam_train.deploy.manifest import (
 )
 from dexroam_train.deploy.model_card import model_card
 from dexroam_train.deploy.runtime import feature_shapes, horizon_of
+from dexroam_train.deploy.training_record import (
+    LEROBOT_TRAIN_CONFIG,
+    TrainingRecord,
+    read_training_record,
+)
 
 logger = logging.getLogger(__name__)
-
-_TRAIN_CONFIG_NAMES = ("train_config.json", "train_config.yaml")
 
 
 def find_pretrained_dir(checkpoint: str | Path) -> Path:
@@ -92,39 +94,18 @@ def find_pretrained_dir(checkpoint: str | Path) -> Path:
     )
 
 
-def _read_config_file(path: Path) -> dict | None:
+def find_train_config(pretrained: Path) -> TrainingRecord | None:
+    """The training config saved in the checkpoint's pretrained_model/ directory (dexroam-train's
+    typed train_config.yaml, else stock lerobot-train's train_config.json); an unreadable one is
+    an error naming the file."""
     try:
-        if path.suffix == ".json":
-            data = json.loads(path.read_text())
-        else:
-            import yaml  # PyYAML: export-time only
-
-            data = yaml.safe_load(path.read_text())
-    except Exception as e:  # noqa: BLE001  (any unreadable config only loses the model card's training lines)
-        print(f"warning: could not read training config {path}: {e}", file=sys.stderr)
-        return None
-    return data if isinstance(data, dict) else None
-
-
-def find_train_config(pretrained: Path) -> tuple[dict | None, Path | None]:
-    """The training config saved with the checkpoint: LeRobot's train_config.json beside the
-    weights, or a yaml/json config in the step dir, the run dir or its .hydra/ folder."""
-    candidates: list[Path] = []
-    for d in [
-        pretrained,
-        *list(pretrained.resolve().parents)[:3],
-    ]:  # step dir, checkpoints/, run dir
-        candidates += [d / n for n in _TRAIN_CONFIG_NAMES] + [d / ".hydra" / "config.yaml"]
-    for c in candidates:
-        if c.is_file():
-            cfg = _read_config_file(c)
-            if cfg is not None:
-                return cfg, c
-    return None, None
+        return read_training_record(pretrained)
+    except ValueError as exc:
+        raise BundleError(str(exc)) from None
 
 
 def resolve_action_mode(
-    explicit: str | None, policy_cfg: dict, train_cfg: dict | None
+    explicit: str | None, policy_cfg: dict, training: TrainingRecord | None
 ) -> tuple[str, str]:
     """(action_mode, where it came from). The mode is the policy config's typed `action_mode`
     field (config.json; the trainer sets it from the datasets' recorded mode). An explicit value
@@ -135,9 +116,8 @@ def resolve_action_mode(
     if "action_mode" in policy_cfg:
         recorded.append((policy_cfg["action_mode"], f"policy config ({CONFIG})"))
     else:
-        data = (train_cfg or {}).get("data")
-        if isinstance(data, dict) and data.get("action_mode") is not None:
-            recorded.append((data["action_mode"], "training config (data.action_mode)"))
+        if training is not None and training.action_mode is not None:
+            recorded.append((training.action_mode, "training config (data.action_mode)"))
     found = ([(explicit, "command line")] if explicit else []) + recorded
     if not found:
         raise BundleError(
@@ -293,8 +273,8 @@ def export_bundle(
         n_parameters = _count_parameters(src / WEIGHTS)
     except Exception as e:  # safetensors raises its own error type
         raise BundleError(f"{src / WEIGHTS}: not a readable safetensors file ({e})") from e
-    train_cfg, train_cfg_path = find_train_config(src)
-    mode, mode_source = resolve_action_mode(action_mode, policy_cfg, train_cfg)
+    training = find_train_config(src)
+    mode, mode_source = resolve_action_mode(action_mode, policy_cfg, training)
 
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
@@ -303,8 +283,9 @@ def export_bundle(
         shutil.copytree(src, tmp, dirs_exist_ok=True, symlinks=False)
         rewrites = make_self_contained(tmp)
         _record_action_mode(tmp, mode, rewrites)
-        if train_cfg is not None and not (tmp / "train_config.json").exists():
-            (tmp / "train_config.json").write_text(json.dumps(train_cfg, indent=2, default=str))
+        if training is not None and not (tmp / LEROBOT_TRAIN_CONFIG).exists():
+            config_json = json.dumps(training.config, indent=2, default=str)
+            (tmp / LEROBOT_TRAIN_CONFIG).write_text(config_json)
         (tmp / "normalization_stats.json").write_text(json.dumps(_processor_stats(tmp), indent=1))
         action_layout = layout.describe(mode)
         action_layout.update({"action_mode": mode, "action_mode_source": mode_source})
@@ -323,14 +304,15 @@ def export_bundle(
             "action_mode_source": mode_source,
             "n_parameters": n_parameters,
             "source_checkpoint": str(src.resolve()),
-            "train_config_file": str(train_cfg_path) if train_cfg_path else None,
+            "train_config_file": str(training.path) if training else None,
+            "trained_with": training.trainer if training else None,
             "bundled_tokenizer": (tmp / BUNDLED_TOKENIZER).is_dir(),
             "config_rewrites": rewrites,
             "created_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             "dexroam_train_version": _package_version(),
         }
         (tmp / BUNDLE_META).write_text(json.dumps(meta, indent=2))
-        (tmp / "README.md").write_text(model_card(meta, policy_cfg, train_cfg))
+        (tmp / "README.md").write_text(model_card(meta, policy_cfg, training))
         manifest = write_manifest(tmp)
         if check:
             try:

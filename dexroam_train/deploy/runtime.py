@@ -244,10 +244,9 @@ BundlePolicy = DeployedPolicy
 
 
 def horizon_of(policy_cfg: dict) -> int | None:
-    for key in ("chunk_size", "horizon", "action_horizon", "n_action_steps"):
-        if isinstance(policy_cfg.get(key), int):
-            return int(policy_cfg[key])
-    return None
+    """The action chunk of a policy config.json: its `chunk_size` (LeRobot's field, the one owner)."""
+    value = policy_cfg.get("chunk_size")
+    return int(value) if isinstance(value, int) else None
 
 
 def feature_shapes(policy_cfg: dict, which: str) -> dict[str, list[int]]:

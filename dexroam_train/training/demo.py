@@ -36,7 +36,7 @@ class DemoSettings:
     steps: int = 60  # stage-2 budget; stage 1 uses the same
     batch_size: int = 4
     policy: str = "groot_tiny"
-    horizon: int = 8
+    chunk_size: int = 8  # the policy's action chunk
     seed: int = 0
     wandb: str = "offline"
     export: bool = True
@@ -126,12 +126,12 @@ def train_demo(s: DemoSettings, robot_root: Path, human_root: Path) -> dict[str,
             f"data.robot.roots=[{robot_root}]",
             f"data.human.roots=[{human_root}]",
             f"data.robot.num_val_episodes={val_eps}",
-            f"data.horizon={s.horizon}",
+            f"policy.chunk_size={s.chunk_size}",
             f"train.steps={s.steps}",
             f"pretrain.steps={s.steps}",
             f"train.batch_size={s.batch_size}",
-            "train.lr=1e-3",
-            "train.warmup_ratio=0.1",
+            "optimizer.lr=1e-3",
+            "scheduler.warmup_ratio=0.1",
             f"train.save_every={max(s.steps // 2, 1)}",
             f"train.log_every={max(s.steps // 10, 1)}",
             f"validation.every={max(s.steps // 2, 1)}",

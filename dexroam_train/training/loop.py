@@ -14,7 +14,6 @@ import gc
 import json
 import logging
 import secrets
-import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,13 +39,9 @@ class StageSpec:
     weights: dict[str, float]  # source -> sampling weight (only sources with training episodes)
     steps: int
     batch_size: int
-    lr: float
-    weight_decay: float
-    warmup_steps: int
+    optimizer: dict[str, Any]  # a _target_ node, built with the policy's trainable parameters
+    scheduler: dict[str, Any]  # a _target_ node (training/schedules.py)
     grad_accum_steps: int = 1
-    betas: tuple[float, float] = (0.95, 0.999)
-    eps: float = 1e-8
-    min_lr_ratio: float = 0.0
     grad_clip_norm: float | None = 1.0
     init_from: Path | None = None  # stage-1 checkpoint to initialize the weights from
     resume: bool = False
@@ -73,38 +68,42 @@ class Shared:
     split: mixture.Split
     dataset: mixture.MixtureDataset
     policy_config_factory: Any  # () -> a fresh PreTrainedConfig
-    normalization: str = "per_source"
     drop_last_frames: int = 0  # episode-aware: no window starts in the last N frames of an episode
     fsdp: bool = False  # shard the policy over the ranks (training/sharding.py) instead of DDP
     fsdp_wrap_modules: list[str] | None = None  # None: the policy's _fsdp_wrap_modules
 
 
-def warmup_steps_for(steps: int, warmup_steps: int | None, warmup_ratio: float | None) -> int:
-    if warmup_steps is not None:
-        return int(warmup_steps)
-    return int(round(float(warmup_ratio or 0.0) * steps))
+def normalization_of(policy_config: Any) -> str:
+    """ "per_source" or "pooled" stats: the policy config's `per_source_stats` owns the choice."""
+    return "per_source" if getattr(policy_config, "per_source_stats", False) else "pooled"
 
 
-def lr_lambda(warmup: int, total: int, min_ratio: float):
-    """Linear warmup to 1, then cosine decay to `min_ratio` at `total` (a LambdaLR factor)."""
-
-    def f(step: int) -> float:
-        if warmup > 0 and step < warmup:
-            return (step + 1) / warmup
-        progress = min(1.0, (step - warmup) / max(1, total - warmup))
-        return min_ratio + (1.0 - min_ratio) * 0.5 * (1.0 + math.cos(math.pi * progress))
-
-    return f
-
-
-def build_policy(shared: Shared, stats: dict[str, Any]) -> tuple[Any, Any, Any]:
+def build_policy(shared: Shared, stats: dict[str, Any], policy_config: Any) -> tuple[Any, Any, Any]:
     from dexroam_train.policies.factory import make_policy_and_processors
 
-    config = shared.policy_config_factory()
-    config.device = shared.accelerator.device.type
-    if hasattr(config, "per_source_stats"):
-        config.per_source_stats = shared.normalization == "per_source"
-    return make_policy_and_processors(config, stats)
+    policy_config.device = shared.accelerator.device.type
+    return make_policy_and_processors(policy_config, stats)
+
+
+def build_optimizer(spec: StageSpec, policy: Any) -> tuple[Any, Any]:
+    """The stage's optimizer over the policy's trainable parameters and its LR scheduler, both
+    from their `_target_` nodes."""
+    from hydra.utils import instantiate
+
+    # the policy decides what is trainable (GR00T: frozen VLM); param groups pass through as given
+    params = list(
+        policy.get_optim_params() if hasattr(policy, "get_optim_params") else policy.parameters()
+    )
+    if params and not isinstance(params[0], dict):
+        params = [p for p in params if p.requires_grad]
+    # partial: the live objects (parameters, optimizer, policy config) are passed as they are,
+    # not through the config (Hydra would turn a dataclass argument into a mapping)
+    optimizer = instantiate(spec.optimizer, _partial_=True, _convert_="all")(params)
+    make_scheduler = instantiate(spec.scheduler, _partial_=True, _convert_="all")
+    scheduler = make_scheduler(
+        optimizer=optimizer, total_steps=spec.steps, policy_config=policy.config
+    )
+    return optimizer, scheduler
 
 
 class MetricsLog:
@@ -173,8 +172,9 @@ def train_stage(spec: StageSpec, shared: Shared) -> dict[str, Any]:
     set_seed(spec.seed, device_specific=True)
     train_eps = {s: shared.split.train[s] for s in spec.weights}
     stats_split = mixture.Split(train=train_eps, val=shared.split.val)
-    stats = mixture.training_stats(shared.catalog, stats_split, shared.normalization)
-    policy, pre, post = build_policy(shared, stats)
+    policy_config = shared.policy_config_factory()
+    stats = mixture.training_stats(shared.catalog, stats_split, normalization_of(policy_config))
+    policy, pre, post = build_policy(shared, stats, policy_config)
     if spec.init_from is not None:
         ckpt_io.load_policy_weights(policy, spec.init_from)
     if acc.is_main_process:
@@ -192,18 +192,7 @@ def train_stage(spec: StageSpec, shared: Shared) -> dict[str, Any]:
         tied = sharding.tied_duplicates(policy)
         sharding.shard(policy, acc.device, str(acc.mixed_precision), shared.fsdp_wrap_modules)
 
-    # the policy decides what is trainable (GR00T: frozen VLM); param groups pass through as given
-    params = list(
-        policy.get_optim_params() if hasattr(policy, "get_optim_params") else policy.parameters()
-    )
-    if params and not isinstance(params[0], dict):
-        params = [p for p in params if p.requires_grad]
-    optimizer = torch.optim.AdamW(
-        params, lr=spec.lr, betas=tuple(spec.betas), eps=spec.eps, weight_decay=spec.weight_decay
-    )
-    scheduler = torch.optim.lr_scheduler.LambdaLR(
-        optimizer, lr_lambda(spec.warmup_steps, spec.steps, spec.min_lr_ratio)
-    )
+    optimizer, scheduler = build_optimizer(spec, policy)
 
     frames = {
         s: shared.dataset.global_indices(eps, shared.drop_last_frames)

@@ -5,8 +5,8 @@ A run that would fail deep inside training (a 14-D state meeting the 53-D layout
 start, with every problem in one error: which dataset (or setting), which feature, what was
 expected and what was found. `python -m dexroam_train` turns the error into exit code 2.
 
-- `check_settings(cfg)`: each setting of conf/train.yaml (and its groups) against its allowed
-  range, named by its key (`train.steps`, `recipe.stage2.robot`, ...).
+- The settings are checked where they are declared (training/config.py: each field's range, by
+  its key, e.g. `train.steps`, `recipe.stage2.robot`), when the typed config is built.
 - `check_datasets(...)`: every dataset's metadata (no frames are decoded): state/action widths
   against `dexroam_train.layout`, camera keys and image sizes, fps and the converter's
   `action_mode` across datasets, the task list, and enough episodes per source for the
@@ -15,215 +15,18 @@ expected and what was found. `python -m dexroam_train` turns the error into exit
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
-
-from omegaconf import DictConfig, OmegaConf
 
 from dexroam_train import layout
 from dexroam_train.action_space import ACTION_MODES
+from dexroam_train.training.config import PreflightError, Problem, TrainConfig
+
+__all__ = ["PreflightError", "Problem", "check_datasets", "check_run"]
 
 DEXROAM_INFO = "meta/dexroam.json"
 CAMERA_DTYPES = ("video", "image")
-
-
-@dataclass(frozen=True)
-class Problem:
-    """One thing wrong: `where` is a dataset root (or "" for a setting), `feature` the feature,
-    field or config key."""
-
-    where: str
-    feature: str
-    expected: str
-    found: str
-
-    def __str__(self) -> str:
-        head = f"{self.where}: {self.feature}" if self.where else self.feature
-        return f"{head}: expected {self.expected}; found {self.found}"
-
-
-class PreflightError(ValueError):
-    """Every problem found before training, in one message (one line per problem)."""
-
-    def __init__(self, what: str, problems: Sequence[Problem]):
-        self.problems = list(problems)
-        lines = "\n".join(f"  - {p}" for p in self.problems)
-        super().__init__(f"{what}: {len(self.problems)} problem(s) found before training:\n{lines}")
-
-
-# ----------------------------------------------------------------------------------------------
-# Settings
-# ----------------------------------------------------------------------------------------------
-def _is_int(v: Any) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
-
-
-def _is_number(v: Any) -> bool:
-    return (isinstance(v, int | float) and not isinstance(v, bool)) and math.isfinite(float(v))
-
-
-def _int_at_least(low: int, nullable: bool = False):
-    def check(v: Any) -> str | None:
-        if v is None and nullable:
-            return None
-        if not _is_int(v) or v < low:
-            return f"an integer >= {low}" + (" or null" if nullable else "")
-        return None
-
-    return check
-
-
-def _number_in(
-    low: float, high: float | None = None, nullable: bool = False, open_low: bool = False
-):
-    def check(v: Any) -> str | None:
-        if v is None and nullable:
-            return None
-        low_ok = _is_number(v) and (float(v) > low if open_low else float(v) >= low)
-        if not low_ok or (high is not None and float(v) > high):
-            lo = f"> {low}" if open_low else f">= {low}"
-            rng = (
-                f"a number {lo}"
-                if high is None
-                else f"a number in {'(' if open_low else '['}{low}, {high}]"
-            )
-            return rng + (" or null" if nullable else "")
-        return None
-
-    return check
-
-
-def _one_of(*allowed: str):
-    def check(v: Any) -> str | None:
-        return None if str(v) in allowed else f"one of {', '.join(allowed)}"
-
-    return check
-
-
-def _betas(v: Any) -> str | None:
-    if v is None:
-        return None
-    if not (OmegaConf.is_list(v) or isinstance(v, list | tuple)) or len(v) != 2:
-        return "null or two numbers in [0, 1), e.g. [0.9, 0.999]"
-    if not all(_is_number(b) and 0 <= float(b) < 1 for b in v):
-        return "null or two numbers in [0, 1), e.g. [0.9, 0.999]"
-    return None
-
-
-# key -> check(value) -> what was expected, or None if the value is fine
-SETTINGS = {
-    "train.steps": _int_at_least(1),
-    "train.batch_size": _int_at_least(1),
-    "train.grad_accum_steps": _int_at_least(1),
-    "train.lr": _number_in(0, nullable=True, open_low=True),
-    "train.weight_decay": _number_in(0, nullable=True),
-    "train.betas": _betas,
-    "train.eps": _number_in(0, nullable=True, open_low=True),
-    "train.warmup_ratio": _number_in(0, 1, nullable=True),
-    "train.warmup_steps": _int_at_least(0, nullable=True),
-    "train.min_lr_ratio": _number_in(0, 1),
-    "train.grad_clip_norm": _number_in(0, nullable=True),
-    "train.mixed_precision": _one_of("no", "bf16", "fp16"),
-    "train.num_workers": _int_at_least(0),
-    "train.log_every": _int_at_least(1),
-    "train.save_every": _int_at_least(1),
-    "train.keep_last": _int_at_least(0, nullable=True),
-    "pretrain.steps": _int_at_least(1),
-    "pretrain.batch_size": _int_at_least(1, nullable=True),
-    "pretrain.lr": _number_in(0, nullable=True, open_low=True),
-    "pretrain.warmup_ratio": _number_in(0, 1, nullable=True),
-    "pretrain.warmup_steps": _int_at_least(0, nullable=True),
-    "validation.every": _int_at_least(0),
-    "validation.max_batches": _int_at_least(1),
-    "validation.batch_size": _int_at_least(1),
-    "data.horizon": _int_at_least(1, nullable=True),
-    "data.normalization": _one_of("per_source", "pooled"),
-    "data.drop_last_frames": _int_at_least(0),
-    "data.robot.num_episodes": _int_at_least(0, nullable=True),
-    "data.robot.num_val_episodes": _int_at_least(0),
-    "data.human.num_episodes": _int_at_least(0, nullable=True),
-    "device": _one_of("auto", "cpu", "cuda"),
-}
-
-
-def _recipe_problems(recipe: DictConfig) -> list[Problem]:
-    problems = []
-    for stage in ("stage1", "stage2"):
-        spec = recipe.get(stage)
-        key = f"recipe.{stage}"
-        if spec is None and stage == "stage1":
-            continue
-        if not OmegaConf.is_dict(spec):
-            problems.append(
-                Problem(
-                    "", key, "a mapping source -> sampling weight, e.g. {robot: 1.0}", repr(spec)
-                )
-            )
-            continue
-        for source, weight in spec.items():
-            if source not in layout.SOURCES:
-                problems.append(
-                    Problem(
-                        "",
-                        f"{key}.{source}",
-                        f"a source among {list(layout.SOURCES)}",
-                        f"unknown source {source!r}",
-                    )
-                )
-            elif not _is_number(weight) or float(weight) < 0:
-                problems.append(
-                    Problem("", f"{key}.{source}", "a sampling weight >= 0", repr(weight))
-                )
-        if not any(_is_number(w) and float(w) > 0 for w in spec.values()):
-            problems.append(
-                Problem("", key, "at least one source with a weight > 0", dict(spec).__repr__())
-            )
-    return problems
-
-
-def _listed_twice(data: DictConfig) -> list[Problem]:
-    """A dataset belongs to one list: a root holding both sources goes once in data.mixed_roots."""
-    lists = {
-        "data.robot.roots": data.robot.roots,
-        "data.human.roots": data.human.roots,
-        "data.mixed_roots": data.mixed_roots,
-    }
-    seen: dict[Path, str] = {}
-    problems = []
-    for key, roots in lists.items():
-        for r in roots or []:
-            p = Path(str(r)).expanduser().resolve()
-            if p in seen and seen[p] != key:
-                problems.append(
-                    Problem(
-                        str(p),
-                        f"{seen[p]} and {key}",
-                        "each dataset in one list (a dataset holding both sources: once in data.mixed_roots, "
-                        "split by its episodes' source)",
-                        "listed in both",
-                    )
-                )
-            seen.setdefault(p, key)
-    return problems
-
-
-def check_settings(cfg: DictConfig) -> list[Problem]:
-    """Every setting outside its range, by key."""
-    problems = []
-    two_stage = cfg.recipe.get("stage1") is not None
-    for key, check in SETTINGS.items():
-        if key.startswith("pretrain.") and not two_stage:  # stage-1 settings of a one-stage recipe
-            continue
-        value = OmegaConf.select(cfg, key, default=None)
-        expected = check(value)
-        if expected is not None:
-            problems.append(Problem("", key, expected, repr(value)))
-    problems += _recipe_problems(cfg.recipe)
-    problems += _listed_twice(cfg.data)
-    return problems
 
 
 # ----------------------------------------------------------------------------------------------
@@ -497,27 +300,17 @@ def check_datasets(
     return sorted(problems, key=lambda p: order.get(p.where, len(order)))
 
 
-def check_run(cfg: DictConfig) -> None:
-    """The trainer's preflight: the settings, then the data; raises PreflightError."""
-    problems = check_settings(cfg)
-    if problems:  # the data checks read budgets and counts from these settings
-        raise PreflightError("invalid settings", problems)
-    data = cfg.data
-    weights = {
-        s: (
-            None
-            if cfg.recipe.get(s) is None
-            else {str(k): float(v) for k, v in cfg.recipe[s].items()}
-        )
-        for s in ("stage1", "stage2")
-    }
+def check_run(config: TrainConfig) -> None:
+    """The trainer's preflight of the data (the settings were checked when `config` was built);
+    raises PreflightError."""
+    data, recipe = config.data, config.recipe
     problems = check_datasets(
-        {"robot": list(data.robot.roots), "human": list(data.human.roots)},
-        mixed_roots=list(data.mixed_roots),
+        {"robot": data.robot.roots, "human": data.human.roots},
+        mixed_roots=data.mixed_roots,
         budgets={"robot": data.robot.num_episodes, "human": data.human.num_episodes},
-        num_val_episodes=int(data.robot.num_val_episodes),
-        per_task=bool(data.get("budget_per_task", False)),
-        weights=weights,
+        num_val_episodes=data.robot.num_val_episodes,
+        per_task=data.budget_per_task,
+        weights={"stage1": recipe.stage1, "stage2": recipe.stage2},
     )
     if problems:
         raise PreflightError("the datasets cannot be trained on together", problems)

@@ -29,12 +29,11 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from omegaconf import DictConfig, OmegaConf, open_dict
-
 from dexroam_train.action_space import DEFAULT_ACTION_MODE, ActionSpace
 from dexroam_train.dataset_meta import DexroamDatasetMetadata
 from dexroam_train.training import mixture, preflight
-from dexroam_train.training.loop import Shared, StageSpec, train_stage, warmup_steps_for
+from dexroam_train.training.config import TrainConfig, from_hydra, node_dict
+from dexroam_train.training.loop import Shared, StageSpec, train_stage
 
 logger = logging.getLogger(__name__)
 
@@ -42,111 +41,58 @@ RESULTS = "results.json"
 STAGE1_DONE = "DONE.json"
 
 
-def _weights(spec: Any, split: mixture.Split) -> dict[str, float]:
+def _weights(spec: dict[str, float] | None, split: mixture.Split) -> dict[str, float]:
     """Recipe weights restricted to sources that have training episodes."""
     if spec is None:
         return {}
-    w = {str(k): float(v) for k, v in dict(spec).items() if float(v) > 0}
+    w = {str(k): float(v) for k, v in spec.items() if float(v) > 0}
     return {s: v for s, v in w.items() if split.train.get(s)}
 
 
-# `train.<key>: null` takes the policy config's LeRobot optimizer preset field; a number wins.
-OPTIMIZER_FROM_POLICY = {
-    "lr": "optimizer_lr",
-    "weight_decay": "optimizer_weight_decay",
-    "betas": "optimizer_betas",
-    "eps": "optimizer_eps",
-    "grad_clip_norm": "optimizer_grad_clip_norm",
-}
-OPTIMIZER_FALLBACK = {
-    "lr": 1e-4,
-    "weight_decay": 0.0,
-    "betas": (0.9, 0.999),
-    "eps": 1e-8,
-    "grad_clip_norm": 1.0,
-}
+def optimizer_node(config: TrainConfig, stage: str = "main") -> dict[str, Any]:
+    """The optimizer a stage builds (`_target_` node, stage-1 overrides applied)."""
+    return node_dict(config.optimizer) | config.optimizer_overrides(stage)
 
 
-def optimizer_settings(
-    cfg: DictConfig, policy_config: Any, stage: str = "main"
-) -> tuple[dict[str, Any], dict[str, str]]:
-    """AdamW settings of a stage and where each came from. Precedence, highest first:
-    `pretrain.<key>` (stage 1 only; lr), `train.<key>`, the policy config's `optimizer_<key>`
-    (e.g. policy=pi05_tiny -> optimizer_lr 1e-3), then a generic default."""
-    values: dict[str, Any] = {}
-    origin: dict[str, str] = {}
-    for key, policy_field in OPTIMIZER_FROM_POLICY.items():
-        if stage == "stage1" and cfg.pretrain.get(key) is not None:
-            values[key], origin[key] = cfg.pretrain[key], f"pretrain.{key}"
-        elif cfg.train.get(key) is not None:
-            values[key], origin[key] = cfg.train[key], f"train.{key}"
-        elif getattr(policy_config, policy_field, None) is not None:
-            values[key], origin[key] = (
-                getattr(policy_config, policy_field),
-                f"policy.{policy_field}",
-            )
-        else:
-            values[key], origin[key] = OPTIMIZER_FALLBACK[key], "default"
-    values["lr"], values["weight_decay"], values["eps"] = (
-        float(values[k]) for k in ("lr", "weight_decay", "eps")
-    )
-    values["betas"] = tuple(float(b) for b in values["betas"])
-    values["grad_clip_norm"] = float(values["grad_clip_norm"]) if values["grad_clip_norm"] else None
-    return values, origin
+def scheduler_node(config: TrainConfig, stage: str = "main") -> dict[str, Any]:
+    """The LR scheduler a stage builds (`_target_` node, stage-1 overrides applied)."""
+    return node_dict(config.scheduler) | config.scheduler_overrides(stage)
 
 
 def _stage_spec(
-    cfg: DictConfig,
+    config: TrainConfig,
     name: str,
     output_dir: Path,
     weights: dict[str, float],
     init_from: Path | None,
-    policy_config: Any = None,
 ) -> StageSpec:
-    t = cfg.train
-    p = cfg.pretrain if name == "stage1" else None
-
-    def pick(key: str) -> Any:  # stage 1: `pretrain.<key>` unless null, else `train.<key>`
-        return p[key] if p is not None and p.get(key) is not None else t[key]
-
-    optim, optim_origin = optimizer_settings(cfg, policy_config, name)
-    logger.info(
-        "%s: AdamW %s", name, ", ".join(f"{k}={optim[k]} ({optim_origin[k]})" for k in optim)
-    )
-
-    steps = int(pick("steps"))
-    if p is not None and (p.get("warmup_steps") is not None or p.get("warmup_ratio") is not None):
-        warmup = warmup_steps_for(steps, p.get("warmup_steps"), p.get("warmup_ratio"))
-    else:
-        warmup = warmup_steps_for(steps, t.warmup_steps, t.warmup_ratio)
+    t = config.train
+    optimizer, scheduler = optimizer_node(config, name), scheduler_node(config, name)
+    logger.info("%s: optimizer %s; scheduler %s", name, optimizer, scheduler)
     return StageSpec(
         name=name,
         output_dir=output_dir,
         weights=weights,
-        steps=steps,
-        batch_size=int(pick("batch_size")),
-        lr=optim["lr"],
-        weight_decay=optim["weight_decay"],
-        warmup_steps=warmup,
-        grad_accum_steps=int(t.grad_accum_steps),
-        betas=optim["betas"],
-        eps=optim["eps"],
-        min_lr_ratio=float(t.min_lr_ratio),
-        grad_clip_norm=optim["grad_clip_norm"],
+        steps=config.stage_steps(name),
+        batch_size=config.stage_batch_size(name),
+        optimizer=optimizer,
+        scheduler=scheduler,
+        grad_accum_steps=t.grad_accum_steps,
+        grad_clip_norm=float(t.grad_clip_norm) if t.grad_clip_norm else None,
         init_from=init_from,
-        resume=bool(cfg.resume) or name == "stage1",  # a partial stage-1 cache entry always resumes
-        seed=int(cfg.seed),
-        log_every=int(t.log_every),
-        save_every=int(t.save_every),
+        resume=config.resume or name == "stage1",  # a partial stage-1 cache entry always resumes
+        seed=config.seed,
+        log_every=t.log_every,
+        save_every=t.save_every,
         keep_last=t.keep_last,
-        val_every=int(cfg.validation.every),
-        val_batches=int(cfg.validation.max_batches),
-        val_batch_size=int(cfg.validation.batch_size),
-        val_seed=int(cfg.validation.seed),
-        num_workers=int(t.num_workers),
-        progress=bool(t.progress),
-        config_yaml=OmegaConf.to_yaml(cfg, resolve=True),
-        wandb=OmegaConf.to_container(cfg.wandb, resolve=True),
+        val_every=config.validation.every,
+        val_batches=config.validation.max_batches,
+        val_batch_size=config.validation.batch_size,
+        val_seed=config.validation.seed,
+        num_workers=t.num_workers,
+        progress=t.progress,
+        config_yaml=config.to_yaml(),
+        wandb=node_dict(config.wandb),
     )
 
 
@@ -172,7 +118,7 @@ def dataset_fingerprint(root: Path) -> list:
 
 
 def stage1_key(
-    cfg: DictConfig,
+    config: TrainConfig,
     spec: StageSpec,
     catalog: mixture.EpisodeCatalog,
     split: mixture.Split,
@@ -185,10 +131,8 @@ def stage1_key(
     fingerprint = {r: dataset_fingerprint(Path(r)) for r in roots}
     key = {
         "num_processes": int(num_processes),
-        "policy": OmegaConf.to_container(cfg.policy, resolve=True),
-        "horizon": cfg.data.horizon,
-        "normalization": cfg.data.normalization,
-        "drop_last_frames": cfg.data.drop_last_frames,
+        "policy": config.policy,  # chunk_size and per_source_stats included
+        "drop_last_frames": config.data.drop_last_frames,
         "episodes": [(str(catalog.roots[e.dataset]), e.episode_index) for e in human],
         "datasets": fingerprint,
         "weights": spec.weights,
@@ -196,17 +140,13 @@ def stage1_key(
         "optim": [
             spec.steps,
             spec.batch_size,
-            spec.lr,
-            spec.weight_decay,
-            spec.warmup_steps,
+            spec.optimizer,
+            spec.scheduler,
             spec.grad_accum_steps,
-            list(spec.betas),
-            spec.eps,
-            spec.min_lr_ratio,
             spec.grad_clip_norm,
         ],
         "seed": spec.seed,
-        "mixed_precision": cfg.train.mixed_precision,
+        "mixed_precision": config.train.mixed_precision,
     }
     return hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
@@ -233,7 +173,7 @@ def _file_lock(path: Path, enabled: bool = True):
             fcntl.flock(f, fcntl.LOCK_UN)
 
 
-def make_accelerator(cfg: DictConfig) -> Any:
+def make_accelerator(config: TrainConfig) -> Any:
     from accelerate import Accelerator, DistributedDataParallelKwargs
     from accelerate.state import AcceleratorState
 
@@ -242,103 +182,134 @@ def make_accelerator(cfg: DictConfig) -> Any:
     AcceleratorState._reset_state(reset_partial_state=False)
     # Flow-matching policies leave some parameters out of a given loss (e.g. sampling-only heads,
     # per-embodiment weights of an absent source): DDP must look for unused parameters.
-    ddp = DistributedDataParallelKwargs(
-        find_unused_parameters=bool(cfg.train.find_unused_parameters)
-    )
+    ddp = DistributedDataParallelKwargs(find_unused_parameters=config.train.find_unused_parameters)
     return Accelerator(
-        mixed_precision=str(cfg.train.mixed_precision),
-        cpu=str(cfg.device) == "cpu",
+        mixed_precision=config.train.mixed_precision,
+        cpu=config.device == "cpu",
         kwargs_handlers=[ddp],
     )
 
 
-def use_fsdp(cfg: DictConfig, accelerator: Any) -> bool:
+def use_fsdp(config: TrainConfig, accelerator: Any) -> bool:
     """Shard with FSDP when `train.fsdp=true` or accelerate's config says `distributed_type: FSDP`
     (the trainer shards the policy itself: training/sharding.py)."""
     from accelerate.utils import DistributedType
 
-    wanted = (
-        bool(cfg.train.get("fsdp", False)) or accelerator.distributed_type == DistributedType.FSDP
-    )
+    wanted = config.train.fsdp or accelerator.distributed_type == DistributedType.FSDP
     if wanted and accelerator.num_processes < 2:
         logger.warning("train.fsdp: a single process has nothing to shard over; training unsharded")
         return False
     return wanted
 
 
-def policy_config_factory(cfg: DictConfig, horizon: int | None, action_mode: str | None = None):
-    """Builds the policy config; `action_mode` (the datasets' recorded mode) goes into its typed
-    field, so it is saved in config.json with every checkpoint."""
+# AdamW node key -> the LeRobot preset field of the policy config it is written back to
+_OPTIMIZER_PRESET_FIELDS = {
+    "lr": "optimizer_lr",
+    "betas": "optimizer_betas",
+    "eps": "optimizer_eps",
+    "weight_decay": "optimizer_weight_decay",
+}
+
+
+def policy_config_factory(config: TrainConfig, action_mode: str | None = None):
+    """Builds the policy config. The optimizer settings trained with and the datasets' recorded
+    `action_mode` go into its fields, so config.json of every checkpoint says what was used (and
+    stock lerobot-train, reading the preset, would use the same)."""
     from hydra.utils import instantiate
 
     def make():
         import torch
 
-        device = "cuda" if torch.cuda.is_available() and str(cfg.device) != "cpu" else "cpu"
-        config = instantiate(cfg.policy, _convert_="all", device=device)
-        if horizon is not None:
-            config.chunk_size = int(horizon)
-            if (
-                getattr(config, "n_action_steps", None) is not None
-                and config.n_action_steps > horizon
-            ):
-                config.n_action_steps = int(horizon)
+        device = "cuda" if torch.cuda.is_available() and config.device != "cpu" else "cpu"
+        policy_config = instantiate(config.policy, _convert_="all", device=device)
+        optimizer = node_dict(config.optimizer)
+        for key, preset_field in _OPTIMIZER_PRESET_FIELDS.items():
+            if key in optimizer and hasattr(policy_config, preset_field):
+                value = optimizer[key]
+                setattr(policy_config, preset_field, tuple(value) if key == "betas" else value)
+        if hasattr(policy_config, "optimizer_grad_clip_norm"):
+            policy_config.optimizer_grad_clip_norm = float(config.train.grad_clip_norm or 0.0)
         if action_mode is not None:
-            config.action_mode = ActionSpace.parse(action_mode, where="training datasets").mode
-        return config
+            where = "training datasets"
+            policy_config.action_mode = ActionSpace.parse(action_mode, where=where).mode
+        return policy_config
 
     return make
 
 
-def run(cfg: DictConfig) -> dict[str, Any]:
-    """Run the configured recipe; writes `<output_dir>/results.json` and returns its content."""
-    t0 = time.perf_counter()
-    out = Path(cfg.output_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    recipe = cfg.recipe
-    budgets = {"robot": cfg.data.robot.num_episodes, "human": cfg.data.human.num_episodes}
-    result: dict[str, Any] = {
-        "recipe": recipe.name,
-        "budgets": budgets,
-        "seed": int(cfg.seed),
-        "status": "ok",
-    }
+def _check_policy(factory: Any) -> Any:
+    """The policy config, built once before anything else: its own checks (its dataclass's
+    __post_init__) become a settings problem naming `policy`."""
+    from hydra.errors import InstantiationException
 
-    if not (list(cfg.data.robot.roots) or list(cfg.data.human.roots) or list(cfg.data.mixed_roots)):
+    try:
+        return factory()
+    except (InstantiationException, TypeError, ValueError) as exc:
+        cause = exc.__cause__ or exc
+        raise preflight.PreflightError(
+            "invalid settings",
+            [preflight.Problem("", "policy", "a valid policy config", f"{cause}")],
+        ) from None
+
+
+def run(cfg: Any) -> dict[str, Any]:
+    """Run the configured recipe (the composed Hydra config, or a TrainConfig); writes
+    `<output_dir>/results.json` and returns its content."""
+    t0 = time.perf_counter()
+    config = cfg if isinstance(cfg, TrainConfig) else from_hydra(cfg)
+    data = config.data
+    if not (data.robot.roots or data.human.roots or data.mixed_roots):
         raise ValueError(
             "no datasets given: set data.robot.roots=[...], data.human.roots=[...] "
             "and/or data.mixed_roots=[...] (local LeRobot v3.0 roots)"
         )
-    # every setting and every dataset checked before anything is built: all problems in one error
-    preflight.check_run(cfg)
-    accelerator = make_accelerator(cfg)
-    horizon = cfg.data.horizon
-    factory = policy_config_factory(cfg, horizon)
-    probe_config = factory()
-    result["policy"] = str(getattr(probe_config, "type", "?"))
-    if horizon is None:
-        horizon = int(probe_config.chunk_size)
+    # every dataset checked before anything is built: all problems in one error
+    preflight.check_run(config)
+    probe_config = _check_policy(policy_config_factory(config))
+    out = Path(config.output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    recipe = config.recipe
+    budgets = {"robot": data.robot.num_episodes, "human": data.human.num_episodes}
+    result: dict[str, Any] = {
+        "recipe": recipe.name,
+        "budgets": budgets,
+        "seed": config.seed,
+        "status": "ok",
+        "policy": str(getattr(probe_config, "type", "?")),
+    }
+    accelerator = make_accelerator(config)
     catalog = mixture.build_catalog(
-        {"robot": list(cfg.data.robot.roots), "human": list(cfg.data.human.roots)},
-        mixed_roots=list(cfg.data.mixed_roots),
-        horizon=int(horizon),
-        video_backend=cfg.data.video_backend,
+        {"robot": list(data.robot.roots), "human": list(data.human.roots)},
+        mixed_roots=list(data.mixed_roots),
+        horizon=int(probe_config.chunk_size),  # the one owner of the action chunk
+        video_backend=data.video_backend,
     )
     # every dataset must carry the same action semantics; the mode goes into the policy config's
     # typed `action_mode` field (config.json of every checkpoint), which export, serving and
-    # evaluation read; train_config.yaml keeps it as `data.action_mode` too
+    # evaluation read; train_config.yaml records it as `data.action_mode` too
     action_mode = datasets_action_mode(catalog.roots)
-    factory = policy_config_factory(cfg, cfg.data.horizon, action_mode)
-    with open_dict(cfg):
-        cfg.data.action_mode = action_mode
+    if data.action_mode is not None and data.action_mode != action_mode:
+        raise preflight.PreflightError(
+            "invalid settings",
+            [
+                preflight.Problem(
+                    "",
+                    "data.action_mode",
+                    f"the datasets' recorded mode {action_mode!r} (or null)",
+                    repr(data.action_mode),
+                )
+            ],
+        )
+    data.action_mode = action_mode
+    factory = policy_config_factory(config, action_mode)
     result["action_mode"] = action_mode
     split = mixture.split_episodes(
         catalog,
         budgets,
-        int(cfg.data.robot.num_val_episodes),
-        int(cfg.data.robot.val_seed),
-        int(cfg.seed),
-        per_task=bool(cfg.data.get("budget_per_task", False)),
+        data.robot.num_val_episodes,
+        data.robot.val_seed,
+        config.seed,
+        per_task=data.budget_per_task,
     )
     result["episodes"] = {s: len(v) for s, v in split.train.items()} | {"val": len(split.val)}
     if accelerator.is_main_process:
@@ -349,10 +320,9 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         split=split,
         dataset=mixture.MixtureDataset(catalog),
         policy_config_factory=factory,
-        normalization=str(cfg.data.normalization),
-        drop_last_frames=int(cfg.data.drop_last_frames),
-        fsdp=use_fsdp(cfg, accelerator),
-        fsdp_wrap_modules=list(cfg.train.get("fsdp_wrap_modules") or []) or None,
+        drop_last_frames=data.drop_last_frames,
+        fsdp=use_fsdp(config, accelerator),
+        fsdp_wrap_modules=config.train.fsdp_wrap_modules or None,
     )
 
     init_from = None
@@ -363,9 +333,9 @@ def run(cfg: DictConfig) -> dict[str, Any]:
             raise ValueError(
                 f"recipe {recipe.name}: stage 1 needs human episodes (data.human.roots is empty?)"
             )
-        cache_root = Path(cfg.pretrain.cache_dir)
-        probe = _stage_spec(cfg, "stage1", cache_root, w1, None, probe_config)
-        key = stage1_key(cfg, probe, catalog, split, accelerator.num_processes)
+        cache_root = Path(config.pretrain.cache_dir)
+        probe = _stage_spec(config, "stage1", cache_root, w1, None)
+        key = stage1_key(config, probe, catalog, split, accelerator.num_processes)
         cache = cache_root / key
         probe.output_dir = cache
         done = cache / STAGE1_DONE
@@ -407,12 +377,11 @@ def run(cfg: DictConfig) -> dict[str, Any]:
             result["checkpoint"] = stage1_result["checkpoint"]
     else:
         result["weights"] = w2
-        spec = _stage_spec(
-            cfg, "stage2" if recipe.stage1 is not None else "main", out, w2, init_from, probe_config
-        )
-        optim, optim_origin = optimizer_settings(cfg, probe_config)
-        result["optimizer"] = {k: list(v) if isinstance(v, tuple) else v for k, v in optim.items()}
-        result["optimizer_from"] = optim_origin  # which key set each value (train.* or policy.*)
+        name = "stage2" if recipe.stage1 is not None else "main"
+        spec = _stage_spec(config, name, out, w2, init_from)
+        result["optimizer"] = spec.optimizer
+        result["scheduler"] = spec.scheduler
+        result["grad_clip_norm"] = spec.grad_clip_norm
         r2 = train_stage(spec, shared)
         result.update(
             val=r2["val"],

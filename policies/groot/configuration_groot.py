@@ -153,7 +153,6 @@ class DexroamGrootConfig(ChunkPolicyConfigMixin, PreTrainedConfig):
     # Horizon: chunk_size actions are predicted, n_action_steps of them executed per chunk.
     chunk_size: int = 32
     n_action_steps: int = 32
-    horizon: int | None = None  # alias: sets chunk_size (and n_action_steps) when given
 
     normalization_mapping: dict[str, NormalizationMode] = field(
         default_factory=lambda: {
@@ -277,9 +276,6 @@ class DexroamGrootConfig(ChunkPolicyConfigMixin, PreTrainedConfig):
         for key, value in PRESETS[self.preset].items():
             if getattr(self, key) is None:
                 setattr(self, key, value)
-        if self.horizon is not None:
-            self.chunk_size = self.horizon
-            self.n_action_steps = min(self.n_action_steps, self.horizon)
         if self.n_action_steps > self.chunk_size:
             raise ValueError(
                 f"n_action_steps ({self.n_action_steps}) > chunk_size ({self.chunk_size})"
