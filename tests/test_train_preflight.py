@@ -161,6 +161,12 @@ def test_budget_larger_than_the_data_is_named(roots, tmp_path):
         ("negative steps", ["train.steps=-3"], "train.steps: expected an integer >= 1; found -3"),
         ("moved key", ["data.horizon=4"], "data.horizon: expected policy.chunk_size"),
         (
+            "the policy's own check",
+            ["policy.n_action_steps=64"],
+            "policy: expected a valid policy config; found "
+            "DexroamPi05Config.n_action_steps (64) > chunk_size (4)",
+        ),
+        (
             "stage-1 warmup with the policy's schedule",
             ["recipe=pretrain_ft", "scheduler=policy_preset", "pretrain.warmup_steps=3"],
             "pretrain.warmup_steps / pretrain.warmup_ratio: expected null with this scheduler",

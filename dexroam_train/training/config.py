@@ -448,6 +448,7 @@ MOVED_KEYS = {
     "train.warmup_steps": "scheduler.warmup_steps",
     "train.min_lr_ratio": "scheduler.min_lr_ratio",
     "data.horizon": "policy.chunk_size",
+    "policy.horizon": "policy.chunk_size",  # GR00T's former alias
     "data.normalization": "policy.per_source_stats",
 }
 
