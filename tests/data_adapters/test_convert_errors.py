@@ -11,7 +11,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_convert_common import LEFT_IMG, leftovers, raw_arrays, write_h5
 
 from dexroam_train.data_adapters.dexroam_hdf5 import DexRoamHDF5Reader
 from dexroam_train.data_adapters.lerobot_writer import (
@@ -22,6 +21,7 @@ from dexroam_train.data_adapters.lerobot_writer import (
 )
 from dexroam_train.data_adapters.reader import EpisodeReadError
 
+LEFT_IMG = "/images_dict/stereo_left/rgb"
 T = 20
 TASK = "open the drawer"
 
@@ -81,18 +81,23 @@ MESSAGE = {
 }
 
 
-def _inputs(tmp_path: Path, case: str) -> tuple[Path, Path]:
-    """A good episode (converted first, so the temp dataset exists when the bad one fails)
-    and a bad one."""
-    write_h5(tmp_path / "in" / "a_good.hdf5", raw_arrays(T=T, seed=1))
-    bad = tmp_path / "in" / "b_bad.hdf5"
-    if case == "unreadable":
-        bad.write_bytes(b"this is not an HDF5 file" * 10)
-    else:
-        a = raw_arrays(T=T, seed=2)
-        CASES[case][0](a)
-        write_h5(bad, a)
-    return tmp_path / "in", bad
+@pytest.fixture
+def _inputs(write_h5, raw_arrays):
+    """Factory `_inputs(tmp_path, case) -> (input folder, bad file)`: a good episode (converted
+    first, so the temp dataset exists when the bad one fails) and a bad one."""
+
+    def inputs(tmp_path: Path, case: str) -> tuple[Path, Path]:
+        write_h5(tmp_path / "in" / "a_good.hdf5", raw_arrays(T=T, seed=1))
+        bad = tmp_path / "in" / "b_bad.hdf5"
+        if case == "unreadable":
+            bad.write_bytes(b"this is not an HDF5 file" * 10)
+        else:
+            a = raw_arrays(T=T, seed=2)
+            CASES[case][0](a)
+            write_h5(bad, a)
+        return tmp_path / "in", bad
+
+    return inputs
 
 
 def _existing_output(tmp_path: Path) -> tuple[Path, dict]:
@@ -103,7 +108,7 @@ def _existing_output(tmp_path: Path) -> tuple[Path, dict]:
 
 
 @pytest.mark.parametrize("case", [*CASES, "unreadable"])
-def test_bad_input_names_file_key_frame_and_leaves_nothing(tmp_path, case):
+def test_bad_input_names_file_key_frame_and_leaves_nothing(tmp_path, case, _inputs, leftovers):
     inputs, bad = _inputs(tmp_path, case)
     out, before = _existing_output(tmp_path)
     with pytest.raises(EpisodeReadError) as info:
@@ -131,7 +136,7 @@ def test_bad_input_names_file_key_frame_and_leaves_nothing(tmp_path, case):
     assert leftovers(tmp_path) == []
 
 
-def test_existing_output_is_refused_and_untouched(tmp_path):
+def test_existing_output_is_refused_and_untouched(tmp_path, write_h5, raw_arrays, leftovers):
     write_h5(tmp_path / "in" / "a.hdf5", raw_arrays(T=T))
     out, before = _existing_output(tmp_path)
     with pytest.raises(OutputExistsError, match="already exists") as info:
@@ -161,7 +166,7 @@ def test_existing_output_is_refused_and_untouched(tmp_path):
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
 
 
-def test_missing_input_path(tmp_path):
+def test_missing_input_path(tmp_path, leftovers):
     with pytest.raises(EpisodeReadError, match="does not exist"):
         write_lerobot_dataset(
             DexRoamHDF5Reader(),
@@ -188,7 +193,7 @@ class _FailingFrames:
         return self.frames[i]
 
 
-def test_on_error_skip_converts_good_files_and_lists_bad(tmp_path):
+def test_on_error_skip_converts_good_files_and_lists_bad(tmp_path, raw_arrays, write_h5, leftovers):
     for i in range(2):
         write_h5(tmp_path / "in" / f"good_{i}.hdf5", raw_arrays(T=T, seed=i))
     nan = raw_arrays(T=T, seed=5)
@@ -224,7 +229,9 @@ def test_on_error_skip_converts_good_files_and_lists_bad(tmp_path):
     _ = ds[len(ds) - 1]
 
 
-def test_skip_mid_video_read_failure_cleans_encoder_files(tmp_path):
+def test_skip_mid_video_read_failure_cleans_encoder_files(
+    tmp_path, write_h5, leftovers, raw_arrays
+):
     reader = DexRoamHDF5Reader()
     good = reader.read(write_h5(tmp_path / "in" / "good.hdf5", raw_arrays(T=T, seed=1)))[0]
     bad = reader.read(write_h5(tmp_path / "in" / "corrupt.hdf5", raw_arrays(T=T, seed=2)))[0]
@@ -243,7 +250,9 @@ def test_skip_mid_video_read_failure_cleans_encoder_files(tmp_path):
     ]
 
 
-def test_skip_with_every_episode_failing_mid_encode_writes_nothing(tmp_path):
+def test_skip_with_every_episode_failing_mid_encode_writes_nothing(
+    tmp_path, write_h5, leftovers, raw_arrays
+):
     """The first (and only) episode fails while its video is encoded: no empty dataset is
     published, the error lists the skipped file, nothing is left behind."""
     bad = DexRoamHDF5Reader().read(
@@ -258,7 +267,9 @@ def test_skip_with_every_episode_failing_mid_encode_writes_nothing(tmp_path):
     assert not out.exists() and leftovers(tmp_path) == []
 
 
-def test_failure_while_committing_is_not_skipped(tmp_path, monkeypatch):
+def test_failure_while_committing_is_not_skipped(
+    tmp_path, monkeypatch, write_h5, raw_arrays, leftovers
+):
     """An error after LeRobot started writing an episode (e.g. a full disk) stops the conversion
     even with on_error=skip: the dataset would otherwise be inconsistent. Nothing is left."""
     import dexroam_train.data_adapters.lerobot_writer as writer

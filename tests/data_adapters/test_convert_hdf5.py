@@ -11,14 +11,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from test_convert_common import (
-    LEFT_IMG,
-    RIGHT_IMG,
-    expected_state_action,
-    leftovers,
-    raw_arrays,
-    write_h5,
-)
 
 from dexroam_train import layout
 from dexroam_train.dataset_meta import DexroamDatasetMetadata
@@ -28,6 +20,8 @@ from dexroam_train.data_adapters.lerobot_writer import (
     write_lerobot_dataset,
 )
 
+LEFT_IMG = "/images_dict/stereo_left/rgb"
+RIGHT_IMG = "/images_dict/stereo_right/rgb"
 FPS = 30
 HORIZON = 32
 TASK = "pick up the red cup"
@@ -61,7 +55,7 @@ def _load(root: Path):
 
 
 @pytest.fixture(scope="module")
-def cli_dataset(tmp_path_factory):
+def cli_dataset(tmp_path_factory, raw_arrays, write_h5):
     """Two robot episodes converted through the CLI, run from an empty working directory."""
     base = tmp_path_factory.mktemp("cli")
     raws = []
@@ -98,14 +92,14 @@ def cli_dataset(tmp_path_factory):
     return {"out": out, "raws": raws, "cwd": cwd, "stdout": proc.stdout}
 
 
-def test_cli_writes_nothing_into_cwd_and_prints_summary(cli_dataset):
+def test_cli_writes_nothing_into_cwd_and_prints_summary(cli_dataset, leftovers):
     assert list(cli_dataset["cwd"].iterdir()) == []  # no outputs/, .hydra/ or log files
     assert "wrote 2 episodes, 70 frames" in cli_dataset["stdout"]
     assert str(cli_dataset["out"]) in cli_dataset["stdout"]
     assert leftovers(cli_dataset["out"].parent) == []
 
 
-def test_state_action_equal_hdf5_values(cli_dataset):
+def test_state_action_equal_hdf5_values(cli_dataset, expected_state_action):
     ds = _load(cli_dataset["out"])
     assert ds.num_episodes == 2 and ds.num_frames == sum(LENGTHS)
     assert ds.fps == FPS
@@ -230,7 +224,9 @@ def test_metadata_files(cli_dataset):
     assert list(episodes["length"]) == list(LENGTHS)
 
 
-def test_human_tag_absolute_actions_and_resize(tmp_path):
+def test_human_tag_absolute_actions_and_resize(
+    tmp_path, write_h5, expected_state_action, raw_arrays
+):
     """An already-aligned human episode in the same schema converts the same way, tagged human;
     action_mode=absolute puts next absolute poses in the arm/torso slots; resize applies."""
     robot_raw, human_raw = raw_arrays(T=20, seed=3), raw_arrays(T=25, seed=4)

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _capture_fixtures import EPISODES, capture, public
 
 from dexroam_train.data_adapters.alignment.action_semantic import episode_to_arrays
 from dexroam_train.data_adapters.dexroam_hdf5 import (
@@ -18,6 +17,7 @@ from dexroam_train.data_adapters.dexroam_hdf5 import (
 from dexroam_train.data_adapters.human_capture import HumanCaptureReader
 from dexroam_train.layout import ACTION, IMAGE_KEYS, STATE
 
+EPISODES = ("episode0001", "episode0002", "episode0003")  # tests/fixtures/dexroam_capture
 BODY = [STATE[c].slice for c in ("arm_left", "arm_right", "torso", "head")]
 BODY_ACTION = [ACTION[c].slice for c in ("arm_left", "arm_right", "torso", "head", "base")]
 
@@ -31,9 +31,9 @@ def bgr_images(episode) -> dict[str, np.ndarray]:
     }
 
 
-def public_aligned_arrays(name: str, run: str, episode) -> dict[str, np.ndarray]:
+def public_aligned_arrays(public_alignment, name: str, run: str, episode) -> dict[str, np.ndarray]:
     """The public alignment's output file of `name` for `run`, rebuilt from the fixture npz."""
-    ref = public(name)
+    ref = public_alignment(name)
     return {
         "/time": ref[f"{run}__frame_times_s"],
         "/fk_poses_dict_from_state/astribot_arm_left": ref[f"{run}__arm_left_pose7"],
@@ -49,7 +49,7 @@ def public_aligned_arrays(name: str, run: str, episode) -> dict[str, np.ndarray]
 
 
 @pytest.fixture(scope="module")
-def direct():
+def direct(capture):
     """Each fixture converted directly (this project's alignment, resampled to 30 frames)."""
     reader = HumanCaptureReader(
         default_task="t", temporal={"target_length": 30}, image_size=(32, 24)
@@ -74,12 +74,13 @@ def test_own_aligned_output_converts_to_the_same_state_and_action(direct, tmp_pa
 
 
 @pytest.mark.parametrize("name", EPISODES)
-def test_public_output_converts_like_the_raw_capture(direct, tmp_path, name):
+def test_public_output_converts_like_the_raw_capture(direct, tmp_path, name, public_alignment):
     """The public alignment's own output (target30 run): body state and body/base actions equal
     the direct conversion's to 1e-6; hands agree within the hand tolerance on episode0001."""
     ep = direct[name]
     path = write_dexroam_hdf5(
-        tmp_path / f"{name}_astribot_retargeted.hdf5", public_aligned_arrays(name, "target30", ep)
+        tmp_path / f"{name}_astribot_retargeted.hdf5",
+        public_aligned_arrays(public_alignment, name, "target30", ep),
     )
     (back,) = DexRoamHDF5Reader(task="t").read(path)
     assert back.source == "human"  # detected from the schema, never silently robot
@@ -97,19 +98,17 @@ def test_public_output_converts_like_the_raw_capture(direct, tmp_path, name):
     assert robot.source == "robot" and robot.metadata["alignment"]["source_tag"] == "config"
 
 
-def test_cli_tags_public_outputs_human(direct, tmp_path):
-    from test_human_capture_convert import compose
-
+def test_cli_tags_public_outputs_human(direct, tmp_path, public_alignment, compose_convert):
     from dexroam_train.convert import run
     from dexroam_train.data_adapters.lerobot_writer import read_episode_metadata
 
     ep = direct["episode0003"]
     write_dexroam_hdf5(
         tmp_path / "in" / "episode0003_astribot_retargeted.hdf5",
-        public_aligned_arrays("episode0003", "target30", ep),
+        public_aligned_arrays(public_alignment, "episode0003", "target30", ep),
     )
     summary = run(
-        compose(
+        compose_convert(
             [
                 "source=dexroam_hdf5",
                 f"input={tmp_path / 'in'}",

@@ -7,7 +7,6 @@ import json
 
 import numpy as np
 import pytest
-from _capture_fixtures import FIXTURES, copy_capture, edit
 
 from dexroam_train.convert import run
 from dexroam_train.data_adapters.alignment.action_semantic import episode_to_arrays
@@ -17,29 +16,25 @@ from dexroam_train.data_adapters.reader import EpisodeReadError
 from dexroam_train.layout import ACTION_KEY, IMAGE_KEYS, STATE_KEY
 
 
-def compose(overrides: list[str]):
-    from hydra import compose as hydra_compose
-    from hydra import initialize_config_module
-    from hydra.core.global_hydra import GlobalHydra
+@pytest.fixture(scope="session")
+def convert(compose_convert):
+    """Factory `convert(input, output, *overrides)`: `source=human_capture`, 64x48 frames."""
 
-    GlobalHydra.instance().clear()
-    with initialize_config_module(config_module="dexroam_train.conf", version_base="1.3"):
-        return hydra_compose(config_name="convert", overrides=overrides)
-
-
-def convert(inp, out, *extra: str):
-    return run(
-        compose(
-            [
-                "source=human_capture",
-                f"input={inp}",
-                f"output={out}",
-                "progress=false",
-                "source.reader.image_size=[64,48]",
-                *extra,
-            ]
+    def convert(inp, out, *extra: str):
+        return run(
+            compose_convert(
+                [
+                    "source=human_capture",
+                    f"input={inp}",
+                    f"output={out}",
+                    "progress=false",
+                    "source.reader.image_size=[64,48]",
+                    *extra,
+                ]
+            )
         )
-    )
+
+    return convert
 
 
 def read_back(root):
@@ -51,13 +46,13 @@ def read_back(root):
 
 
 @pytest.fixture(scope="module")
-def converted(tmp_path_factory):
+def converted(tmp_path_factory, convert, capture_dir):
     tmp = tmp_path_factory.mktemp("human")
     mapping = tmp / "tasks.yaml"
-    mapping.write_text(f"{FIXTURES}/episode0002.h5: {{task: pour water, demonstrator: bob}}\n")
+    mapping.write_text(f"{capture_dir}/episode0002.h5: {{task: pour water, demonstrator: bob}}\n")
     out = tmp / "ds"
     summary = convert(
-        FIXTURES,
+        capture_dir,
         out,
         'task="walk and reach"',
         "source.reader.temporal.target_length=30",
@@ -66,7 +61,7 @@ def converted(tmp_path_factory):
     return summary, out, mapping
 
 
-def test_converted_dataset_reads_back_with_stock_lerobot(converted):
+def test_converted_dataset_reads_back_with_stock_lerobot(converted, capture_dir):
     summary, out, mapping = converted
     assert summary.episodes == 3 and summary.frames == 90 and summary.sources == {"human": 3}
     assert [s[0].rsplit("/", 1)[-1] for s in summary.skipped] == ["episode0004.error.h5"]
@@ -81,7 +76,7 @@ def test_converted_dataset_reads_back_with_stock_lerobot(converted):
         image_size=(64, 48),
         task_map=str(mapping),
     )
-    (ep,) = reader.read(FIXTURES / "episode0001.h5")
+    (ep,) = reader.read(capture_dir / "episode0001.h5")
     s, a = episode_to_arrays(ep)
     assert np.abs(state[:30] - s).max() < 1e-6 and np.abs(action[:30] - a).max() < 1e-6
     rows = read_episode_metadata(out)
@@ -96,16 +91,18 @@ def test_converted_dataset_reads_back_with_stock_lerobot(converted):
     assert [s[0].rsplit("/", 1)[-1] for s in info["skipped"]] == ["episode0004.error.h5"]
 
 
-def test_retargeted_absolute_is_a_shorter_stage_list(tmp_path):
+def test_retargeted_absolute_is_a_shorter_stage_list(tmp_path, convert, capture_dir):
     out = tmp_path / "ds"
-    summary = convert(FIXTURES / "episode0003.h5", out, 'task="walk"', "stage=retargeted_absolute")
+    summary = convert(
+        capture_dir / "episode0003.h5", out, 'task="walk"', "stage=retargeted_absolute"
+    )
     assert summary.episodes == 1 and summary.frames == 36  # not resampled
     row = read_episode_metadata(out)[0]
     assert row["alignment"]["stages"] == ["embodiment", "hands", "action_semantic"]
     assert json.loads((out / "meta" / "dexroam.json").read_text())["action_mode"] == "absolute"
 
 
-def test_bad_file_stops_everything_or_is_skipped(tmp_path):
+def test_bad_file_stops_everything_or_is_skipped(tmp_path, convert, copy_capture, edit_capture):
     inp = tmp_path / "in"
     copy_capture("episode0001", inp)
     bad = copy_capture("episode0002", inp)
@@ -113,7 +110,7 @@ def test_bad_file_stops_everything_or_is_skipped(tmp_path):
     def truncate(f):
         f["zed/frame_jpeg_bytes"][20] = f["zed/frame_jpeg_bytes"][20][:200]
 
-    edit(bad, truncate)
+    edit_capture(bad, truncate)
     out = tmp_path / "ds"
     with pytest.raises(EpisodeReadError, match=r"episode0002\.h5.*zed/frame_jpeg_bytes.*frame 20"):
         convert(inp, out, 'task="t"', "stage=retargeted_absolute")
@@ -123,10 +120,10 @@ def test_bad_file_stops_everything_or_is_skipped(tmp_path):
     assert summary.skipped[0][0].endswith("episode0002.h5") and "frame 20" in summary.skipped[0][1]
 
 
-def test_parallel_workers_write_the_same_dataset(tmp_path):
+def test_parallel_workers_write_the_same_dataset(tmp_path, convert, capture_dir):
     args = ('task="t"', "stage=retargeted_absolute")
-    serial = convert(FIXTURES, tmp_path / "serial", *args)
-    parallel = convert(FIXTURES, tmp_path / "parallel", *args, "workers=2")
+    serial = convert(capture_dir, tmp_path / "serial", *args)
+    parallel = convert(capture_dir, tmp_path / "parallel", *args, "workers=2")
     assert serial.frames == parallel.frames == 124
     _, s1, a1 = read_back(tmp_path / "serial")
     _, s2, a2 = read_back(tmp_path / "parallel")
@@ -134,7 +131,7 @@ def test_parallel_workers_write_the_same_dataset(tmp_path):
     assert not list(tmp_path.glob("**/encode-*"))
 
 
-def test_lerobot_frames_are_true_rgb(tmp_path):
+def test_lerobot_frames_are_true_rgb(tmp_path, convert):
     """Synthetic scene: red grows to the right, green downwards, blue is 0 at frame 0. Through the
     recorder's swapped-channel JPEG, the reader and the video encoder, LeRobot decodes it so."""
     from dexroam_train.data_adapters.synthetic import simulate_task_motion, write_recorder_capture

@@ -6,7 +6,6 @@ from __future__ import annotations
 import h5py
 import numpy as np
 import pytest
-from _capture_fixtures import capture, copy_capture, edit, public, replace
 
 from dexroam_train.data_adapters.frames import ViewGeometry, crop_size
 from dexroam_train.data_adapters.human_capture import HumanCaptureReader
@@ -27,13 +26,15 @@ def body_reader(**kw) -> HumanCaptureReader:
     return HumanCaptureReader(stages=BODY_ONLY, **kw)
 
 
-def test_frames_are_true_rgb_split_cropped_and_resized():
+def test_frames_are_true_rgb_split_cropped_and_resized(capture, public_alignment):
     """The recorder's JPEG holds RGB in BGR slots: decoded frames are the scene in RGB, i.e. the
     public alignment's BGR-ordered frame reversed; views are the halves, cropped and resized."""
     (ep,) = body_reader(crop_size=None, image_size=None).read(capture("episode0001"))
     frame0 = ep.images[LEFT][0]
     assert frame0.shape == (72, 128, 3)
-    assert np.array_equal(frame0, public("episode0001")["plain__stereo_left_rgb_frame0"][..., ::-1])
+    assert np.array_equal(
+        frame0, public_alignment("episode0001")["plain__stereo_left_rgb_frame0"][..., ::-1]
+    )
     assert ep.images[RIGHT][0].shape == (72, 128, 3)
     (small,) = body_reader(image_size=(64, 48)).read(capture("episode0001"))
     assert small.images[LEFT][0].shape == (48, 64, 3)
@@ -75,35 +76,37 @@ def test_raw_mode_synthetic_rgb_and_missing_frames(tmp_path):
     assert np.allclose(a.arm_left, b.arm_left) and np.allclose(a.timestamps, b.timestamps)
 
 
-def test_joints_are_found_by_name_and_timestamps_rebased(tmp_path):
+def test_joints_are_found_by_name_and_timestamps_rebased(
+    tmp_path, capture, copy_capture, edit_capture, replace_dataset
+):
     path = copy_capture("episode0002", tmp_path)
     (ref,) = body_reader().read(capture("episode0002"))
 
     def permute(f):
         names = [n.decode() for n in f["body/joint_names"][()]]
         order = np.random.default_rng(0).permutation(len(names))
-        replace(f, "body/joint_names", [names[i] for i in order], dtype=h5py.string_dtype())
-        replace(f, "body/matrices_f32", f["body/matrices_f32"][()][:, order])
+        replace_dataset(f, "body/joint_names", [names[i] for i in order], dtype=h5py.string_dtype())
+        replace_dataset(f, "body/matrices_f32", f["body/matrices_f32"][()][:, order])
 
-    (ep,) = body_reader().read(edit(path, permute))
+    (ep,) = body_reader().read(edit_capture(path, permute))
     assert np.allclose(ep.arm_right, ref.arm_right) and np.allclose(ep.torso, ref.torso)
     with h5py.File(path) as f:
         ns = f["body/sample_wall_ns"][()]
     assert ep.timestamps[0] == 0 and np.allclose(ep.timestamps, (ns - ns[0]) * 1e-9)
 
 
-def test_without_an_n_r_option_episodes_are_not_resampled():
+def test_without_an_n_r_option_episodes_are_not_resampled(capture, public_alignment):
     """As the public alignment run without a resampling option (its `plain` run)."""
     reader = HumanCaptureReader(
         default_task="t", stages=["embodiment", "temporal", "action_semantic"]
     )
     (ep,) = reader.read(capture("episode0003"))
-    assert len(ep) == len(public("episode0003")["plain__frame_times_s"])
+    assert len(ep) == len(public_alignment("episode0003")["plain__frame_times_s"])
     assert ep.metadata["alignment"]["temporal"]["enabled"] is False
     assert "temporal" not in ep.metadata["alignment"]["stages"]
 
 
-def test_pending_and_error_files_are_skipped_with_the_reason(tmp_path):
+def test_pending_and_error_files_are_skipped_with_the_reason(tmp_path, copy_capture):
     copy_capture("episode0001", tmp_path)
     copy_capture("episode0002", tmp_path / "episode0005.pending.h5")
     copy_capture("episode0004.error", tmp_path)
@@ -122,11 +125,17 @@ def test_pending_and_error_files_are_skipped_with_the_reason(tmp_path):
         reader.read(path)
 
 
-def _bad(tmp_path, name: str, fn):
-    return edit(copy_capture("episode0001", tmp_path / name), fn)
+@pytest.fixture
+def _bad(copy_capture, edit_capture):
+    """Factory `_bad(tmp_path, name, fn)`: a copy of episode0001 named `name`, edited by `fn`."""
+
+    def bad(tmp_path, name: str, fn):
+        return edit_capture(copy_capture("episode0001", tmp_path / name), fn)
+
+    return bad
 
 
-def test_bad_input_names_file_dataset_and_frame(tmp_path):
+def test_bad_input_names_file_dataset_and_frame(tmp_path, _bad, replace_dataset):
     reader = body_reader()
 
     def schema(f):
@@ -135,17 +144,17 @@ def test_bad_input_names_file_dataset_and_frame(tmp_path):
     def joint(f):
         names = [n.decode() for n in f["body/joint_names"][()]]
         names[names.index("left-hand-wrist-twist")] = "left-wrist"
-        replace(f, "body/joint_names", names, dtype=h5py.string_dtype())
+        replace_dataset(f, "body/joint_names", names, dtype=h5py.string_dtype())
 
     def long_gap(f):
         m = f["body/matrices_f32"][()]
         m[5:12, 0] = np.nan  # hips lost for 7 frames > max_gap_frames=5
-        replace(f, "body/matrices_f32", m)
+        replace_dataset(f, "body/matrices_f32", m)
 
     def short_gap(f):
         m = f["body/left_hand_matrices_f32"][()]
         m[9:12] = np.nan
-        replace(f, "body/left_hand_matrices_f32", m)
+        replace_dataset(f, "body/left_hand_matrices_f32", m)
 
     def truncated(f):
         f["zed/frame_jpeg_bytes"][7] = f["zed/frame_jpeg_bytes"][7][:300]
@@ -161,10 +170,10 @@ def test_bad_input_names_file_dataset_and_frame(tmp_path):
         ds = f["zed"].create_dataset("frame_jpeg_bytes", (34,), dtype=h5py.vlen_dtype(np.uint8))
         for i, d in enumerate(data):
             ds[i] = d
-        replace(f, "zed/capture_wall_ns", f["zed/capture_wall_ns"][:34])
+        replace_dataset(f, "zed/capture_wall_ns", f["zed/capture_wall_ns"][:34])
 
     def head_short(f):
-        replace(f, "head/matrix_f32", f["head/matrix_f32"][:38])
+        replace_dataset(f, "head/matrix_f32", f["head/matrix_f32"][:38])
 
     cases = {
         "head": (
@@ -194,7 +203,7 @@ def test_bad_input_names_file_dataset_and_frame(tmp_path):
             ep.images[LEFT][frame]
 
 
-def test_task_and_demonstrator_from_the_command_line_or_a_mapping_file(tmp_path):
+def test_task_and_demonstrator_from_the_command_line_or_a_mapping_file(tmp_path, copy_capture):
     for name in ("episode0001", "episode0002"):
         copy_capture(name, tmp_path / "sessionA")
     copy_capture("episode0003", tmp_path / "sessionB")

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _capture_fixtures import EPISODES, pose7_error, public
 
 from dexroam_train import geometry as geo
 from dexroam_train.data_adapters.alignment.embodiment import EmbodimentConfig, align_body
@@ -17,6 +16,7 @@ from dexroam_train.data_adapters.synthetic import (
 )
 
 BODY_ONLY = ["embodiment", "action_semantic"]  # the parity tests need no hands
+EPISODES = ("episode0001", "episode0002", "episode0003")  # tests/fixtures/dexroam_capture
 
 
 def _body_reader(**kw) -> HumanCaptureReader:
@@ -24,15 +24,13 @@ def _body_reader(**kw) -> HumanCaptureReader:
 
 
 @pytest.mark.parametrize("name", EPISODES)
-def test_parity_with_the_public_alignment(name):
+def test_parity_with_the_public_alignment(name, capture, public_alignment, pose7_error):
     """Arm/torso pose7, chassis (x, y, yaw) and head [yaw, pitch] agree with the public output to
     1e-6. Head clipping is off (head_clip: false, the default), as in the public code."""
-    from _capture_fixtures import capture
-
     reader = _body_reader()
     assert reader.embodiment.head_clip is False
     (ep,) = reader.read(capture(name))
-    ref = public(name)
+    ref = public_alignment(name)
     for comp in ("arm_left", "arm_right", "torso"):
         dp, dq = pose7_error(getattr(ep, comp), ref[f"plain__{comp}_pose7"])
         assert dp < 1e-6 and dq < 1e-6, (comp, dp, dq)
@@ -75,9 +73,7 @@ def test_forward_axis_fallbacks():
     assert np.allclose(body.root.front[0], [1.0, 0.0, 0.0])
 
 
-def test_head_clip_switch_and_operator_overrides():
-    from _capture_fixtures import capture
-
+def test_head_clip_switch_and_operator_overrides(capture):
     (free,) = _body_reader().read(capture("episode0001"))
     limits = [[-0.05, 0.05], [-0.05, 0.05]]
     (clipped,) = _body_reader(embodiment={"head_clip": True, "head_limits": limits}).read(

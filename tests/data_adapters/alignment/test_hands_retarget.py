@@ -9,7 +9,6 @@ trajectory, and within 3 mm per tip once a pose is held for 30 frames.
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,8 +17,6 @@ from scipy.spatial.transform import Rotation
 
 from dexroam_train import layout
 from dexroam_train.data_adapters.alignment import hands as H
-
-CONF = Path(__file__).resolve().parents[1] / "conf" / "hands" / "xhand.yaml"
 
 
 @pytest.fixture(scope="module")
@@ -79,7 +76,8 @@ def test_nan_matrices_give_nan_keypoints_without_warnings():
 
 
 # --------------------------------------------------------------------------- the retargeter
-def test_built_with_the_public_settings(retargeters):
+def test_built_with_the_public_settings(retargeters, repo_root):
+    conf = repo_root / "conf" / "hands" / "xhand.yaml"
     assert set(retargeters) == {"left", "right"}
     for side, r in retargeters.items():
         opt = r.retargeting.optimizer
@@ -94,7 +92,7 @@ def test_built_with_the_public_settings(retargeters):
         ]
     # the yaml defaults are the library defaults
     assert {
-        k: v for k, v in yaml.safe_load(CONF.read_text()).items() if k in H.DEFAULTS
+        k: v for k, v in yaml.safe_load(conf.read_text()).items() if k in H.DEFAULTS
     } == H.DEFAULTS
 
 

@@ -172,6 +172,9 @@ def test_target_length_is_the_mean_robot_length_of_the_task(tmp_path):
 
 
 # --------------------------------------------------------------------------- public parity
+EPISODES = ("episode0001", "episode0002", "episode0003")  # tests/fixtures/dexroam_capture
+
+
 def write_robot_hdf5_dir(folder):
     """Robot DexRoam HDF5 episodes of 55, 60 and 62 frames, each found by another rule of the
     public length search: /time; joints_dict/joints_position_command (no /time); the summed
@@ -208,11 +211,9 @@ def test_robot_dir_rule_and_speed_factor(tmp_path):
 
 
 @pytest.fixture(scope="module")
-def public_runs(tmp_path_factory):
+def public_runs(tmp_path_factory, capture):
     """Each fixture capture aligned by this project for the public runs `robotdir` (robot files of
     55/60/62 frames -> 59) and `target30`, with hands (reset per episode)."""
-    from _capture_fixtures import EPISODES, capture
-
     from dexroam_train.data_adapters.human_capture import HumanCaptureReader
 
     robot = write_robot_hdf5_dir(tmp_path_factory.mktemp("robot"))
@@ -227,13 +228,11 @@ def public_runs(tmp_path_factory):
 
 
 @pytest.mark.parametrize("run", ["robotdir", "target30"])
-def test_resampling_equals_the_public_one(public_runs, run):
+def test_resampling_equals_the_public_one(public_runs, run, public_alignment, pose7_error):
     """Body to 1e-6 on every fixture; hands (degrees) within 0.5 mean / 3 max on episode0001,
     the one file whose public run started its retargeters fresh."""
-    from _capture_fixtures import EPISODES, pose7_error, public
-
     for name in EPISODES:
-        ep, ref = public_runs[run][name], public(name)
+        ep, ref = public_runs[run][name], public_alignment(name)
         assert len(ep) == len(ref[f"{run}__frame_times_s"])
         for comp in ("arm_left", "arm_right", "torso"):
             dp, dq = pose7_error(getattr(ep, comp), ref[f"{run}__{comp}_pose7"])
@@ -243,7 +242,7 @@ def test_resampling_equals_the_public_one(public_runs, run):
         temporal = ep.metadata["alignment"]["temporal"]
         assert temporal["original_length"] == len(ref["plain__frame_times_s"])
         assert temporal["target_length"] == len(ep)
-    ep, ref = public_runs[run]["episode0001"], public("episode0001")
+    ep, ref = public_runs[run]["episode0001"], public_alignment("episode0001")
     for side in ("left", "right"):
         err = np.abs(np.rad2deg(getattr(ep, f"hand_{side}")) - ref[f"{run}__xhand_{side}_deg"])
         assert err.mean() <= 0.5 and err.max() <= 3.0, (side, err.mean(), err.max())
