@@ -287,20 +287,20 @@ def test_factory_dispatches_on_type() -> None:
 
 
 @pytest.mark.parametrize("policy_type", ["dexroam_pi05", "dexroam_groot"])
-def test_stock_lerobot_construction_takes_the_datasets_recorded_action_mode(tmp_path, policy_type):
+def test_stock_lerobot_construction_takes_the_datasets_recorded_action_mode(
+    tmp_path, policy_type, make_dataset, deploy_kit
+):
     """lerobot's make_policy passes the dataset's LeRobotDatasetMetadata to the policy: the mode
     our converter recorded beside it lands in the typed config field (and so in config.json)."""
     import json
 
-    import _deploy_fixtures as F
-    from _train_data import make_dataset
     from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
 
     from dexroam_train.policies.factory import get_policy_class
 
     root = make_dataset(tmp_path / "abs", ["robot"], length=6, action_mode="absolute")
     meta = LeRobotDatasetMetadata("test/abs", root=root)
-    config = F.tiny_config(policy_type)
+    config = deploy_kit.tiny_config(policy_type)
     assert config.action_mode == "relative"  # the field's default
     policy = get_policy_class(policy_type)(config, dataset_meta=meta)
     assert policy.config.action_mode == "absolute"

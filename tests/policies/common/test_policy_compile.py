@@ -4,10 +4,8 @@ graph capture and AOTAutograd tracing as inductor, without a C++ build, so they 
 
 from __future__ import annotations
 
-import _policy_util
 import pytest
 import torch
-from _pi05_util import randomize_adarms, single_thread, tiny_policy  # noqa: F401  (fixture)
 
 from dexroam_train import layout
 from dexroam_train.policies.factory import make_policy_and_processors
@@ -19,11 +17,11 @@ H = 8
 pytestmark = pytest.mark.usefixtures("single_thread")  # tiny models: one thread on the shared cores
 
 
-def test_groot_compiled_sampling_equals_eager() -> None:
+def test_groot_compiled_sampling_equals_eager(policy_stats, raw_batch) -> None:
     torch.manual_seed(0)
     cfg = DexroamGrootConfig(device="cpu", chunk_size=H, n_action_steps=H)
-    policy, pre, _ = make_policy_and_processors(cfg, _policy_util.stats(loc=0.3, scale=2.0))
-    batch = pre(_policy_util.raw_batch(batch_size=2, horizon=H))
+    policy, pre, _ = make_policy_and_processors(cfg, policy_stats(loc=0.3, scale=2.0))
+    batch = pre(raw_batch(batch_size=2, horizon=H))
     noise = torch.randn(2, H, layout.ACTION_DIM)
     eager = policy.predict_action_chunk(batch, noise=noise)
     policy.config.compile_sampling, policy.config.compile_backend = True, "aot_eager"
@@ -34,11 +32,11 @@ def test_groot_compiled_sampling_equals_eager() -> None:
     assert again.shape == eager.shape and (again - compiled).abs().max() > 1e-4
 
 
-def test_pi05_compiled_sampling_equals_eager() -> None:
-    policy, pre, _ = tiny_policy(chunk_size=H, n_action_steps=H)
+def test_pi05_compiled_sampling_equals_eager(tiny_pi05_policy, randomize_adarms, raw_batch) -> None:
+    policy, pre, _ = tiny_pi05_policy(chunk_size=H, n_action_steps=H)
     randomize_adarms(policy)  # open the zero-init gates so the prefix cache matters
     policy.eval()
-    batch = pre(_policy_util.raw_batch(batch_size=2, horizon=H))
+    batch = pre(raw_batch(batch_size=2, horizon=H))
     noise = torch.randn(2, H, layout.ACTION_DIM)
     eager = policy.predict_action_chunk(batch, noise=noise)
     policy.config.compile_sampling, policy.config.compile_backend = True, "aot_eager"

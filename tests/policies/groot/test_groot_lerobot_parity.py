@@ -17,7 +17,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import _policy_util
 import pytest
 import torch
 from lerobot.policies.common.flow_matching import sample_beta, sample_noise
@@ -174,7 +173,7 @@ def lerobot_pipeline(backbone_dir: Path, cfg: DexroamGrootConfig) -> PolicyProce
 
 
 @pytest.fixture(scope="module")
-def setup(tmp_path_factory):
+def setup(tmp_path_factory, raw_batch, policy_stats):
     tmp = tmp_path_factory.mktemp("groot_parity")
     torch.manual_seed(0)
     base = ours_config(tmp)
@@ -191,10 +190,10 @@ def setup(tmp_path_factory):
     ckpt = ckpt_dir / "model.safetensors"
     torch.manual_seed(1)
     policy, pre, _ = make_policy_and_processors(
-        ours_config(tmp, pretrained_groot_path=str(ckpt)), _policy_util.stats(loc=0.3, scale=2.0)
+        ours_config(tmp, pretrained_groot_path=str(ckpt)), policy_stats(loc=0.3, scale=2.0)
     )
     policy.eval()
-    raw = _policy_util.raw_batch(batch_size=2, horizon=H, hw=(48, 64), seed=3)
+    raw = raw_batch(batch_size=2, horizon=H, hw=(48, 64), seed=3)
     raw["task"] = ["Pick up the CUP, then place it on the table!", "open the drawer"]
     ours = pre(dict(raw))
     # LeRobot's pipeline on the same frames and task, with our normalized state and action
@@ -345,7 +344,7 @@ def test_same_sampled_chunk_for_same_noise(setup) -> None:
 
 
 @torch.no_grad()
-def test_at_56d_only_the_reinitialized_projections_differ(setup) -> None:
+def test_at_56d_only_the_reinitialized_projections_differ(setup, policy_stats) -> None:
     cfg = ours_config(
         setup["tmp"],
         max_state_dim=layout.STATE_DIM,
@@ -353,7 +352,7 @@ def test_at_56d_only_the_reinitialized_projections_differ(setup) -> None:
         pretrained_groot_path=str(setup["ckpt"].parent),
     )
     torch.manual_seed(2)
-    policy, _, _ = make_policy_and_processors(cfg, _policy_util.stats(loc=0.3, scale=2.0))
+    policy, _, _ = make_policy_and_processors(cfg, policy_stats(loc=0.3, scale=2.0))
     rep = policy.load_report["groot"]
     reinit = {k for k, _, _ in rep.reinitialized}
     assert reinit == {
@@ -444,13 +443,15 @@ def test_same_seed_same_training_loss_in_training_mode(setup) -> None:
         policy.eval()
 
 
-def test_same_normalized_state_and_action_as_lerobots_pack_step(setup) -> None:
+def test_same_normalized_state_and_action_as_lerobots_pack_step(
+    setup, policy_stats, raw_batch
+) -> None:
     """Min-max with N1.7's clip_outliers: LeRobot's pack step (normalize_min_max, its default
     clipping) on raw state / action, against our preprocessor, values beyond the stats included."""
-    stats = _policy_util.stats(loc=0.3, scale=2.0)
+    stats = policy_stats(loc=0.3, scale=2.0)
     cfg = ours_config(setup["tmp"])
     _, pre, _ = make_policy_and_processors(cfg, stats)
-    raw = _policy_util.raw_batch(batch_size=2, horizon=H, hw=(48, 64), seed=4)
+    raw = raw_batch(batch_size=2, horizon=H, hw=(48, 64), seed=4)
     raw[layout.STATE_KEY][0, :4] = torch.tensor([50.0, -50.0, 1e3, -7.0])  # beyond min/max: clipped
     raw[layout.ACTION_KEY][1, 2, :3] = 40.0
     ours = pre(dict(raw))

@@ -6,12 +6,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import torch
-from _lerobot_train_util import converted_dataset, run_lerobot_train
 
 from dexroam_train import layout
 
 
-def test_lerobot_train_two_steps_cpu(tmp_path: Path) -> None:
+def test_lerobot_train_two_steps_cpu(tmp_path: Path, converted_dataset, run_lerobot_train) -> None:
     root = converted_dataset(tmp_path / "ds", lengths=(12, 12), sources=("robot", "human"))
     out = tmp_path / "train"
     proc = run_lerobot_train(

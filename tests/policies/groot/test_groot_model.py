@@ -3,7 +3,6 @@ embodiment routing, pad masking, save/load round trip (tiny config, CPU)."""
 
 from __future__ import annotations
 
-import _policy_util
 import pytest
 import torch
 
@@ -25,18 +24,29 @@ def _one_thread():
     torch.set_num_threads(n)
 
 
-def stats() -> dict:
-    return _policy_util.stats(loc=0.3, scale=2.0)
+@pytest.fixture(scope="module")
+def raw_batch(raw_batch):
+    """The shared raw-batch factory (tests/policies/conftest.py) at this file's horizon H:
+    `raw_batch(b=2, **kwargs)`."""
+    shared = raw_batch
+
+    def raw_batch(b: int = 2, **kwargs) -> dict:
+        return shared(batch_size=b, horizon=H, **kwargs)
+
+    return raw_batch
 
 
-def raw_batch(b: int = 2, **kwargs) -> dict:
-    return _policy_util.raw_batch(batch_size=b, horizon=H, **kwargs)
+@pytest.fixture(scope="module")
+def make(policy_stats):
+    """Factory `make(seed=0, **config_overrides) -> (policy, pre, post)`: a GR00T-style policy
+    (CPU, chunk H) for stats of N(0.3, 2.0) samples."""
 
+    def make(seed: int = 0, **overrides):
+        torch.manual_seed(seed)
+        cfg = DexroamGrootConfig(device="cpu", chunk_size=H, n_action_steps=H, **overrides)
+        return make_policy_and_processors(cfg, policy_stats(loc=0.3, scale=2.0))
 
-def make(seed: int = 0, **overrides):
-    torch.manual_seed(seed)
-    cfg = DexroamGrootConfig(device="cpu", chunk_size=H, n_action_steps=H, **overrides)
-    return make_policy_and_processors(cfg, stats())
+    return make
 
 
 def test_config_defaults_and_lerobot_registration() -> None:
@@ -51,7 +61,7 @@ def test_config_defaults_and_lerobot_registration() -> None:
         DexroamGrootConfig(embodiment_of_source=[0, 5])
 
 
-def test_forward_backward_and_frozen_parts_get_no_grad() -> None:
+def test_forward_backward_and_frozen_parts_get_no_grad(make, raw_batch) -> None:
     policy, pre, _ = make()
     policy.train()
     loss, info = policy.forward(pre(raw_batch()))
@@ -75,7 +85,7 @@ def test_forward_backward_and_frozen_parts_get_no_grad() -> None:
     }
 
 
-def test_fresh_vl_adapter_is_the_identity_and_still_learns() -> None:
+def test_fresh_vl_adapter_is_the_identity_and_still_learns(make, raw_batch) -> None:
     """Zero-init residual branches: at init (and after loading an N1.7 checkpoint, which has no
     adapter) the DiT sees the LayerNorm'd VL features unchanged; training opens the branches."""
     policy, pre, _ = make()
@@ -89,7 +99,7 @@ def test_fresh_vl_adapter_is_the_identity_and_still_learns() -> None:
     assert adapter.blocks[0].ff.fc2.weight.grad.abs().sum() > 0
 
 
-def test_tune_flags_freeze_what_they_name() -> None:
+def test_tune_flags_freeze_what_they_name(make, raw_batch) -> None:
     policy, pre, _ = make(tune_projector=False, tune_diffusion_model=False, tune_visual=True)
     policy.train()
     loss, _ = policy.forward(pre(raw_batch()))
@@ -118,7 +128,7 @@ def test_tune_flags_freeze_what_they_name() -> None:
     assert all(p.grad is None for p in m.vlm.visual.parameters()) and not m.vlm.visual.training
 
 
-def test_overfit_one_batch() -> None:
+def test_overfit_one_batch(make, raw_batch) -> None:
     policy, pre, _ = make()
     batch = pre(raw_batch())
     g = torch.Generator().manual_seed(1)
@@ -136,7 +146,7 @@ def test_overfit_one_batch() -> None:
     assert losses[-1] < 0.5 * losses[0], losses[::10]
 
 
-def test_sampling_shape_determinism_and_select_action_queue() -> None:
+def test_sampling_shape_determinism_and_select_action_queue(make, raw_batch) -> None:
     policy, pre, post = make()
     batch = pre(raw_batch(b=3))
     torch.manual_seed(5)
@@ -173,7 +183,7 @@ def test_sampling_shape_determinism_and_select_action_queue() -> None:
     torch.testing.assert_close(second, chunk[:, 1])
 
 
-def test_embodiment_routing_by_source_id() -> None:
+def test_embodiment_routing_by_source_id(make, raw_batch) -> None:
     noise = torch.randn(2, H, layout.ACTION_DIM)
     for mapping, same in (([0, 1], False), ([0, 0], True)):
         policy, pre, _ = make(embodiment_of_source=mapping)
@@ -183,7 +193,7 @@ def test_embodiment_routing_by_source_id() -> None:
         assert torch.allclose(robot, human) == same, mapping
 
 
-def test_padded_steps_do_not_change_the_loss() -> None:
+def test_padded_steps_do_not_change_the_loss(make, raw_batch) -> None:
     policy, pre, _ = make()
     policy.eval()
     raw = raw_batch()
@@ -198,7 +208,7 @@ def test_padded_steps_do_not_change_the_loss() -> None:
     assert l1.item() == pytest.approx(l2.item(), rel=1e-5)
 
 
-def test_any_camera_size_is_resized() -> None:
+def test_any_camera_size_is_resized(make, raw_batch) -> None:
     policy, pre, _ = make()
     a = policy.predict_action_chunk(
         pre(raw_batch(hw=(30, 90))), noise=torch.zeros(2, H, layout.ACTION_DIM)
@@ -206,7 +216,7 @@ def test_any_camera_size_is_resized() -> None:
     assert a.shape == (2, H, layout.ACTION_DIM) and torch.isfinite(a).all()
 
 
-def test_save_load_round_trip_gives_identical_actions(tmp_path) -> None:
+def test_save_load_round_trip_gives_identical_actions(tmp_path, make, raw_batch) -> None:
     policy, pre, post = make(per_source_stats=True)
     policy.save_pretrained(tmp_path)
     pre.save_pretrained(tmp_path)
@@ -281,14 +291,8 @@ def test_prompt_is_n1d7_chat_turn_and_tokenizer_must_match_vlm_token_ids(tmp_pat
         GrootPromptTokenizerStep(tokenizer_name=str(tmp_path / "tok"), image_token_id=151655)
 
 
-def test_paper_experiment_uses_dexroam_n1d7_finetune_settings() -> None:
-    import sys
-    from pathlib import Path
-
+def test_paper_experiment_uses_dexroam_n1d7_finetune_settings(compose_train) -> None:
     from hydra.utils import instantiate
-
-    sys.path.insert(0, str(Path(__file__).parent))
-    from test_train_recipes import compose_train
 
     cfg = compose_train(
         ["+experiment=paper_groot", "data.robot.roots=[/d/robot]", "data.human.roots=[/d/human]"]
@@ -317,7 +321,7 @@ def test_paper_experiment_uses_dexroam_n1d7_finetune_settings() -> None:
     )
 
 
-def test_normalized_state_and_action_are_clipped_as_n1d7() -> None:
+def test_normalized_state_and_action_are_clipped_as_n1d7(make, raw_batch) -> None:
     """GR00T's clip_outliers: min-max / quantile-normalized inputs and predictions stay in [-1, 1]."""
     policy, pre, post = make()
     raw = raw_batch()

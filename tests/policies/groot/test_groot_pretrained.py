@@ -18,7 +18,6 @@ from dexroam_train.policies.groot.configuration_groot import DexroamGrootConfig
 from dexroam_train.policies.groot.modeling_groot import DexroamGrootModel, DexroamGrootPolicy
 from dexroam_train.policies.groot.pretrained_groot import check_combined, load_groot_state
 
-LAYOUTS = Path(__file__).parent / "fixtures" / "checkpoint_layouts"
 REINIT = {
     f"{m}.{w}"
     for m in ("state_encoder.layer1", "action_encoder.w1", "action_decoder.layer2")
@@ -268,9 +267,16 @@ def test_policy_loads_local_checkpoint_dir_and_reports(tmp_path) -> None:
     torch.testing.assert_close(again.model.state_encoder.layer2.weight, w)
 
 
-def _meta_state(name: str) -> dict:
-    shapes = json.loads((LAYOUTS / name).read_text())
-    return {k: torch.empty(v, device="meta") for k, v in shapes.items()}
+@pytest.fixture(scope="module")
+def meta_state(fixtures_dir):
+    """Factory `meta_state(name) -> {name: meta tensor}` of a checkpoint layout recorded in
+    tests/fixtures/checkpoint_layouts/ (names and shapes of the real Isaac-GR00T checkpoints)."""
+
+    def meta_state(name: str) -> dict:
+        shapes = json.loads((fixtures_dir / "checkpoint_layouts" / name).read_text())
+        return {k: torch.empty(v, device="meta") for k, v in shapes.items()}
+
+    return meta_state
 
 
 def _meta_model(**overrides) -> tuple[DexroamGrootModel, DexroamGrootConfig]:
@@ -279,8 +285,8 @@ def _meta_model(**overrides) -> tuple[DexroamGrootModel, DexroamGrootConfig]:
         return DexroamGrootModel(cfg), cfg
 
 
-def test_released_n1d7_layout_loads_one_to_one_at_real_size_on_meta() -> None:
-    state = _meta_state("isaac_gr00t_n1d7_3b.json")
+def test_released_n1d7_layout_loads_one_to_one_at_real_size_on_meta(meta_state) -> None:
+    state = meta_state("isaac_gr00t_n1d7_3b.json")
     assert len(state) == 1031
     model, cfg = _meta_model()
     assert next(model.parameters()).device.type == "meta"
@@ -308,9 +314,9 @@ def test_released_n1d7_layout_loads_one_to_one_at_real_size_on_meta() -> None:
     assert rep2.loaded == rep.loaded and rep2.tied == rep.tied and rep2.unused == []
 
 
-def test_released_n1d7_layout_at_native_56d_reinitializes_only_the_projections() -> None:
+def test_released_n1d7_layout_at_native_56d_reinitializes_only_the_projections(meta_state) -> None:
     model, cfg = _meta_model(max_state_dim=53, max_action_dim=56)
-    rep = load_groot_state(model, _meta_state("isaac_gr00t_n1d7_3b.json"), cfg)
+    rep = load_groot_state(model, meta_state("isaac_gr00t_n1d7_3b.json"), cfg)
     assert {(k, s, d) for k, s, d in rep.reinitialized} == {
         ("state_encoder.layer1.weight", (32, 132, 1024), (32, 53, 1024)),
         ("state_encoder.layer1.bias", (32, 1024), (32, 1024)),
@@ -325,8 +331,8 @@ def test_released_n1d7_layout_at_native_56d_reinitializes_only_the_projections()
         check_combined({"groot": rep}, DexroamGrootConfig(preset="n1d7", pretrained_reinit=[]))
 
 
-def test_released_n1d5_layout_is_refused() -> None:
-    state = _meta_state("isaac_gr00t_n1d5_3b.json")
+def test_released_n1d5_layout_is_refused(meta_state) -> None:
+    state = meta_state("isaac_gr00t_n1d5_3b.json")
     assert len(state) == 899
     model = DexroamGrootModel(DexroamGrootConfig())
     with pytest.raises(PretrainedLoadError) as err:

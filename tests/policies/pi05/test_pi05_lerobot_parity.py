@@ -1,6 +1,6 @@
 """The project's pi0.5 is numerically LeRobot 0.7's own `pi05`.
 
-LeRobot's PI05Policy is built at a tiny size with seeded random weights (tests/_pi05_lerobot.py),
+LeRobot's PI05Policy is built at a tiny size with seeded random weights (tests/policies/pi05/conftest.py),
 saved with its own `save_pretrained`, and the project's policy is initialized from that
 checkpoint through its public pretrained-init path (`pretrained_weights_path`). For the same
 inputs both give the same image tensors, prefix embeddings and prefix features (VLM output and
@@ -15,9 +15,6 @@ from __future__ import annotations
 
 import pytest
 import torch
-from _pi05_lerobot import SIZES, lerobot_features, matching_config, tiny_lerobot_pi05
-from _pi05_util import single_thread  # noqa: F401  (fixture)
-from _policy_util import raw_batch, stats
 from lerobot.policies.common.vla_utils import (
     make_att_2d_masks as lerobot_att_2d_masks,
 )
@@ -44,7 +41,7 @@ PROJECTIONS = {
 
 
 @pytest.fixture(scope="module")
-def lerobot_checkpoint(tmp_path_factory):
+def lerobot_checkpoint(tmp_path_factory, tiny_lerobot_pi05):
     """LeRobot's tiny pi05 and the directory its own save_pretrained wrote."""
     torch.manual_seed(0)
     policy = tiny_lerobot_pi05(seed=0)
@@ -53,24 +50,32 @@ def lerobot_checkpoint(tmp_path_factory):
     return policy, path
 
 
-def _model_batch(seed: int = 1) -> dict:
-    """Both camera views (48x64 frames, resized by the policies) and ragged prompt tokens."""
-    raw = raw_batch(batch_size=B, horizon=SIZES.chunk, seed=seed)
-    batch = {k: raw[k] for k in layout.IMAGE_KEYS}
-    g = torch.Generator().manual_seed(seed)
-    tokens = torch.randint(0, SIZES.vocab, (B, 24), generator=g)
-    mask = torch.ones(B, 24, dtype=torch.bool)
-    mask[1, 15:] = False
-    batch["observation.language.tokens"] = tokens
-    batch["observation.language.attention_mask"] = mask
-    return batch
+@pytest.fixture(scope="module")
+def model_batch(raw_batch, tiny_sizes):
+    """Factory `model_batch(seed=1) -> dict`: both camera views (48x64 frames, resized by the
+    policies) and ragged prompt tokens."""
+
+    def model_batch(seed: int = 1) -> dict:
+        raw = raw_batch(batch_size=B, horizon=tiny_sizes.chunk, seed=seed)
+        batch = {k: raw[k] for k in layout.IMAGE_KEYS}
+        g = torch.Generator().manual_seed(seed)
+        tokens = torch.randint(0, tiny_sizes.vocab, (B, 24), generator=g)
+        mask = torch.ones(B, 24, dtype=torch.bool)
+        mask[1, 15:] = False
+        batch["observation.language.tokens"] = tokens
+        batch["observation.language.attention_mask"] = mask
+        return batch
+
+    return model_batch
 
 
 def _max_diff(a: torch.Tensor, b: torch.Tensor) -> float:
     return float((a.float() - b.float()).abs().max())
 
 
-def test_lerobot_checkpoint_loads_through_the_pretrained_path(lerobot_checkpoint) -> None:
+def test_lerobot_checkpoint_loads_through_the_pretrained_path(
+    lerobot_checkpoint, matching_config
+) -> None:
     lerobot_policy, path = lerobot_checkpoint
     ours = DexroamPi05Policy(matching_config(pretrained_weights_path=str(path)))
     report = ours.load_report
@@ -88,12 +93,12 @@ def test_lerobot_checkpoint_loads_through_the_pretrained_path(lerobot_checkpoint
 
 @pytest.mark.parametrize("attention", ["eager", "sdpa"])
 def test_same_images_prefix_velocity_loss_and_chunk_at_32d(
-    lerobot_checkpoint, attention: str
+    lerobot_checkpoint, attention: str, matching_config, model_batch, tiny_sizes
 ) -> None:
     lerobot_policy, path = lerobot_checkpoint
     cfg = matching_config(pretrained_weights_path=str(path), attention_implementation=attention)
     ours = DexroamPi05Policy(cfg).eval()
-    batch = _model_batch()
+    batch = model_batch()
     tokens = batch["observation.language.tokens"]
     token_mask = batch["observation.language.attention_mask"]
     diffs: dict[str, float] = {}
@@ -101,7 +106,7 @@ def test_same_images_prefix_velocity_loss_and_chunk_at_32d(
         # images: two views + LeRobot's empty camera (black, masked) = pi0.5's three slots
         lr_images, lr_masks = lerobot_policy._preprocess_images(batch)
         images, image_masks, _, _ = ours._inputs(batch)
-        assert images.shape == (B, 3, 3, SIZES.image_size, SIZES.image_size)
+        assert images.shape == (B, 3, 3, tiny_sizes.image_size, tiny_sizes.image_size)
         assert torch.equal(torch.stack(lr_masks, 1), image_masks)
         assert image_masks[:, :2].all() and not image_masks[:, 2].any()
         diffs["images"] = _max_diff(torch.stack(lr_images, 1), images)
@@ -133,7 +138,7 @@ def test_same_images_prefix_velocity_loss_and_chunk_at_32d(
         valid = prefix[1]
         diffs["prefix output"] = _max_diff(lr_prefix_out[valid], prefix_out[valid])
         lr_layers = [(layer[0], layer[1]) for layer in lr_kv]
-        assert len(lr_layers) == len(kv) == SIZES.depth
+        assert len(lr_layers) == len(kv) == tiny_sizes.depth
         # (padded tokens never reach a valid one; their own rows differ, LeRobot's attend nowhere)
         keys = [
             (lk.transpose(1, 2)[valid], k.transpose(1, 2)[valid])
@@ -148,10 +153,10 @@ def test_same_images_prefix_velocity_loss_and_chunk_at_32d(
 
         # velocity for the same (x_t, t): LeRobot's cached denoise step vs ours, cached and joint
         g = torch.Generator().manual_seed(2)
-        x_t = torch.randn(B, SIZES.chunk, 32, generator=g)
+        x_t = torch.randn(B, tiny_sizes.chunk, 32, generator=g)
         t = torch.tensor([0.3, 0.85])
         lr_v = lerobot_policy.model.denoise_step(lr_pad, lr_kv, x_t, t)
-        mask, suffix_positions = ours.model.suffix_mask_and_positions(prefix[1], SIZES.chunk)
+        mask, suffix_positions = ours.model.suffix_mask_and_positions(prefix[1], tiny_sizes.chunk)
         v_cached = ours.model.velocity_cached(
             ours.model.prefix_kv_cache(prefix), mask, suffix_positions, x_t, t
         )
@@ -161,8 +166,8 @@ def test_same_images_prefix_velocity_loss_and_chunk_at_32d(
         assert float(lr_v.abs().max()) > 0.1  # not a trivially zero field
 
         # training loss for the same noise and time: per element, then each policy's reduction
-        actions = torch.randn(B, SIZES.chunk, 32, generator=g)
-        noise = torch.randn(B, SIZES.chunk, 32, generator=g)
+        actions = torch.randn(B, tiny_sizes.chunk, 32, generator=g)
+        noise = torch.randn(B, tiny_sizes.chunk, 32, generator=g)
         lr_loss_elems = lerobot_policy.model.forward(
             lr_images, lr_masks, tokens, token_mask, actions, noise, t
         )
@@ -171,7 +176,7 @@ def test_same_images_prefix_velocity_loss_and_chunk_at_32d(
         train_batch = {
             **batch,
             layout.ACTION_KEY: actions,
-            "action_is_pad": torch.zeros(B, SIZES.chunk, dtype=torch.bool),
+            "action_is_pad": torch.zeros(B, tiny_sizes.chunk, dtype=torch.bool),
         }
         train_batch["action_is_pad"][1, 5:] = True
         lerobot_policy.model.sample_noise = lambda shape, device: noise  # the same draws for both
@@ -190,7 +195,7 @@ def test_same_images_prefix_velocity_loss_and_chunk_at_32d(
         lr_chunk = lerobot_policy.predict_action_chunk(batch, noise=noise)
         chunk = ours.predict_action_chunk(batch, noise=noise)
         diffs["sampled chunk"] = _max_diff(lr_chunk, chunk)
-        assert chunk.shape == (B, SIZES.chunk, 32)
+        assert chunk.shape == (B, tiny_sizes.chunk, 32)
     print(
         f"max |LeRobot pi05 - ours| (float32, CPU, {attention}):",
         {k: f"{d:.2e}" for k, d in diffs.items()},
@@ -198,7 +203,9 @@ def test_same_images_prefix_velocity_loss_and_chunk_at_32d(
     assert all(d <= TOL for d in diffs.values()), diffs
 
 
-def test_at_56d_only_the_reinitialized_projections_differ(lerobot_checkpoint) -> None:
+def test_at_56d_only_the_reinitialized_projections_differ(
+    lerobot_checkpoint, model_batch, tiny_sizes, matching_config
+) -> None:
     lerobot_policy, path = lerobot_checkpoint
     ours = DexroamPi05Policy(
         matching_config(action_dim=layout.ACTION_DIM, pretrained_weights_path=str(path))
@@ -217,12 +224,14 @@ def test_at_56d_only_the_reinitialized_projections_differ(lerobot_checkpoint) ->
         ours.model.action_in_proj.bias.copy_(lr_model.action_in_proj.bias)
         ours.model.action_out_proj.weight[:32] = lr_model.action_out_proj.weight
         ours.model.action_out_proj.bias[:32] = lr_model.action_out_proj.bias
-        batch = _model_batch(seed=3)
-        noise = torch.randn(B, SIZES.chunk, 32, generator=torch.Generator().manual_seed(4))
-        noise56 = torch.cat([noise, torch.randn(B, SIZES.chunk, layout.ACTION_DIM - 32)], dim=2)
+        batch = model_batch(seed=3)
+        noise = torch.randn(B, tiny_sizes.chunk, 32, generator=torch.Generator().manual_seed(4))
+        noise56 = torch.cat(
+            [noise, torch.randn(B, tiny_sizes.chunk, layout.ACTION_DIM - 32)], dim=2
+        )
         chunk56 = ours.predict_action_chunk(batch, noise=noise56)
         lr_chunk = lerobot_policy.predict_action_chunk(batch, noise=noise)
-    assert chunk56.shape == (B, SIZES.chunk, layout.ACTION_DIM)
+    assert chunk56.shape == (B, tiny_sizes.chunk, layout.ACTION_DIM)
     assert _max_diff(chunk56[..., :32], lr_chunk) <= TOL
 
 
@@ -245,7 +254,9 @@ def gemma_like_tokenizer_dir(tmp_path_factory):
     return path
 
 
-def test_same_token_ids_for_the_same_task_and_state(gemma_like_tokenizer_dir) -> None:
+def test_same_token_ids_for_the_same_task_and_state(
+    gemma_like_tokenizer_dir, lerobot_features, policy_stats, matching_config, raw_batch
+) -> None:
     from lerobot.policies.pi05.configuration_pi05 import PI05Config
     from lerobot.policies.pi05.processor_pi05 import make_pi05_pre_post_processors
 
@@ -260,7 +271,7 @@ def test_same_token_ids_for_the_same_task_and_state(gemma_like_tokenizer_dir) ->
         text_tokenizer_name=str(gemma_like_tokenizer_dir),
         tokenizer_max_length=max_len,
     )
-    st = stats(seed=5)
+    st = policy_stats(seed=5)
     lr_pre, _ = make_pi05_pre_post_processors(lr_cfg, dataset_stats=st)
     cfg = matching_config(
         action_dim=layout.ACTION_DIM,
@@ -316,7 +327,9 @@ def test_same_image_tensors_as_lerobot_resize_with_pad(hw: tuple[int, int]) -> N
     )
 
 
-def test_bfloat16_keeps_lerobots_float32_parts_and_samples_alike(tmp_path) -> None:
+def test_bfloat16_keeps_lerobots_float32_parts_and_samples_alike(
+    tmp_path, tiny_lerobot_pi05, model_batch, tiny_sizes, matching_config
+) -> None:
     """Under bfloat16 the same tensors are float32 as in LeRobot's pi05 (SigLIP, projector,
     norms, adaRMS, flow heads), and the sampled chunks agree to bf16 precision."""
     torch.manual_seed(0)
@@ -330,8 +343,8 @@ def test_bfloat16_keeps_lerobots_float32_parts_and_samples_alike(tmp_path) -> No
     for src, dst in ours.load_report.renamed.items():
         assert ours_dtypes[dst] == theirs[src], (dst, ours_dtypes[dst], theirs[src])
     assert {theirs[k] for k in theirs} == {torch.float32, torch.bfloat16}  # a real mix
-    batch = _model_batch(seed=8)
-    noise = torch.randn(B, SIZES.chunk, 32, generator=torch.Generator().manual_seed(9))
+    batch = model_batch(seed=8)
+    noise = torch.randn(B, tiny_sizes.chunk, 32, generator=torch.Generator().manual_seed(9))
     with torch.no_grad():
         lr_chunk = lerobot_policy.predict_action_chunk(batch, noise=noise)
         chunk = ours.predict_action_chunk(batch, noise=noise)
@@ -342,7 +355,12 @@ def test_bfloat16_keeps_lerobots_float32_parts_and_samples_alike(tmp_path) -> No
 
 
 def test_end_to_end_raw_frames_to_actions_equal_lerobots(
-    lerobot_checkpoint, gemma_like_tokenizer_dir
+    lerobot_checkpoint,
+    gemma_like_tokenizer_dir,
+    policy_stats,
+    matching_config,
+    raw_batch,
+    tiny_sizes,
 ) -> None:
     """Raw frames, state and task through each side's own pre-processor, policy and
     post-processor (LeRobot: make_pi05_pre_post_processors + PI05Policy) give the same actions."""
@@ -351,7 +369,7 @@ def test_end_to_end_raw_frames_to_actions_equal_lerobots(
     from dexroam_train.policies.pi05.processor_pi05 import make_dexroam_pi05_pre_post_processors
 
     lerobot_policy, path = lerobot_checkpoint
-    st = stats(seed=11)
+    st = policy_stats(seed=11)
     st[layout.ACTION_KEY] = {
         k: v if k == "count" else v[:32] for k, v in st[layout.ACTION_KEY].items()
     }
@@ -365,14 +383,14 @@ def test_end_to_end_raw_frames_to_actions_equal_lerobots(
     )
     ours = DexroamPi05Policy(cfg).eval()
     pre, post = make_dexroam_pi05_pre_post_processors(cfg, dataset_stats=st)
-    raw = raw_batch(batch_size=B, horizon=SIZES.chunk, seed=12)
+    raw = raw_batch(batch_size=B, horizon=tiny_sizes.chunk, seed=12)
     raw["task"] = ["open the drawer and put the bottle inside", "wipe_the table"]
     obs = {k: v for k, v in raw.items() if k.startswith("observation.") or k == "task"}
-    noise = torch.randn(B, SIZES.chunk, 32, generator=torch.Generator().manual_seed(13))
+    noise = torch.randn(B, tiny_sizes.chunk, 32, generator=torch.Generator().manual_seed(13))
     with torch.no_grad():
         theirs = lr_post(lerobot_policy.predict_action_chunk(lr_pre(dict(obs)), noise=noise))
         mine = post(ours.predict_action_chunk(pre(dict(obs)), noise=noise))
-    assert mine.shape == theirs.shape == (B, SIZES.chunk, 32)
+    assert mine.shape == theirs.shape == (B, tiny_sizes.chunk, 32)
     print(
         f"end to end: max diff {_max_diff(mine, theirs):.2e} of max |a| {float(theirs.abs().max()):.2f}"
     )

@@ -4,12 +4,6 @@ from __future__ import annotations
 
 import pytest
 import torch
-from _pi05_util import (
-    randomize_adarms,
-    raw_batch,
-    single_thread,  # noqa: F401  (fixture)
-    tiny_policy,
-)
 
 from dexroam_train import layout
 from dexroam_train.policies.common import flow_matching as fm
@@ -19,13 +13,20 @@ from dexroam_train.policies.pi05.modeling_pi05 import DexroamPi05Policy
 pytestmark = pytest.mark.usefixtures("single_thread")
 
 
-def _prepared(policy, pre, **kw):
-    return pre(raw_batch(horizon=policy.config.chunk_size, **kw))
+@pytest.fixture(scope="module")
+def prepared(raw_batch):
+    """Factory `prepared(policy, pre, **raw_batch_kw)`: a pre-processed batch at the policy's
+    chunk size."""
+
+    def prepared(policy, pre, **kw):
+        return pre(raw_batch(horizon=policy.config.chunk_size, **kw))
+
+    return prepared
 
 
-def test_forward_backward_reaches_every_parameter() -> None:
-    policy, pre, _ = tiny_policy()
-    batch = _prepared(policy, pre)
+def test_forward_backward_reaches_every_parameter(tiny_pi05_policy, prepared) -> None:
+    policy, pre, _ = tiny_pi05_policy()
+    batch = prepared(policy, pre)
     loss, info = policy.forward(batch)
     assert loss.ndim == 0 and torch.isfinite(loss) and info["loss"] == float(loss.detach())
     loss.backward()
@@ -54,9 +55,9 @@ def test_forward_backward_reaches_every_parameter() -> None:
     assert any(float(m.dense.bias.grad.abs().sum()) > 0 for m in ada)
 
 
-def test_overfitting_one_batch_drives_loss_down() -> None:
-    policy, pre, _ = tiny_policy(seed=1)
-    batch = _prepared(policy, pre)
+def test_overfitting_one_batch_drives_loss_down(tiny_pi05_policy, prepared) -> None:
+    policy, pre, _ = tiny_pi05_policy(seed=1)
+    batch = prepared(policy, pre)
     images, image_masks, tokens, token_masks = policy._inputs(batch)
     actions = batch[layout.ACTION_KEY]
     g = torch.Generator().manual_seed(0)
@@ -88,9 +89,9 @@ def test_overfitting_one_batch_drives_loss_down() -> None:
     assert after < 0.3 * before, (before, after)
 
 
-def test_padded_action_steps_are_masked_in_the_loss() -> None:
-    policy, pre, _ = tiny_policy()
-    batch = _prepared(policy, pre)
+def test_padded_action_steps_are_masked_in_the_loss(tiny_pi05_policy, prepared) -> None:
+    policy, pre, _ = tiny_pi05_policy()
+    batch = prepared(policy, pre)
     batch["action_is_pad"][:, 4:] = True
     torch.manual_seed(3)
     loss_a, _ = policy.forward(batch)
@@ -108,14 +109,14 @@ def test_padded_action_steps_are_masked_in_the_loss() -> None:
     assert per_sample.shape == (2,)
 
 
-def test_sampling_shape_and_seeded_determinism() -> None:
-    policy_a, pre, post = tiny_policy(seed=5)
-    policy_b, _, _ = tiny_policy(seed=5)
+def test_sampling_shape_and_seeded_determinism(tiny_pi05_policy, prepared) -> None:
+    policy_a, pre, post = tiny_pi05_policy(seed=5)
+    policy_b, _, _ = tiny_pi05_policy(seed=5)
     for (na, pa), (nb, pb) in zip(
         policy_a.state_dict().items(), policy_b.state_dict().items(), strict=True
     ):
         assert na == nb and torch.equal(pa, pb)
-    batch = _prepared(policy_a, pre)
+    batch = prepared(policy_a, pre)
     torch.manual_seed(11)
     chunk_a = policy_a.predict_action_chunk(batch)
     torch.manual_seed(11)
@@ -133,9 +134,9 @@ def test_sampling_shape_and_seeded_determinism() -> None:
     assert post(chunk_a).shape == chunk_a.shape
 
 
-def test_select_action_uses_the_queue() -> None:
-    policy, pre, _ = tiny_policy(n_action_steps=4)
-    batch = _prepared(policy, pre)
+def test_select_action_uses_the_queue(tiny_pi05_policy, prepared) -> None:
+    policy, pre, _ = tiny_pi05_policy(n_action_steps=4)
+    batch = prepared(policy, pre)
     torch.manual_seed(0)
     chunk = policy.predict_action_chunk(batch)
     policy.reset()
@@ -172,11 +173,13 @@ def _joint_pass(policy, prefix, x_t, t, *, ar_override=None):
     return pwe(embs, s_embs, mask, positions, adarms_cond=cond, return_kv=True)
 
 
-def test_prefix_hidden_states_and_kv_ignore_action_inputs() -> None:
-    policy, pre, _ = tiny_policy()
+def test_prefix_hidden_states_and_kv_ignore_action_inputs(
+    tiny_pi05_policy, randomize_adarms, prepared
+) -> None:
+    policy, pre, _ = tiny_pi05_policy()
     randomize_adarms(policy)
     policy.eval()
-    batch = _prepared(policy, pre)
+    batch = prepared(policy, pre)
     images, image_masks, tokens, token_masks = policy._inputs(batch)
     prefix = policy.model.embed_prefix(images, image_masks, tokens, token_masks)
     n_prefix = prefix[0].shape[1]
@@ -198,8 +201,8 @@ def test_prefix_hidden_states_and_kv_ignore_action_inputs() -> None:
     assert (p3 - p4).abs().max() > 1e-4  # the test would catch a leaking mask
 
 
-def test_adarms_modulation_is_identity_at_init() -> None:
-    policy, _, _ = tiny_policy()
+def test_adarms_modulation_is_identity_at_init(tiny_pi05_policy, raw_batch) -> None:
+    policy, _, _ = tiny_pi05_policy()
     norms = [m for m in policy.modules() if isinstance(m, AdaRMSNorm)]
     # 2 per expert layer + the final norm
     assert len(norms) == 2 * policy.config.vlm_depth + 1
@@ -213,7 +216,7 @@ def test_adarms_modulation_is_identity_at_init() -> None:
         assert not gate.any()
     # hence every expert layer is the identity on its stream at init (gates 0): the suffix
     # output is the plain-normed action embedding, whatever the prefix says
-    policy_pre = tiny_policy()[1]
+    policy_pre = tiny_pi05_policy()[1]
     batch = policy_pre(raw_batch(horizon=8))
     prefix = policy.model.embed_prefix(*policy._inputs(batch))
     x_t, t = torch.randn(2, 8, layout.ACTION_DIM), torch.full((2,), 0.5)
@@ -224,11 +227,11 @@ def test_adarms_modulation_is_identity_at_init() -> None:
     torch.testing.assert_close(suffix_out, expected, atol=1e-5, rtol=1e-5)
 
 
-def test_kv_cached_sampling_equals_uncached() -> None:
-    policy, pre, _ = tiny_policy()
+def test_kv_cached_sampling_equals_uncached(tiny_pi05_policy, randomize_adarms, prepared) -> None:
+    policy, pre, _ = tiny_pi05_policy()
     randomize_adarms(policy)
     policy.eval()
-    batch = _prepared(policy, pre)
+    batch = prepared(policy, pre)
     batch["observation.language.attention_mask"][1, -10:] = False  # ragged prompts
     inputs = policy._inputs(batch)
     noise = torch.randn(2, policy.config.chunk_size, layout.ACTION_DIM)
@@ -255,10 +258,12 @@ def test_kv_cached_sampling_equals_uncached() -> None:
     assert (flipped - cached).abs().max() > 1e-4
 
 
-def test_save_load_round_trip_gives_identical_actions(tmp_path) -> None:
+def test_save_load_round_trip_gives_identical_actions(
+    tmp_path, tiny_pi05_policy, randomize_adarms, raw_batch
+) -> None:
     from dexroam_train.policies.common.processing import load_pre_post_processors
 
-    policy, pre, post = tiny_policy()
+    policy, pre, post = tiny_pi05_policy()
     randomize_adarms(policy)
     raw = raw_batch(horizon=8)
     noise = torch.randn(2, 8, layout.ACTION_DIM)
@@ -276,12 +281,14 @@ def test_save_load_round_trip_gives_identical_actions(tmp_path) -> None:
     assert torch.equal(got, expected)
 
 
-def test_gradient_checkpointing_gives_the_same_loss_and_gradients() -> None:
-    policy_a, pre, _ = tiny_policy(seed=0)
-    policy_b, _, _ = tiny_policy(seed=0, gradient_checkpointing=True)
+def test_gradient_checkpointing_gives_the_same_loss_and_gradients(
+    tiny_pi05_policy, randomize_adarms, prepared
+) -> None:
+    policy_a, pre, _ = tiny_pi05_policy(seed=0)
+    policy_b, _, _ = tiny_pi05_policy(seed=0, gradient_checkpointing=True)
     randomize_adarms(policy_a)
     randomize_adarms(policy_b)
-    batch = _prepared(policy_a, pre)
+    batch = prepared(policy_a, pre)
     torch.manual_seed(0)
     loss_a, _ = policy_a.forward(batch)
     loss_a.backward()
@@ -294,8 +301,8 @@ def test_gradient_checkpointing_gives_the_same_loss_and_gradients() -> None:
             torch.testing.assert_close(pa.grad, pb.grad, atol=1e-6, rtol=1e-5, msg=name)
 
 
-def test_bfloat16_policy_trains_and_samples_with_fp32_norms() -> None:
-    policy, pre, _ = tiny_policy(dtype="bfloat16")
+def test_bfloat16_policy_trains_and_samples_with_fp32_norms(tiny_pi05_policy, prepared) -> None:
+    policy, pre, _ = tiny_pi05_policy(dtype="bfloat16")
     dtypes = {n: p.dtype for n, p in policy.named_parameters()}
     assert (
         dtypes["model.paligemma_with_expert.expert.layers.0.input_layernorm.dense.weight"]
@@ -320,7 +327,7 @@ def test_bfloat16_policy_trains_and_samples_with_fp32_norms() -> None:
         dtypes["model.paligemma_with_expert.expert.layers.0.self_attn.q_proj.weight"]
         == torch.bfloat16
     )
-    batch = _prepared(policy, pre)
+    batch = prepared(policy, pre)
     loss, _ = policy.forward(batch)
     loss.backward()
     assert loss.dtype == torch.float32 and torch.isfinite(loss)
@@ -329,11 +336,13 @@ def test_bfloat16_policy_trains_and_samples_with_fp32_norms() -> None:
     assert torch.isfinite(chunk).all()
 
 
-def test_skipping_the_unused_prefix_output_changes_nothing_for_the_actions() -> None:
-    policy, pre, _ = tiny_policy()
+def test_skipping_the_unused_prefix_output_changes_nothing_for_the_actions(
+    tiny_pi05_policy, randomize_adarms, prepared
+) -> None:
+    policy, pre, _ = tiny_pi05_policy()
     randomize_adarms(policy)
     policy.eval()
-    batch = _prepared(policy, pre)
+    batch = prepared(policy, pre)
     prefix = policy.model.embed_prefix(*policy._inputs(batch))
     x_t, t = torch.randn(2, 8, layout.ACTION_DIM), torch.full((2,), 0.7)
     pwe = policy.model.paligemma_with_expert

@@ -5,11 +5,9 @@ from __future__ import annotations
 
 import json
 import re
-from pathlib import Path
 
 import pytest
 import torch
-from _pi05_util import single_thread, tiny_config  # noqa: F401  (fixture)
 from safetensors.torch import save_file
 
 from dexroam_train.policies.common.pretrained import PretrainedLoadError
@@ -79,10 +77,12 @@ PROJECTIONS = {
 
 
 @pytest.mark.parametrize(("layout", "prefix"), [("new", ""), ("new", "model."), ("old", "")])
-def test_key_map_report_lists_loaded_reinitialized_unused(layout: str, prefix: str) -> None:
+def test_key_map_report_lists_loaded_reinitialized_unused(
+    layout: str, prefix: str, tiny_pi05_config
+) -> None:
     torch.manual_seed(0)
     policy = DexroamPi05Policy(
-        tiny_config(pretrained_allow_unused=[r"(model\.)?some_future_module\..*"])
+        tiny_pi05_config(pretrained_allow_unused=[r"(model\.)?some_future_module\..*"])
     )
     state = synthetic_lerobot_state(policy, layout=layout, prefix=prefix)
     report = load_lerobot_pi05_state(policy, state)
@@ -113,9 +113,9 @@ def test_key_map_report_lists_loaded_reinitialized_unused(layout: str, prefix: s
     assert "re-initialized model.action_out_proj.weight" in text and "unused" in text
 
 
-def test_strict_load_fails_listing_the_groups_and_copies_nothing() -> None:
+def test_strict_load_fails_listing_the_groups_and_copies_nothing(tiny_pi05_config) -> None:
     torch.manual_seed(0)
-    policy = DexroamPi05Policy(tiny_config())
+    policy = DexroamPi05Policy(tiny_pi05_config())
     state = synthetic_lerobot_state(policy)
     for proj in ("gate_proj", "up_proj", "down_proj"):  # one expert MLP the checkpoint lacks
         del state[f"paligemma_with_expert.gemma_expert.model.layers.0.mlp.{proj}.weight"]
@@ -132,18 +132,18 @@ def test_strict_load_fails_listing_the_groups_and_copies_nothing() -> None:
     assert all(torch.equal(before[k], v) for k, v in policy.state_dict().items())
     # re-initializing anything the config does not declare fails too
     strict_reinit = DexroamPi05Policy(
-        tiny_config(pretrained_reinit=[], pretrained_allow_unused=[r".*future.*"])
+        tiny_pi05_config(pretrained_reinit=[], pretrained_allow_unused=[r".*future.*"])
     )
     with pytest.raises(
         PretrainedLoadError, match=r"4 model tensors re-initialized .*\n.*action_in_proj"
     ):
         load_lerobot_pi05_state(strict_reinit, synthetic_lerobot_state(strict_reinit))
     # the config switch relaxes it
-    relaxed = DexroamPi05Policy(tiny_config(pretrained_strict=False))
+    relaxed = DexroamPi05Policy(tiny_pi05_config(pretrained_strict=False))
     report = load_lerobot_pi05_state(relaxed, state)
     assert len(report.missing) == 3 and "some_future_module.weight" in report.unused
     named = DexroamPi05Policy(
-        tiny_config(
+        tiny_pi05_config(
             pretrained_allow_unused=[r"some_future_module\..*"],
             pretrained_allow_missing=[r"model\.paligemma_with_expert\.expert\.layers\.0\.mlp\..*"],
         )
@@ -151,13 +151,13 @@ def test_strict_load_fails_listing_the_groups_and_copies_nothing() -> None:
     assert len(load_lerobot_pi05_state(named, state).missing) == 3
 
 
-def test_pretrained_path_in_config_loads_at_construction(tmp_path) -> None:
+def test_pretrained_path_in_config_loads_at_construction(tmp_path, tiny_pi05_config) -> None:
     torch.manual_seed(0)
-    donor = DexroamPi05Policy(tiny_config())
+    donor = DexroamPi05Policy(tiny_pi05_config())
     state = synthetic_lerobot_state(donor, action_dim=56)  # same action size: nothing to re-init
     del state["some_future_module.weight"]  # (strict by default)
     save_file(state, str(tmp_path / "model.safetensors"))
-    policy = DexroamPi05Policy(tiny_config(pretrained_weights_path=str(tmp_path)))
+    policy = DexroamPi05Policy(tiny_pi05_config(pretrained_weights_path=str(tmp_path)))
     report = policy.load_report
     assert report is not None and report.reinitialized == [] and report.missing == []
     torch.testing.assert_close(policy.model.action_out_proj.weight, state["action_out_proj.weight"])
@@ -170,9 +170,11 @@ def test_pretrained_path_in_config_loads_at_construction(tmp_path) -> None:
     torch.testing.assert_close(reloaded.model.time_mlp_in.bias, policy.model.time_mlp_in.bias)
 
 
-def test_tied_embedding_saved_once_under_either_name() -> None:
+def test_tied_embedding_saved_once_under_either_name(tiny_pi05_config) -> None:
     torch.manual_seed(0)
-    policy = DexroamPi05Policy(tiny_config(pretrained_allow_unused=[r"some_future_module\..*"]))
+    policy = DexroamPi05Policy(
+        tiny_pi05_config(pretrained_allow_unused=[r"some_future_module\..*"])
+    )
     embed_src = "paligemma_with_expert.paligemma.model.language_model.embed_tokens.weight"
     head_src = "paligemma_with_expert.paligemma.lm_head.weight"
     embed_dst = "model.paligemma_with_expert.language_model.embed_tokens.weight"
@@ -247,7 +249,7 @@ def test_real_size_parameter_counts_on_meta_device() -> None:
     )
 
 
-def test_key_map_covers_stock_transformers_paligemma_and_gemma_names() -> None:
+def test_key_map_covers_stock_transformers_paligemma_and_gemma_names(tiny_pi05_config) -> None:
     """Key names as lerobot's PaliGemmaWithExpertModel gets them from transformers 4.57 classes
     (PaliGemmaForConditionalGeneration + GemmaForCausalLM; openpi's adaRMS adds `.dense`)."""
     from transformers import (
@@ -258,7 +260,7 @@ def test_key_map_covers_stock_transformers_paligemma_and_gemma_names() -> None:
     )
 
     torch.manual_seed(0)
-    cfg = tiny_config()
+    cfg = tiny_pi05_config()
     policy = DexroamPi05Policy(cfg)
     text = {
         "hidden_size": cfg.vlm_width,
@@ -316,27 +318,35 @@ def test_key_map_covers_stock_transformers_paligemma_and_gemma_names() -> None:
 
 # ---- the real checkpoint layout (names and shapes of lerobot/pi05_base) at real size ----
 
-LAYOUT = Path(__file__).parent / "fixtures" / "checkpoint_layouts" / "lerobot_pi05_base.json"
 HEAD = "paligemma_with_expert.paligemma.lm_head.weight"
 EXPERT_HEAD = "paligemma_with_expert.gemma_expert.lm_head.weight"
 EMBED = "paligemma_with_expert.paligemma.model.language_model.embed_tokens.weight"
 
 
-def _layout_variant(variant: str) -> dict[str, list[int]]:
-    names = json.loads(LAYOUT.read_text())
-    if variant == "model_prefix":  # as lerobot-train writes it
-        return {f"model.{k}": v for k, v in names.items()}
-    if variant == "tied_once_as_head":  # safetensors kept the lm_head name of the tie
-        return {k: v for k, v in names.items() if k != EMBED}
-    if variant == "tied_once_as_embed":
-        return {k: v for k, v in names.items() if k != HEAD}
-    if variant == "model_prefix_tied_once_as_head":
-        return {f"model.{k}": v for k, v in names.items() if k != EMBED}
-    if variant == "transformers5":  # LeRobot 0.7 on transformers 5: no `vision_model.` level
-        return {
-            k.replace("vision_tower.vision_model.", "vision_tower."): v for k, v in names.items()
-        }
-    return names
+@pytest.fixture(scope="module")
+def layout_variant(fixtures_dir):
+    """Factory `layout_variant(variant) -> {name: shape}`: the names and shapes of
+    lerobot/pi05_base (tests/fixtures/checkpoint_layouts/), as each writer stores them."""
+    path = fixtures_dir / "checkpoint_layouts" / "lerobot_pi05_base.json"
+
+    def layout_variant(variant: str) -> dict[str, list[int]]:
+        names = json.loads(path.read_text())
+        if variant == "model_prefix":  # as lerobot-train writes it
+            return {f"model.{k}": v for k, v in names.items()}
+        if variant == "tied_once_as_head":  # safetensors kept the lm_head name of the tie
+            return {k: v for k, v in names.items() if k != EMBED}
+        if variant == "tied_once_as_embed":
+            return {k: v for k, v in names.items() if k != HEAD}
+        if variant == "model_prefix_tied_once_as_head":
+            return {f"model.{k}": v for k, v in names.items() if k != EMBED}
+        if variant == "transformers5":  # LeRobot 0.7 on transformers 5: no `vision_model.` level
+            return {
+                k.replace("vision_tower.vision_model.", "vision_tower."): v
+                for k, v in names.items()
+            }
+        return names
+
+    return layout_variant
 
 
 @pytest.fixture(scope="module")
@@ -357,10 +367,10 @@ def real_policy_on_meta():
     ],
 )
 def test_reference_layout_loads_at_real_size_with_the_exact_report(
-    real_policy_on_meta, variant: str
+    real_policy_on_meta, variant: str, layout_variant
 ) -> None:
     policy = real_policy_on_meta
-    names = _layout_variant(variant)
+    names = layout_variant(variant)
     state = {k: torch.empty(shape, device="meta") for k, shape in names.items()}
     report = load_lerobot_pi05_state(policy, state)  # strict: raises on anything undeclared
     prefix = "model." if variant.startswith("model_prefix") else ""

@@ -7,8 +7,6 @@ import json
 import numpy as np
 import pytest
 import torch
-from _lerobot_train_util import REPO_ID, converted_dataset, run_lerobot_train
-from _pi05_util import raw_batch, single_thread, stats, tiny_config  # noqa: F401  (fixture)
 
 from dexroam_train import layout
 from dexroam_train.policies.pi05.backbone import make_att_2d_masks
@@ -31,12 +29,14 @@ def test_discretize_state_matches_openpi_digitize() -> None:
     assert discretize_state(x)[0].tolist() == [0, 0, 128, 192, 255, 255, 255, -1]
 
 
-def test_prompt_format_and_quantile_normalized_state_tokens() -> None:
+def test_prompt_format_and_quantile_normalized_state_tokens(
+    tiny_pi05_config, policy_stats, raw_batch
+) -> None:
     assert make_prompt(" open_the\ndrawer ", torch.tensor([0, 17, 255])) == (
         "Task: open the drawer, State: 0 17 255;\nAction: "
     )
-    cfg = tiny_config()
-    st = stats()
+    cfg = tiny_pi05_config()
+    st = policy_stats()
     pre, post = make_dexroam_pi05_pre_post_processors(cfg, dataset_stats=st)
     raw = raw_batch(horizon=cfg.chunk_size)
     q01 = torch.as_tensor(st[layout.STATE_KEY]["q01"])
@@ -62,18 +62,20 @@ def test_prompt_format_and_quantile_normalized_state_tokens() -> None:
     )
 
 
-def test_missing_task_or_state_is_a_clear_error() -> None:
-    cfg = tiny_config()
-    pre, _ = make_dexroam_pi05_pre_post_processors(cfg, dataset_stats=stats())
+def test_missing_task_or_state_is_a_clear_error(tiny_pi05_config, raw_batch, policy_stats) -> None:
+    cfg = tiny_pi05_config()
+    pre, _ = make_dexroam_pi05_pre_post_processors(cfg, dataset_stats=policy_stats())
     raw = raw_batch(horizon=cfg.chunk_size)
     del raw["task"]
     with pytest.raises(KeyError, match="task"):
         pre(raw)
     with pytest.raises(ValueError, match="tokenizer_path"):
-        make_dexroam_pi05_pre_post_processors(DexroamPi05Config.real(device="cpu"), stats())
+        make_dexroam_pi05_pre_post_processors(DexroamPi05Config.real(device="cpu"), policy_stats())
 
 
-def test_stock_lerobot_train_two_steps_on_a_converted_dataset(tmp_path) -> None:
+def test_stock_lerobot_train_two_steps_on_a_converted_dataset(
+    tmp_path, converted_dataset, run_lerobot_train
+) -> None:
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from dexroam_train.policies.common.processing import load_pre_post_processors
@@ -104,7 +106,7 @@ def test_stock_lerobot_train_two_steps_on_a_converted_dataset(tmp_path) -> None:
     # the checkpoint loads back and predicts unnormalized 56-D chunks for a dataset frame
     policy = DexroamPi05Policy.from_pretrained(ckpt)
     pre, post = load_pre_post_processors(ckpt)
-    ds = LeRobotDataset(REPO_ID, root=root, video_backend="pyav")
+    ds = LeRobotDataset(converted_dataset.repo_id, root=root, video_backend="pyav")
     frame = ds[3]
     batch = {k: v for k, v in frame.items() if k.startswith("observation.")}
     batch["task"] = frame["task"]
@@ -133,9 +135,11 @@ def test_hydra_policy_configs_build_the_config(name: str, variant: str, width: i
     assert config.type == "dexroam_pi05"
 
 
-def test_per_source_stats_select_the_state_tokens_by_source_id() -> None:
-    cfg = tiny_config(per_source_stats=True)
-    per_source = {"robot": stats(0), "human": stats(1)}
+def test_per_source_stats_select_the_state_tokens_by_source_id(
+    tiny_pi05_config, raw_batch, policy_stats
+) -> None:
+    cfg = tiny_pi05_config(per_source_stats=True)
+    per_source = {"robot": policy_stats(0), "human": policy_stats(1)}
     per_source["human"][layout.STATE_KEY]["q01"] = (
         per_source["human"][layout.STATE_KEY]["q01"] + 0.5
     )
@@ -155,16 +159,17 @@ def test_per_source_stats_select_the_state_tokens_by_source_id() -> None:
     assert torch.equal(out["observation.language.tokens"][0], out["observation.language.tokens"][1])
 
 
-def test_paper_config_fills_pi05s_three_image_slots_with_a_masked_third() -> None:
+def test_paper_config_fills_pi05s_three_image_slots_with_a_masked_third(
+    compose_train, raw_batch, tiny_pi05_config
+) -> None:
     from hydra.utils import instantiate
-    from test_train_recipes import compose_train
 
     from dexroam_train.policies.pi05.modeling_pi05 import DexroamPi05Policy
 
     cfg = compose_train(["+experiment=paper_pi05", "data.robot.roots=[/d/robot]"])
     assert instantiate(cfg.policy, _convert_="all", device="cpu").empty_cameras == 1
     torch.manual_seed(0)
-    policy = DexroamPi05Policy(tiny_config(empty_cameras=1)).eval()
+    policy = DexroamPi05Policy(tiny_pi05_config(empty_cameras=1)).eval()
     raw = raw_batch(horizon=8)
     images, masks, tokens, token_masks = policy._inputs({**raw, **_tokens(policy)})
     # left view -> base_0_rgb, right view -> left_wrist_0_rgb, black right_wrist_0_rgb masked off
