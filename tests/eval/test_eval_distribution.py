@@ -153,11 +153,9 @@ def test_compare_sources_protocol_is_seeded_and_detects_alignment(tmp_path):
     assert "%" in table and "| t |" in table
 
 
-def test_absolute_actions_from_states_match_action_semantic():
-    import _eval_helpers as H
-
+def test_absolute_actions_from_states_match_action_semantic(make_s1_episode):
     from dexroam_train.data_adapters.alignment.action_semantic import build_action, build_state
 
-    ep = H.make_episode(np.random.default_rng(8), 12, "human", "pick_chips_can")
+    ep = make_s1_episode(np.random.default_rng(8), 12, "human", "pick_chips_can")
     got = dist.absolute_actions_from_states(build_state(ep), build_action(ep))
     assert np.allclose(got, build_action(ep, "absolute"), atol=1e-6)

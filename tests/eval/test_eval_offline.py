@@ -1,4 +1,3 @@
-import _eval_helpers as H
 import numpy as np
 import pytest
 
@@ -47,11 +46,11 @@ def test_per_step_errors_known_answers():
     assert "| arm_left.pos_mm | mm |" in off.format_table(composed)
 
 
-def test_trajectory_view_matches_action_decoder():
+def test_trajectory_view_matches_action_decoder(make_s1_episode):
     from dexroam_train.action_decoder import ActionDecoder
     from dexroam_train.data_adapters.alignment.action_semantic import build_action, build_state
 
-    ep = H.make_episode(np.random.default_rng(0), 9, "robot", "pour_water")
+    ep = make_s1_episode(np.random.default_rng(0), 9, "robot", "pour_water")
     state, action = build_state(ep), build_action(ep)
     view = off.trajectory_view(action[None, :8])
     commands = ActionDecoder().decode(action[:8], state[0])
@@ -62,41 +61,41 @@ def test_trajectory_view_matches_action_decoder():
 
 
 @pytest.fixture(scope="module")
-def held_out(tmp_path_factory):
+def held_out(tmp_path_factory, make_s1_episode, write_episodes):
     eps = [
-        H.make_episode(np.random.default_rng(i), 14, "robot", "pick_chips_can") for i in range(2)
+        make_s1_episode(np.random.default_rng(i), 14, "robot", "pick_chips_can") for i in range(2)
     ]
-    return eps, H.write_dataset(tmp_path_factory.mktemp("offline") / "held_out", eps)
+    return eps, write_episodes(tmp_path_factory.mktemp("offline") / "held_out", eps)
 
 
-def test_offline_evaluation_of_a_groot_checkpoint(held_out):
-    import _deploy_fixtures as F
-
+def test_offline_evaluation_of_a_groot_checkpoint(held_out, deploy_kit):
     _, root = held_out
-    ck = F.checkpoint("dexroam_groot", "relative")
+    ck = deploy_kit.checkpoint("dexroam_groot", "relative")
     res = off.evaluate_checkpoint(next(ck["run_dir"].rglob("pretrained_model")), root, stride=7)
-    assert res["frames"] == 4 and res["pred"].shape == (4, F.HORIZON, layout.ACTION_DIM)
-    assert all(np.isfinite(v).all() and v.shape == (F.HORIZON,) for v in res["per_step"].values())
+    assert res["frames"] == 4 and res["pred"].shape == (4, deploy_kit.HORIZON, layout.ACTION_DIM)
+    assert all(
+        np.isfinite(v).all() and v.shape == (deploy_kit.HORIZON,) for v in res["per_step"].values()
+    )
 
 
-def test_offline_evaluation_of_a_saved_checkpoint(tmp_path, held_out):
-    import _deploy_fixtures as F
-
+def test_offline_evaluation_of_a_saved_checkpoint(tmp_path, held_out, deploy_kit):
     eps, root = held_out
-    ck = F.checkpoint("dexroam_pi05", "relative")
+    ck = deploy_kit.checkpoint("dexroam_pi05", "relative")
     model_dir = next(ck["run_dir"].rglob("pretrained_model"))
     res = off.evaluate_checkpoint(model_dir, root, stride=5, plot_dir=tmp_path / "plots")
-    assert res["horizon"] == F.HORIZON and res["frames"] == 6  # frames 0, 5, 10 of 2 episodes
+    assert (
+        res["horizon"] == deploy_kit.HORIZON and res["frames"] == 6
+    )  # frames 0, 5, 10 of 2 episodes
     # recorded chunks are the dataset's next H actions, padded past the episode end
     from dexroam_train.data_adapters.alignment.action_semantic import build_action
 
     rec = build_action(eps[0])
     first = np.flatnonzero(res["episode_of_chunk"] == 0)
-    assert np.allclose(res["target"][first[1]], rec[5 : 5 + F.HORIZON], atol=1e-6)
+    assert np.allclose(res["target"][first[1]], rec[5 : 5 + deploy_kit.HORIZON], atol=1e-6)
     assert res["is_pad"][first[2]].tolist() == [False] * 4  # frames 10..13 exist
     expected = off.chunk_errors(res["pred"], res["target"], res["is_pad"])
     for k, v in res["per_step"].items():
-        assert v.shape == (F.HORIZON,) and np.allclose(v, expected[k])
+        assert v.shape == (deploy_kit.HORIZON,) and np.allclose(v, expected[k])
     assert len(res["plots"]) == 2 and all((tmp_path / "plots").glob("*.png"))
     # the same through the CLI: table printed, json + plots written
     from dexroam_train import evaluate
@@ -120,7 +119,9 @@ def test_offline_evaluation_of_a_saved_checkpoint(tmp_path, held_out):
     assert (out / "offline.md").read_text().startswith("| metric | unit | step 1 |")
     assert (out / "offline_episode_1.png").exists()
     chunks = np.load(out / "offline_chunks.npz")
-    assert chunks["pred"].shape == (2, F.HORIZON, layout.ACTION_DIM) and "pred" not in res_cli
+    assert (
+        chunks["pred"].shape == (2, deploy_kit.HORIZON, layout.ACTION_DIM) and "pred" not in res_cli
+    )
 
     # episodes=val: the run's own validation split, rebuilt from its train_config.yaml
     import shutil
@@ -129,7 +130,7 @@ def test_offline_evaluation_of_a_saved_checkpoint(tmp_path, held_out):
 
     copy = tmp_path / "ckpt"
     shutil.copytree(model_dir, copy)
-    cfg = F.train_config(root, "dexroam_pi05")
+    cfg = deploy_kit.train_config(root, "dexroam_pi05")
     cfg["data"]["robot"].update({"num_val_episodes": 1, "val_seed": 3})
     cfg["data"]["mixed_roots"] = []
     (copy / "train_config.yaml").write_text(yaml.safe_dump(cfg))
@@ -142,15 +143,15 @@ def test_offline_evaluation_of_a_saved_checkpoint(tmp_path, held_out):
     assert set(res_val["episode_of_chunk"].tolist()) == set(expected)
 
 
-def test_offline_evaluation_takes_the_policys_recorded_mode(held_out):
+def test_offline_evaluation_takes_the_policys_recorded_mode(held_out, deploy_kit):
     """The mode is the checkpoint's config.json `action_mode`; a dataset of the other mode, or an
     explicit mode contradicting the checkpoint's, is refused before any prediction."""
-    import _deploy_fixtures as F
-
     from dexroam_train.deploy.manifest import BundleError
 
     _, root = held_out  # relative actions
-    model_dir = next(F.checkpoint("dexroam_pi05", "absolute")["run_dir"].rglob("pretrained_model"))
+    model_dir = next(
+        deploy_kit.checkpoint("dexroam_pi05", "absolute")["run_dir"].rglob("pretrained_model")
+    )
     with pytest.raises(ValueError, match="dataset's actions are relative, the policy's absolute"):
         off.evaluate_checkpoint(model_dir, root, stride=7)
     with pytest.raises(BundleError, match="records action_mode 'absolute', not 'relative'"):

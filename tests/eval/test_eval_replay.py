@@ -1,4 +1,3 @@
-import _eval_helpers as H
 import numpy as np
 import pytest
 
@@ -7,15 +6,22 @@ from dexroam_train.data_adapters.alignment.action_semantic import build_action, 
 from dexroam_train.eval import replay as rp
 
 
-def reachable_targets(seed: int, T: int = 40) -> rp.Targets:
-    robot = H.robot()
-    q = H.joint_trajectory(np.random.default_rng(seed), T)
-    poses = {c: np.stack([robot.fk(qt, c) for qt in q]) for c in rp.POSE_TARGETS}
-    return rp.Targets(poses, q[:, robot.joint_idx["head"]], f"fk{seed}", "synthetic")
+@pytest.fixture(scope="module")
+def reachable_targets(s1_robot, s1_joint_trajectory):
+    """Factory `reachable_targets(seed, T=40) -> Targets`: the S1-like model's own forward
+    kinematics of a smooth joint trajectory (so every pose target is reachable)."""
+
+    def reachable_targets(seed: int, T: int = 40) -> rp.Targets:
+        robot = s1_robot
+        q = s1_joint_trajectory(np.random.default_rng(seed), T)
+        poses = {c: np.stack([robot.fk(qt, c) for qt in q]) for c in rp.POSE_TARGETS}
+        return rp.Targets(poses, q[:, robot.joint_idx["head"]], f"fk{seed}", "synthetic")
+
+    return reachable_targets
 
 
-def test_urdf_matches_the_design_numbers():
-    robot = H.robot()
+def test_urdf_matches_the_design_numbers(s1_robot):
+    robot = s1_robot
     m = robot.model
     assert m.nq == 3 + 4 + 2 + 14
     # torso limits and link lengths of the S1-like model
@@ -44,7 +50,7 @@ def test_urdf_matches_the_design_numbers():
 
 
 @pytest.mark.parametrize("seed", [0, 1])
-def test_replay_of_a_reachable_trajectory_is_exact(seed):
+def test_replay_of_a_reachable_trajectory_is_exact(seed, reachable_targets):
     res = rp.replay(reachable_targets(seed))
     assert res.completed and sum(res.ik_failures.values()) == 0
     for c in rp.POSE_TARGETS:
@@ -55,7 +61,7 @@ def test_replay_of_a_reachable_trajectory_is_exact(seed):
     assert summary["completed"] == 1 and summary["ik_failures"] == 0
 
 
-def test_unreachable_targets_are_reported_as_ik_failures():
+def test_unreachable_targets_are_reported_as_ik_failures(reachable_targets):
     tg = reachable_targets(2, T=10)
     tg.poses["arm_right"] = tg.poses["arm_right"].copy()
     tg.poses["arm_right"][5:, 0, 3] += 2.0  # 2 m away from where the arm can go
@@ -89,8 +95,8 @@ def test_unreachable_targets_are_reported_as_ik_failures():
     )
 
 
-def test_targets_from_states_and_composed_actions_agree():
-    ep = H.make_episode(np.random.default_rng(3), 15, "human", "pour_water")
+def test_targets_from_states_and_composed_actions_agree(make_s1_episode):
+    ep = make_s1_episode(np.random.default_rng(3), 15, "human", "pour_water")
     state, action = build_state(ep), build_action(ep)
     from_states = rp.targets_from_states(state)
     closed = rp.targets_from_actions(state, action, mode="closed_loop")
@@ -106,8 +112,7 @@ def test_targets_from_states_and_composed_actions_agree():
     )
 
 
-def test_replay_decodes_actions_with_the_datasets_recorded_mode(tmp_path):
-    from _train_data import meta_only_dataset
+def test_replay_decodes_actions_with_the_datasets_recorded_mode(tmp_path, meta_only_dataset):
     from omegaconf import OmegaConf
 
     from dexroam_train.action_space import ActionSpace
