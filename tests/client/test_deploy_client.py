@@ -10,7 +10,6 @@ import sys
 import textwrap
 from pathlib import Path
 
-import _deploy_fixtures as fx
 import numpy as np
 import pytest
 
@@ -19,17 +18,17 @@ from dexroam_train.deploy import load_policy
 from dexroam_train.deploy.websocket_server import WebsocketPolicyServer
 from dexroam_train.deploy.zmq_server import ZmqPolicyServer
 
-REPO = Path(__file__).resolve().parents[1]
-
 
 @pytest.fixture(scope="session")
-def client_python(tmp_path_factory) -> Path:
+def client_python(tmp_path_factory, repo_root) -> Path:
     """A plain venv (no system site-packages) with only `pip install client/` (numpy, msgpack,
     websockets, pyzmq from the package index / pip cache); built once per test session."""
     root = tmp_path_factory.mktemp("light_client")
     src = root / "client"  # installed from a copy: the shared tree gets no build/ or egg-info
     shutil.copytree(
-        REPO / "client", src, ignore=shutil.ignore_patterns("build", "*.egg-info", "__pycache__")
+        repo_root / "client",
+        src,
+        ignore=shutil.ignore_patterns("build", "*.egg-info", "__pycache__"),
     )
     venv = root / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
@@ -80,9 +79,9 @@ SCRIPT = textwrap.dedent("""
 """)
 
 
-def test_light_client_alone_talks_to_both_servers(client_python, tmp_path):
-    policy = load_policy(fx.bundle("dexroam_pi05"), device="cpu")
-    obs = fx.observation(51)
+def test_light_client_alone_talks_to_both_servers(client_python, tmp_path, deploy_kit):
+    policy = load_policy(deploy_kit.bundle("dexroam_pi05"), device="cpu")
+    obs = deploy_kit.observation(51)
     direct = policy.infer(obs, seed=7)["actions"]
     obs_file, out_file = tmp_path / "obs.npz", tmp_path / "out.npz"
     np.savez(
@@ -122,7 +121,7 @@ def test_light_client_alone_talks_to_both_servers(client_python, tmp_path):
     np.testing.assert_array_equal(got["gr00t"], direct)
 
 
-def test_the_servers_use_the_client_packages_codec():
+def test_the_servers_use_the_client_packages_codec(repo_root):
     """One codec: the servers import the very module the light client ships."""
     import dexroam_train.deploy.websocket_server as wss
     import dexroam_train.deploy.zmq_server as zms
@@ -130,6 +129,6 @@ def test_the_servers_use_the_client_packages_codec():
 
     assert (
         Path(codec.__file__).resolve()
-        == (REPO / "client" / "dexroam_client" / "codec.py").resolve()
+        == (repo_root / "client" / "dexroam_client" / "codec.py").resolve()
     )
     assert wss.packb is codec.packb and zms.unpackb is codec.unpackb

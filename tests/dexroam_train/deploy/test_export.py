@@ -9,7 +9,6 @@ import subprocess
 import sys
 import textwrap
 
-import _deploy_fixtures as fx
 import numpy as np
 import pytest
 import torch
@@ -22,16 +21,16 @@ POLICY_TYPES = ["dexroam_pi05", "dexroam_groot"]
 
 
 @pytest.mark.parametrize("policy_type", POLICY_TYPES)
-def test_bundle_reproduces_the_original_policy(policy_type, tmp_path):
-    ck = fx.checkpoint(policy_type)
+def test_bundle_reproduces_the_original_policy(policy_type, tmp_path, deploy_kit):
+    ck = deploy_kit.checkpoint(policy_type)
     out = tmp_path / "bundle"
     main([str(ck["run_dir"]), str(out)])  # the CLI, on the run directory (finds checkpoints/last)
     bundle = load_bundle(out, device="cpu")
     for seed in (0, 1):
-        obs = fx.observation(seed)
-        expected = fx.reference_actions(ck["policy"], ck["pre"], ck["post"], obs, seed=seed)
+        obs = deploy_kit.observation(seed)
+        expected = deploy_kit.reference_actions(ck["policy"], ck["pre"], ck["post"], obs, seed=seed)
         got = bundle.infer(obs, seed=seed)
-        assert got["actions"].shape == (fx.HORIZON, layout.ACTION_DIM)
+        assert got["actions"].shape == (deploy_kit.HORIZON, layout.ACTION_DIM)
         np.testing.assert_array_equal(got["actions"], expected)
     # a different seed gives a different chunk (the comparison above is not vacuous)
     assert not np.allclose(bundle.infer(obs, seed=5)["actions"], expected)
@@ -42,14 +41,14 @@ def test_bundle_reproduces_the_original_policy(policy_type, tmp_path):
     np.testing.assert_allclose(got["commands"]["base_path"], cmd["base_path"])
 
 
-def test_compiled_bundle_gives_the_eager_actions():
+def test_compiled_bundle_gives_the_eager_actions(deploy_kit):
     """load_bundle(compile_backend=...) runs the compiled sampling step (aot_eager here: the
     Dynamo capture of the GPU path without a C++ build) and returns the eager chunk."""
-    out = fx.bundle("dexroam_pi05")
+    out = deploy_kit.bundle("dexroam_pi05")
     eager = load_bundle(out, device="cpu")
     compiled = load_bundle(out, device="cpu", compile_backend="aot_eager")
     assert compiled.policy.config.compile_sampling and not eager.policy.config.compile_sampling
-    obs = fx.observation(3)
+    obs = deploy_kit.observation(3)
     np.testing.assert_allclose(
         compiled.infer(obs, seed=3)["actions"],
         eager.infer(obs, seed=3)["actions"],
@@ -60,13 +59,13 @@ def test_compiled_bundle_gives_the_eager_actions():
 
 
 @pytest.mark.parametrize("policy_type", POLICY_TYPES)
-def test_bfloat16_bundle_is_close_to_float32(policy_type):
-    out = fx.bundle(policy_type)
+def test_bfloat16_bundle_is_close_to_float32(policy_type, deploy_kit):
+    out = deploy_kit.bundle(policy_type)
     fp32 = load_bundle(out, device="cpu")
     bf16 = load_bundle(out, device="cpu", dtype="bfloat16")
     dtypes = {p.dtype for p in bf16.policy.parameters()}
     assert torch.bfloat16 in dtypes
-    obs = fx.observation(4)
+    obs = deploy_kit.observation(4)
     a32, a16 = fp32.infer(obs, seed=4)["actions"], bf16.infer(obs, seed=4)["actions"]
     assert a16.dtype == np.float32 and np.isfinite(a16).all()
     scale = np.abs(a32).max()
@@ -76,8 +75,8 @@ def test_bfloat16_bundle_is_close_to_float32(policy_type):
         load_bundle(out, device="cpu", dtype="float16")
 
 
-def test_bundle_contents_and_model_card():
-    out = fx.bundle("dexroam_pi05")
+def test_bundle_contents_and_model_card(deploy_kit):
+    out = deploy_kit.bundle("dexroam_pi05")
     names = {p.name for p in out.iterdir()}
     for required in (
         "model.safetensors",
@@ -94,7 +93,7 @@ def test_bundle_contents_and_model_card():
         assert required in names, required
     assert not [n for n in out.parent.iterdir() if n.name.startswith(f".{out.name}.tmp-")]
     meta = json.loads((out / "bundle.json").read_text())
-    assert meta["policy_type"] == "dexroam_pi05" and meta["horizon"] == fx.HORIZON
+    assert meta["policy_type"] == "dexroam_pi05" and meta["horizon"] == deploy_kit.HORIZON
     assert meta["n_parameters"] > 1000
     act_layout = json.loads((out / "action_layout.json").read_text())
     assert (
@@ -116,13 +115,13 @@ def test_bundle_contents_and_model_card():
     assert train_cfg["recipe"]["name"] == "pretrain_cotrain_ft"
 
 
-def test_load_path_imports_neither_hydra_nor_training(tmp_path):
+def test_load_path_imports_neither_hydra_nor_training(tmp_path, deploy_kit):
     """A fresh interpreter loads the bundle and infers; sys.modules must stay free of Hydra,
     omegaconf and dexroam_train.training; its actions equal the original policy's."""
-    out = fx.bundle("dexroam_pi05")
+    out = deploy_kit.bundle("dexroam_pi05")
     npy = tmp_path / "actions.npy"
     obs_file = tmp_path / "obs.npz"
-    obs = fx.observation(3)
+    obs = deploy_kit.observation(3)
     np.savez(obs_file, **{k: v for k, v in obs.items() if k != "task"})
     code = textwrap.dedent(f"""
         import json, sys
@@ -163,15 +162,15 @@ def test_load_path_imports_neither_hydra_nor_training(tmp_path):
     assert [
         m for m in ours if m not in allowed and not m.startswith("dexroam_train.policies")
     ] == []
-    ck = fx.checkpoint("dexroam_pi05")
-    expected = fx.reference_actions(ck["policy"], ck["pre"], ck["post"], obs, seed=3)
+    ck = deploy_kit.checkpoint("dexroam_pi05")
+    expected = deploy_kit.reference_actions(ck["policy"], ck["pre"], ck["post"], obs, seed=3)
     np.testing.assert_array_equal(np.load(npy), expected)
 
 
-def test_corrupted_bundle_is_refused(tmp_path):
+def test_corrupted_bundle_is_refused(tmp_path, deploy_kit):
     import shutil
 
-    src = fx.bundle("dexroam_pi05")
+    src = deploy_kit.bundle("dexroam_pi05")
     broken = tmp_path / "broken"
     shutil.copytree(src, broken)
     original = (broken / "config.json").read_text()
@@ -204,8 +203,8 @@ def test_corrupted_bundle_is_refused(tmp_path):
         load_bundle(tmp_path)
 
 
-def test_export_errors_and_atomic_overwrite(tmp_path, capsys):
-    ck = fx.checkpoint("dexroam_pi05")
+def test_export_errors_and_atomic_overwrite(tmp_path, capsys, deploy_kit):
+    ck = deploy_kit.checkpoint("dexroam_pi05")
     pretrained = find_pretrained_dir(ck["run_dir"])
     assert pretrained.name == "pretrained_model" and pretrained.parent.name == "000010"
     with pytest.raises(BundleError, match="does not exist"):
@@ -248,7 +247,7 @@ def test_export_errors_and_atomic_overwrite(tmp_path, capsys):
     assert "does not exist" in capsys.readouterr().err
 
 
-def test_bundle_is_self_contained_with_a_local_tokenizer(tmp_path):
+def test_bundle_is_self_contained_with_a_local_tokenizer(tmp_path, deploy_kit):
     """A checkpoint naming a local tokenizer directory and a pretrained-init directory (as a
     real-size run would): the bundle carries its own tokenizer copy, drops the init path, and
     still loads and reproduces the policy after the original tokenizer directory is gone."""
@@ -256,7 +255,7 @@ def test_bundle_is_self_contained_with_a_local_tokenizer(tmp_path):
 
     from dexroam_train.policies.common.tokenizer import load_tokenizer
 
-    ck = fx.checkpoint("dexroam_pi05")
+    ck = deploy_kit.checkpoint("dexroam_pi05")
     src = tmp_path / "ckpt"
     shutil.copytree(find_pretrained_dir(ck["run_dir"]), src)
     tok_dir = tmp_path / "paligemma_tokenizer"
@@ -287,8 +286,8 @@ def test_bundle_is_self_contained_with_a_local_tokenizer(tmp_path):
     )
     bundle = load_bundle(out, device="cpu")
     assert bundle.policy.config.tokenizer_path == str(out / "tokenizer")
-    obs = fx.observation(5)
-    expected = fx.reference_actions(ck["policy"], ck["pre"], ck["post"], obs, seed=5)
+    obs = deploy_kit.observation(5)
+    expected = deploy_kit.reference_actions(ck["policy"], ck["pre"], ck["post"], obs, seed=5)
     np.testing.assert_array_equal(bundle.infer(obs, seed=5)["actions"], expected)
 
 
@@ -319,7 +318,7 @@ def test_action_mode_resolution():
         resolve_action_mode(None, {"action_mode": "delta"}, None)
 
 
-def test_model_card_comes_from_the_shipped_template():
+def test_model_card_comes_from_the_shipped_template(deploy_kit):
     """The card's wording is package data (templates/model_card.md), every placeholder filled."""
     from importlib import resources
 
@@ -329,7 +328,7 @@ def test_model_card_comes_from_the_shipped_template():
     text = template.read_text()
     assert "${policy_type} deployment bundle" in text and "${action_rows}" in text
     assert load_template().template == text
-    card = (fx.bundle("dexroam_pi05") / "README.md").read_text()
+    card = (deploy_kit.bundle("dexroam_pi05") / "README.md").read_text()
     assert "$" not in card.replace("$ ", "")  # no placeholder left
     assert card.startswith("# dexroam_pi05 deployment bundle")
     assert "action mode: `absolute` (from policy config (config.json))" in card
@@ -338,7 +337,7 @@ def test_model_card_comes_from_the_shipped_template():
     assert "Robot side: openpi's `WebsocketClientPolicy` or Isaac-GR00T's `PolicyClient`" in card
 
 
-def test_runtime_loads_a_plain_checkpoint_too(tmp_path):
+def test_runtime_loads_a_plain_checkpoint_too(tmp_path, deploy_kit):
     """load_policy on a pretrained_model/ dir (no manifest): same actions and commands as the
     bundle, the mode read from config.json's action_mode field; a contradicting explicit mode is
     refused; a checkpoint saved before the field existed needs the mode given to decode."""
@@ -346,18 +345,18 @@ def test_runtime_loads_a_plain_checkpoint_too(tmp_path):
 
     from dexroam_train.deploy import load_policy
 
-    ck = fx.checkpoint("dexroam_pi05")
+    ck = deploy_kit.checkpoint("dexroam_pi05")
     pretrained = find_pretrained_dir(ck["run_dir"])
-    obs = fx.observation(6)
+    obs = deploy_kit.observation(6)
     plain = load_policy(pretrained, device="cpu")
     assert not plain.is_bundle and plain.action_mode == "absolute"
-    assert plain.horizon == fx.HORIZON
-    bundle = load_policy(fx.bundle("dexroam_pi05"), device="cpu")
+    assert plain.horizon == deploy_kit.HORIZON
+    bundle = load_policy(deploy_kit.bundle("dexroam_pi05"), device="cpu")
     expected = bundle.infer(obs, seed=6)
     got = plain.infer(obs, seed=6)
     np.testing.assert_array_equal(got["actions"], expected["actions"])
     np.testing.assert_allclose(got["commands"]["arm_left"], expected["commands"]["arm_left"])
-    for path in (pretrained, fx.bundle("dexroam_pi05")):
+    for path in (pretrained, deploy_kit.bundle("dexroam_pi05")):
         with pytest.raises(BundleError, match="records action_mode 'absolute', not 'relative'"):
             load_policy(path, device="cpu", action_mode="relative")
     old = tmp_path / "old_checkpoint"
@@ -373,7 +372,7 @@ def test_runtime_loads_a_plain_checkpoint_too(tmp_path):
     np.testing.assert_allclose(decoded["commands"]["arm_left"], expected["commands"]["arm_left"])
     # batched: the step offline evaluation runs on dataset batches
     batch = bundle.to_batch(obs)
-    assert bundle.predict_batch(batch, seed=6).shape == (1, fx.HORIZON, layout.ACTION_DIM)
+    assert bundle.predict_batch(batch, seed=6).shape == (1, deploy_kit.HORIZON, layout.ACTION_DIM)
 
 
 @pytest.mark.parametrize(

@@ -8,7 +8,6 @@ import socket
 import subprocess
 import sys
 
-import _deploy_fixtures as fx
 import numpy as np
 import pytest
 
@@ -31,12 +30,12 @@ def _serve(*args: str) -> subprocess.Popen:
     )
 
 
-def test_serve_cli_serves_and_stops_on_sigterm():
+def test_serve_cli_serves_and_stops_on_sigterm(deploy_kit):
     """One real process (websocket: openpi's protocol; the ZMQ server's stop() is the same call,
     covered in-process by test_serve_gr00t), stopped by SIGTERM while a client is connected."""
     transport = "websocket"
     port = _free_port()
-    bundle = fx.bundle("dexroam_pi05")
+    bundle = deploy_kit.bundle("dexroam_pi05")
     proc = _serve(
         str(bundle),
         "--transport",
@@ -48,19 +47,21 @@ def test_serve_cli_serves_and_stops_on_sigterm():
         "--device",
         "cpu",
     )
-    obs = fx.observation(13)
+    obs = deploy_kit.observation(13)
     direct = load_policy(bundle, device="cpu").infer(obs, seed=9)
     try:
         if transport == "websocket":
             client = OpenpiClient("127.0.0.1", port, connect_timeout_s=300, timeout_s=120)
             assert client.metadata["policy_type"] == "dexroam_pi05"
-            reply = client.infer({**fx.openpi_observation(obs), "seed": 9})
+            reply = client.infer({**deploy_kit.openpi_observation(obs), "seed": 9})
             np.testing.assert_array_equal(reply["actions"], direct["actions"])
         else:
             client = Gr00tClient("127.0.0.1", port, timeout_ms=300_000)
             assert client.ping()
-            action, _ = client.get_action(fx.gr00t_observation([obs]), {"seed": 9})
-            np.testing.assert_array_equal(fx.gr00t_action_to_chunks(action)[0], direct["actions"])
+            action, _ = client.get_action(deploy_kit.gr00t_observation([obs]), {"seed": 9})
+            np.testing.assert_array_equal(
+                deploy_kit.gr00t_action_to_chunks(action)[0], direct["actions"]
+            )
         proc.send_signal(signal.SIGTERM)  # the client is still connected
         out, _ = proc.communicate(timeout=60)
         client.close()
@@ -74,9 +75,9 @@ def test_serve_cli_serves_and_stops_on_sigterm():
     assert "stopped: " in out and "0 errors" in out and "Traceback" not in out
 
 
-def test_sigterm_while_loading_exits_cleanly():
+def test_sigterm_while_loading_exits_cleanly(deploy_kit):
     proc = _serve(
-        str(fx.bundle("dexroam_pi05")), "--host", "127.0.0.1", "--port", str(_free_port())
+        str(deploy_kit.bundle("dexroam_pi05")), "--host", "127.0.0.1", "--port", str(_free_port())
     )
     try:
         assert proc.stdout.readline().startswith("loading ")  # torch and the policy come next
@@ -93,22 +94,31 @@ def test_sigterm_while_loading_exits_cleanly():
 @pytest.mark.parametrize(
     "make_args, fragment",
     [
-        (lambda tmp: [str(tmp)], "no bundle.json; not an export bundle"),
-        (lambda tmp: [str(tmp / "missing")], "not a directory"),
-        (lambda tmp: [str(fx.bundle("dexroam_pi05")), "--port", "99999"], "port 99999 is outside"),
+        (lambda tmp, kit: [str(tmp)], "no bundle.json; not an export bundle"),
+        (lambda tmp, kit: [str(tmp / "missing")], "not a directory"),
         (
-            lambda tmp: [str(fx.bundle("dexroam_pi05")), "--transport", "grpc"],
+            lambda tmp, kit: [str(kit.bundle("dexroam_pi05")), "--port", "99999"],
+            "port 99999 is outside",
+        ),
+        (
+            lambda tmp, kit: [str(kit.bundle("dexroam_pi05")), "--transport", "grpc"],
             "invalid choice: 'grpc'",
         ),
-        (lambda tmp: [str(fx.bundle("dexroam_pi05")), "--frobnicate"], "unrecognized arguments"),
-        (lambda tmp: [str(fx.bundle("dexroam_pi05")), "--max-message-mb", "0"], "must be > 0"),
         (
-            lambda tmp: [str(fx.bundle("dexroam_pi05")), "--input-map", str(tmp / "no.json")],
+            lambda tmp, kit: [str(kit.bundle("dexroam_pi05")), "--frobnicate"],
+            "unrecognized arguments",
+        ),
+        (
+            lambda tmp, kit: [str(kit.bundle("dexroam_pi05")), "--max-message-mb", "0"],
+            "must be > 0",
+        ),
+        (
+            lambda tmp, kit: [str(kit.bundle("dexroam_pi05")), "--input-map", str(tmp / "no.json")],
             "cannot read the input mapping",
         ),
         (
-            lambda tmp: [
-                str(fx.bundle("dexroam_pi05")),
+            lambda tmp, kit: [
+                str(kit.bundle("dexroam_pi05")),
                 "--transport",
                 "zmq",
                 "--input-map",
@@ -116,12 +126,12 @@ def test_sigterm_while_loading_exits_cleanly():
             ],
             "applies to --transport websocket",
         ),
-        (lambda tmp: [], "the following arguments are required: bundle"),
+        (lambda tmp, kit: [], "the following arguments are required: bundle"),
     ],
 )
-def test_bad_command_lines_are_one_line_and_exit_2(make_args, fragment, tmp_path):
+def test_bad_command_lines_are_one_line_and_exit_2(make_args, fragment, tmp_path, deploy_kit):
     proc = subprocess.run(
-        [sys.executable, "-m", "dexroam_train.serve", *make_args(tmp_path)],
+        [sys.executable, "-m", "dexroam_train.serve", *make_args(tmp_path, deploy_kit)],
         capture_output=True,
         text=True,
         timeout=120,
@@ -132,7 +142,7 @@ def test_bad_command_lines_are_one_line_and_exit_2(make_args, fragment, tmp_path
     assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
 
 
-def test_a_port_in_use_is_one_line_and_exit_2():
+def test_a_port_in_use_is_one_line_and_exit_2(deploy_kit):
     """Checked before the model is loaded: no minutes of loading to learn the port is taken."""
     with socket.socket() as busy:
         busy.bind(("127.0.0.1", 0))
@@ -143,7 +153,7 @@ def test_a_port_in_use_is_one_line_and_exit_2():
                 sys.executable,
                 "-m",
                 "dexroam_train.serve",
-                str(fx.bundle("dexroam_pi05")),
+                str(deploy_kit.bundle("dexroam_pi05")),
                 "--host",
                 "127.0.0.1",
                 "--port",

@@ -16,7 +16,6 @@ import threading
 from dataclasses import dataclass
 from enum import Enum
 
-import _deploy_fixtures as fx
 import msgpack
 import msgpack_numpy
 import numpy as np
@@ -86,8 +85,8 @@ class Gr00tWireClient:
 
 # ---------------------------------------------------------------------------- fixtures
 @pytest.fixture(scope="module")
-def policy():
-    return load_policy(fx.bundle("dexroam_pi05"), device="cpu")
+def policy(deploy_kit):
+    return load_policy(deploy_kit.bundle("dexroam_pi05"), device="cpu")
 
 
 @pytest.fixture(scope="module")
@@ -97,8 +96,8 @@ def server(policy):
 
 
 # ---------------------------------------------------------------------------- tests
-def test_gr00t_protocol_endpoints_and_actions_equal_direct_inference(policy, server):
-    obs_a, obs_b = fx.observation(31), fx.observation(32)
+def test_gr00t_protocol_endpoints_and_actions_equal_direct_inference(policy, server, deploy_kit):
+    obs_a, obs_b = deploy_kit.observation(31), deploy_kit.observation(32)
     direct_a, direct_b = policy.infer(obs_a, seed=5), policy.infer(obs_b, seed=6)
     client = Gr00tWireClient(server.port)
     assert client.call("ping", requires_input=False) == {
@@ -108,62 +107,71 @@ def test_gr00t_protocol_endpoints_and_actions_equal_direct_inference(policy, ser
     config = client.call("get_modality_config", requires_input=False)
     assert set(config) == {"video", "state", "action", "language"}
     assert all(isinstance(c, ModalityConfig) for c in config.values())
-    assert config["video"].modality_keys == list(fx.GR00T_VIDEO)
-    assert config["state"].modality_keys == [k for k, _ in fx.GR00T_STATE]
-    assert config["action"].modality_keys == [k for k, _ in fx.GR00T_ACTION]
-    assert config["action"].delta_indices == list(range(fx.HORIZON))
-    assert config["language"].modality_keys == [fx.GR00T_LANGUAGE]
+    assert config["video"].modality_keys == list(deploy_kit.GR00T_VIDEO)
+    assert config["state"].modality_keys == [k for k, _ in deploy_kit.GR00T_STATE]
+    assert config["action"].modality_keys == [k for k, _ in deploy_kit.GR00T_ACTION]
+    assert config["action"].delta_indices == list(range(deploy_kit.HORIZON))
+    assert config["language"].modality_keys == [deploy_kit.GR00T_LANGUAGE]
     reps = [ActionRepresentation[c["rep"]] for c in config["action"].action_configs]
     # the bundle trained absolute arm/torso actions: only the base stays a delta
     assert reps == [ActionRepresentation.ABSOLUTE] * 6 + [ActionRepresentation.DELTA]
 
-    action, info = client.get_action(fx.gr00t_observation([obs_a]), {"seed": 5})
-    for key, dim in fx.GR00T_ACTION:
-        assert action[key].shape == (1, fx.HORIZON, dim) and action[key].dtype == np.float32
-    np.testing.assert_array_equal(fx.gr00t_action_to_chunks(action)[0], direct_a["actions"])
+    action, info = client.get_action(deploy_kit.gr00t_observation([obs_a]), {"seed": 5})
+    for key, dim in deploy_kit.GR00T_ACTION:
+        assert action[key].shape == (1, deploy_kit.HORIZON, dim) and action[key].dtype == np.float32
+    np.testing.assert_array_equal(deploy_kit.gr00t_action_to_chunks(action)[0], direct_a["actions"])
     np.testing.assert_array_equal(info["actions"][0], direct_a["actions"])
     np.testing.assert_array_equal(info["commands"][0]["arm_left"], direct_a["commands"]["arm_left"])
     assert info["action_mode"] == "absolute"
     # flat keys ("video.<key>", "state.<key>", [str] per item) get "action.<key>" back; a batch
     # of two is two chunks (seed, seed + 1)
-    action, info = client.get_action(fx.gr00t_observation([obs_a, obs_b], flat=True), {"seed": 5})
-    assert set(action) == {f"action.{k}" for k, _ in fx.GR00T_ACTION}
-    chunks = fx.gr00t_action_to_chunks(action, flat=True)
+    action, info = client.get_action(
+        deploy_kit.gr00t_observation([obs_a, obs_b], flat=True), {"seed": 5}
+    )
+    assert set(action) == {f"action.{k}" for k, _ in deploy_kit.GR00T_ACTION}
+    chunks = deploy_kit.gr00t_action_to_chunks(action, flat=True)
     np.testing.assert_array_equal(chunks[0], direct_a["actions"])
     np.testing.assert_array_equal(chunks[1], direct_b["actions"])
     assert client.call("reset", {"options": None}) == {}
     # no endpoint means get_action (GR00T's default)
     default = client.raw(
         msgpack.packb(
-            {"data": {"observation": fx.gr00t_observation([obs_b]), "options": {"seed": 6}}},
+            {
+                "data": {
+                    "observation": deploy_kit.gr00t_observation([obs_b]),
+                    "options": {"seed": 6},
+                }
+            },
             default=msgpack_numpy.encode,
         )
     )
-    np.testing.assert_array_equal(fx.gr00t_action_to_chunks(default[0])[0], direct_b["actions"])
+    np.testing.assert_array_equal(
+        deploy_kit.gr00t_action_to_chunks(default[0])[0], direct_b["actions"]
+    )
     client.close()
 
 
-def test_a_groot_bundle_over_its_own_protocol():
+def test_a_groot_bundle_over_its_own_protocol(deploy_kit):
     """The GR00T-style policy (what Isaac-GR00T's server serves) through the same endpoint."""
-    groot = load_policy(fx.bundle("dexroam_groot"), device="cpu")
-    obs = fx.observation(34)
+    groot = load_policy(deploy_kit.bundle("dexroam_groot"), device="cpu")
+    obs = deploy_kit.observation(34)
     with ZmqPolicyServer(groot, "127.0.0.1", 0) as srv:
         client = Gr00tWireClient(srv.port)
-        action, info = client.get_action(fx.gr00t_observation([obs]), {"seed": 8})
+        action, info = client.get_action(deploy_kit.gr00t_observation([obs]), {"seed": 8})
         client.close()
     np.testing.assert_array_equal(
-        fx.gr00t_action_to_chunks(action)[0], groot.infer(obs, seed=8)["actions"]
+        deploy_kit.gr00t_action_to_chunks(action)[0], groot.infer(obs, seed=8)["actions"]
     )
     assert info["action_mode"] == "absolute"
 
 
-def _bad(obs: dict) -> dict[str, tuple[bytes, str]]:
-    good = fx.gr00t_observation([obs])
+def _bad(obs: dict, kit) -> dict[str, tuple[bytes, str]]:
+    good = kit.gr00t_observation([obs])
     pack = functools.partial(msgpack.packb, default=msgpack_numpy.encode)
     no_state = {**good, "state": {k: v for k, v in good["state"].items() if k != "torso"}}
     short = {**good, "state": {**good["state"], "head_joint": np.zeros((1, 1, 3), np.float32)}}
     no_lang = {k: v for k, v in good.items() if k != "language"}
-    two_tasks = {**good, "language": {fx.GR00T_LANGUAGE: [["a"], ["b"]]}}
+    two_tasks = {**good, "language": {kit.GR00T_LANGUAGE: [["a"], ["b"]]}}
     video_4d = {
         **good,
         "video": {**good["video"], "head_stereo_left": good["video"]["head_stereo_left"][0]},
@@ -214,16 +222,18 @@ def _bad(obs: dict) -> dict[str, tuple[bytes, str]]:
     }
 
 
-def test_malformed_requests_get_gr00t_error_replies_and_serving_continues(policy, server):
-    obs = fx.observation(33)
+def test_malformed_requests_get_gr00t_error_replies_and_serving_continues(
+    policy, server, deploy_kit
+):
+    obs = deploy_kit.observation(33)
     client = Gr00tWireClient(server.port)
     errors_before = server.errors
-    cases = _bad(obs)
+    cases = _bad(obs, deploy_kit)
     for name, (payload, fragment) in cases.items():
         reply = client.raw(payload)
         assert isinstance(reply, dict) and fragment in reply["error"], (name, reply)
-        action, _ = client.get_action(fx.gr00t_observation([obs]))  # the next one is served
-        assert action["torso"].shape == (1, fx.HORIZON, 9)
+        action, _ = client.get_action(deploy_kit.gr00t_observation([obs]))  # the next one is served
+        assert action["torso"].shape == (1, deploy_kit.HORIZON, 9)
     assert server.errors - errors_before == len(cases)
     client.close()
 
@@ -247,8 +257,8 @@ def test_api_token_and_kill(policy):
         client.close()
 
 
-def test_concurrent_leaving_stalled_and_oversize_clients(policy, server):
-    obs_a, obs_b = fx.observation(41), fx.observation(42)
+def test_concurrent_leaving_stalled_and_oversize_clients(policy, server, deploy_kit):
+    obs_a, obs_b = deploy_kit.observation(41), deploy_kit.observation(42)
     direct_a, direct_b = policy.infer(obs_a, seed=1), policy.infer(obs_b, seed=2)
     # a TCP peer that sends half a ZMTP greeting and stalls
     stalled = socket.create_connection(("127.0.0.1", server.port))
@@ -259,7 +269,10 @@ def test_concurrent_leaving_stalled_and_oversize_clients(policy, server):
         msgpack.packb(
             {
                 "endpoint": "get_action",
-                "data": {"observation": fx.gr00t_observation([obs_a]), "options": {"seed": 1}},
+                "data": {
+                    "observation": deploy_kit.gr00t_observation([obs_a]),
+                    "options": {"seed": 1},
+                },
             },
             default=msgpack_numpy.encode,
         )
@@ -280,8 +293,8 @@ def test_concurrent_leaving_stalled_and_oversize_clients(policy, server):
     def hammer(obs, seed, name):
         client = Gr00tWireClient(server.port)
         for _ in range(3):
-            action, _ = client.get_action(fx.gr00t_observation([obs]), {"seed": seed})
-            got[name].append(fx.gr00t_action_to_chunks(action)[0])
+            action, _ = client.get_action(deploy_kit.gr00t_observation([obs]), {"seed": seed})
+            got[name].append(deploy_kit.gr00t_action_to_chunks(action)[0])
         client.close()
 
     def pinger():
@@ -347,16 +360,21 @@ def _n15_hook(obj):
     return obj
 
 
-def test_gr00t_n15_service_protocol(policy, server):
+def test_gr00t_n15_service_protocol(policy, server, deploy_kit):
     """N1.5's `ExternalRobotInferenceClient` (gr00t/eval/service.py): arrays as .npy bytes, the
     data of get_action is the flat observation itself (unbatched, (T, ...)), the reply the flat
     action map ((H, D)); the server answers in that layout."""
     import torch
 
-    obs = fx.observation(35)
-    flat = fx.gr00t_observation([obs], flat=True)
+    obs = deploy_kit.observation(35)
+    flat = deploy_kit.gr00t_observation([obs], flat=True)
     unbatched = {k: (v[0] if isinstance(v, np.ndarray) else v) for k, v in flat.items()}
-    assert unbatched["video.head_stereo_left"].shape == (1, fx.IMAGE_H, fx.IMAGE_W, 3)
+    assert unbatched["video.head_stereo_left"].shape == (
+        1,
+        deploy_kit.IMAGE_H,
+        deploy_kit.IMAGE_W,
+        3,
+    )
     sock = zmq.Context.instance().socket(zmq.REQ)
     sock.setsockopt(zmq.RCVTIMEO, 120_000)
     sock.setsockopt(zmq.LINGER, 0)
@@ -370,13 +388,13 @@ def test_gr00t_n15_service_protocol(policy, server):
     assert call("ping", requires_input=False)["status"] == "ok"
     torch.manual_seed(8)  # N1.5 has no options: the server samples from torch's global RNG
     action = call("get_action", unbatched)
-    assert set(action) == {f"action.{k}" for k, _ in fx.GR00T_ACTION}
-    assert action["action.left_arm"].shape == (fx.HORIZON, 9)
-    chunk = np.concatenate([action[f"action.{k}"] for k, _ in fx.GR00T_ACTION], axis=-1)
+    assert set(action) == {f"action.{k}" for k, _ in deploy_kit.GR00T_ACTION}
+    assert action["action.left_arm"].shape == (deploy_kit.HORIZON, 9)
+    chunk = np.concatenate([action[f"action.{k}"] for k, _ in deploy_kit.GR00T_ACTION], axis=-1)
     np.testing.assert_array_equal(chunk, policy.infer(obs, seed=8)["actions"])
     config = call("get_modality_config", requires_input=False)  # this peer speaks N1.5
     assert isinstance(config["action"], N15ModalityConfig)
-    assert config["state"].modality_keys == [f"state.{k}" for k, _ in fx.GR00T_STATE]
+    assert config["state"].modality_keys == [f"state.{k}" for k, _ in deploy_kit.GR00T_STATE]
     bad = call("get_action", {k: v for k, v in unbatched.items() if k != "state.torso"})
     assert "'state.torso'" in bad["error"]
     sock.close(0)

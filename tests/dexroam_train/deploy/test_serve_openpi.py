@@ -20,7 +20,6 @@ import socket
 import struct
 import threading
 
-import _deploy_fixtures as fx
 import msgpack
 import msgpack_numpy
 import numpy as np
@@ -93,8 +92,8 @@ def _expect_error_then_1011(ws, fragment: str) -> None:
 
 # ---------------------------------------------------------------------------- fixtures
 @pytest.fixture(scope="module")
-def policy():
-    return load_policy(fx.bundle("dexroam_pi05"), device="cpu")
+def policy(deploy_kit):
+    return load_policy(deploy_kit.bundle("dexroam_pi05"), device="cpu")
 
 
 @pytest.fixture(scope="module")
@@ -104,27 +103,36 @@ def server(policy):
 
 
 # ---------------------------------------------------------------------------- tests
-def test_openpi_protocol_round_trip_equals_direct_inference(policy, server):
-    obs = fx.observation(11)
+def test_openpi_protocol_round_trip_equals_direct_inference(policy, server, deploy_kit):
+    obs = deploy_kit.observation(11)
     direct = policy.infer(obs, seed=4)
     client = OpenpiWireClient(server.port)
     meta = client.metadata
-    assert meta["policy_type"] == "dexroam_pi05" and meta["horizon"] == fx.HORIZON
+    assert meta["policy_type"] == "dexroam_pi05" and meta["horizon"] == deploy_kit.HORIZON
     assert meta["action_mode"] == "absolute" and meta["protocol"] == "openpi"
     assert meta["input_mapping"]["state"][0] == "observation/state"
-    reply = client.infer({**fx.openpi_observation(obs), "seed": 4})
+    reply = client.infer({**deploy_kit.openpi_observation(obs), "seed": 4})
     assert {"actions", "commands", "policy_timing", "server_timing"} <= set(reply)
-    assert reply["actions"].dtype == np.float32 and reply["actions"].shape == (fx.HORIZON, 56)
+    assert reply["actions"].dtype == np.float32 and reply["actions"].shape == (
+        deploy_kit.HORIZON,
+        56,
+    )
     np.testing.assert_array_equal(reply["actions"], direct["actions"])
     np.testing.assert_array_equal(reply["commands"]["arm_left"], direct["commands"]["arm_left"])
     assert reply["policy_timing"]["infer_ms"] > 0 and "prev_total_ms" not in reply["server_timing"]
     # the same observation as a float [0, 1] / channels-first / bytes-prompt client sends it
     left, right = layout.IMAGE_KEYS
     variants = [
-        {**fx.openpi_observation(obs), fx.OPENPI_KEYS[left]: obs[left].astype(np.float32) / 255},
-        {**fx.openpi_observation(obs), fx.OPENPI_KEYS[right]: np.transpose(obs[right], (2, 0, 1))},
         {
-            **fx.openpi_observation(obs),
+            **deploy_kit.openpi_observation(obs),
+            deploy_kit.OPENPI_KEYS[left]: obs[left].astype(np.float32) / 255,
+        },
+        {
+            **deploy_kit.openpi_observation(obs),
+            deploy_kit.OPENPI_KEYS[right]: np.transpose(obs[right], (2, 0, 1)),
+        },
+        {
+            **deploy_kit.openpi_observation(obs),
             "prompt": obs["task"].encode(),
             "observation/state": obs[layout.STATE_KEY].astype(np.float64),
         },
@@ -136,7 +144,7 @@ def test_openpi_protocol_round_trip_equals_direct_inference(policy, server):
         )  # a numpy scalar seed (__npgeneric__)
         np.testing.assert_array_equal(again["actions"], direct["actions"])
         assert again["server_timing"]["prev_total_ms"] > 0  # openpi reports the previous total
-    unseeded = client.infer(fx.openpi_observation(obs))
+    unseeded = client.infer(deploy_kit.openpi_observation(obs))
     assert np.isfinite(unseeded["actions"]).all()
     client.close()
 
@@ -165,9 +173,9 @@ def test_healthz_answers_200(server):
     ],
 )
 def test_bad_requests_get_openpi_error_frame_then_1011_and_serving_continues(
-    server, frame, fragment
+    server, frame, fragment, deploy_kit
 ):
-    good = fx.openpi_observation(fx.observation(12))
+    good = deploy_kit.openpi_observation(deploy_kit.observation(12))
     bystander = OpenpiWireClient(server.port)  # connected all along: never affected
     payloads = {
         "missing_state": {k: v for k, v in good.items() if k != "observation/state"},
@@ -188,12 +196,12 @@ def test_bad_requests_get_openpi_error_frame_then_1011_and_serving_continues(
     else:
         ws.send(frame)
     _expect_error_then_1011(ws, fragment)
-    assert bystander.infer(good)["actions"].shape == (fx.HORIZON, 56)
+    assert bystander.infer(good)["actions"].shape == (deploy_kit.HORIZON, 56)
     bystander.close()
 
 
-def test_input_mapping_file_maps_other_client_keys(policy, tmp_path):
-    obs = fx.observation(14)
+def test_input_mapping_file_maps_other_client_keys(policy, tmp_path, deploy_kit):
+    obs = deploy_kit.observation(14)
     spec = {
         "images": {layout.IMAGE_KEYS[0]: ["cam/left"], layout.IMAGE_KEYS[1]: "cam/right"},
         "state": ["robot/joints"],
@@ -217,7 +225,9 @@ def test_input_mapping_file_maps_other_client_keys(policy, tmp_path):
         )
         np.testing.assert_array_equal(reply["actions"], policy.infer(obs, seed=2)["actions"])
         with pytest.raises(RuntimeError, match="none of \\['cam/left'\\]"):
-            client.infer(fx.openpi_observation(obs))  # the default keys are not mapped any more
+            client.infer(
+                deploy_kit.openpi_observation(obs)
+            )  # the default keys are not mapped any more
     (tmp_path / "bad.json").write_text(json.dumps({"images": {}, "camera": ["x"]}))
     with pytest.raises(ValueError, match=r"bad.json: unknown field\(s\) \['camera'\]"):
         InputMapping.from_file(tmp_path / "bad.json")
@@ -233,21 +243,23 @@ def _stalled_frame(port: int) -> socket.socket:
     return ws
 
 
-def test_concurrent_clients_slow_leaving_and_oversize_clients(policy, server):
-    obs_a, obs_b = fx.observation(21), fx.observation(22)
+def test_concurrent_clients_slow_leaving_and_oversize_clients(policy, server, deploy_kit):
+    obs_a, obs_b = deploy_kit.observation(21), deploy_kit.observation(22)
     direct_a, direct_b = policy.infer(obs_a, seed=1), policy.infer(obs_b, seed=2)
     stalled = _stalled_frame(server.port)
     # a client that sends a request and leaves before the reply
     leaver = connect(f"ws://127.0.0.1:{server.port}", compression=None, max_size=None)
     leaver.recv(timeout=60)
-    leaver.send(openpi_pack({**fx.openpi_observation(obs_a), "seed": 1}))
+    leaver.send(openpi_pack({**deploy_kit.openpi_observation(obs_a), "seed": 1}))
     leaver.close()
     # an oversized frame (cap 4 MiB): that connection is closed with 1009, nothing else
     big = connect(f"ws://127.0.0.1:{server.port}", compression=None, max_size=None)
     big.recv(timeout=60)
     with pytest.raises(ConnectionClosed) as closed:
         big.send(
-            openpi_pack({**fx.openpi_observation(obs_a), "pad": np.zeros(8 * 2**20, np.uint8)})
+            openpi_pack(
+                {**deploy_kit.openpi_observation(obs_a), "pad": np.zeros(8 * 2**20, np.uint8)}
+            )
         )
         big.recv(timeout=60)
     assert closed.value.rcvd is not None and closed.value.rcvd.code == 1009  # message too big
@@ -258,7 +270,9 @@ def test_concurrent_clients_slow_leaving_and_oversize_clients(policy, server):
     def hammer(obs, seed, name):
         client = OpenpiWireClient(server.port)
         for _ in range(3):
-            got[name].append(client.infer({**fx.openpi_observation(obs), "seed": seed})["actions"])
+            got[name].append(
+                client.infer({**deploy_kit.openpi_observation(obs), "seed": seed})["actions"]
+            )
         client.close()
 
     threads = [
@@ -278,15 +292,17 @@ def test_concurrent_clients_slow_leaving_and_oversize_clients(policy, server):
     stalled.close()
 
 
-def test_stop_closes_open_connections(policy):
+def test_stop_closes_open_connections(policy, deploy_kit):
     srv = WebsocketPolicyServer(policy, "127.0.0.1", 0).start()
     client = OpenpiWireClient(srv.port)
-    assert client.infer(fx.openpi_observation(fx.observation(3)))["actions"].shape == (
-        fx.HORIZON,
+    assert client.infer(deploy_kit.openpi_observation(deploy_kit.observation(3)))[
+        "actions"
+    ].shape == (
+        deploy_kit.HORIZON,
         56,
     )
     srv.stop()
     assert not srv._thread.is_alive() and srv.stopped.is_set()
     with pytest.raises(ConnectionClosed):
-        client.infer(fx.openpi_observation(fx.observation(3)))
+        client.infer(deploy_kit.openpi_observation(deploy_kit.observation(3)))
     assert srv.requests == 1 and srv.errors == 0
