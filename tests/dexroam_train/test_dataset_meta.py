@@ -9,14 +9,12 @@ import json
 import numpy as np
 import pytest
 
-from _train_data import make_dataset
 from dexroam_train.dataset_meta import DatasetMetadataError, DexroamDatasetMetadata
 from dexroam_train.training import mixture
-from test_train_recipes import compose_train
 
 
 @pytest.fixture(scope="module")
-def merged(tmp_path_factory):
+def merged(tmp_path_factory, make_dataset):
     from lerobot.datasets.dataset_tools import merge_datasets
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
@@ -95,7 +93,9 @@ def test_untagged_dataset_needs_to_be_listed_under_a_source(tmp_path):
     assert listed.episodes[0].source_origin == "listed" and listed.action_mode is None
 
 
-def test_robot_only_training_on_a_merged_dataset_uses_its_robot_episodes(merged, tmp_path):
+def test_robot_only_training_on_a_merged_dataset_uses_its_robot_episodes(
+    merged, tmp_path, compose_train
+):
     from dexroam_train.training.recipes import run
 
     out = tmp_path / "run"

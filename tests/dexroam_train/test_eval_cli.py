@@ -2,7 +2,6 @@ import json
 import subprocess
 import sys
 
-import _eval_helpers as H
 import numpy as np
 import pytest
 
@@ -10,15 +9,15 @@ from dexroam_train import evaluate
 
 
 @pytest.fixture(scope="module")
-def datasets(tmp_path_factory):
+def datasets(tmp_path_factory, write_episodes, make_s1_episode):
     """One dataset with both sources (split by the sidecar's `source`), two tasks."""
     base = tmp_path_factory.mktemp("eval_cli")
     rng = np.random.default_rng(0)
     eps = []
     for task in ("pick_chips_can", "pour_water"):
-        eps += [H.make_episode(rng, 30, "human", task) for _ in range(2)]
-        eps += [H.make_episode(rng, 45, "robot", task, speed=0.6) for _ in range(2)]
-    return {"mixed": H.write_dataset(base / "mixed", eps), "base": base}
+        eps += [make_s1_episode(rng, 30, "human", task) for _ in range(2)]
+        eps += [make_s1_episode(rng, 45, "robot", task, speed=0.6) for _ in range(2)]
+    return {"mixed": write_episodes(base / "mixed", eps), "base": base}
 
 
 def test_distribution_command(datasets, capsys):
@@ -144,12 +143,14 @@ def test_module_entry_point_help():
     assert "distribution human=<root> robot=<root>" in out
 
 
-def test_replay_names_the_sources_to_pass_and_evaluations_show_progress(datasets, tmp_path, capsys):
+def test_replay_names_the_sources_to_pass_and_evaluations_show_progress(
+    datasets, tmp_path, capsys, write_episodes, make_s1_episode
+):
     """The replay default (sources=[human]) on a robot-only dataset says which sources to pass;
     the longer evaluations draw a progress bar (on stderr)."""
     rng = np.random.default_rng(1)
-    robot_only = H.write_dataset(
-        tmp_path / "robot_only", [H.make_episode(rng, 20, "robot", "pour_water") for _ in range(2)]
+    robot_only = write_episodes(
+        tmp_path / "robot_only", [make_s1_episode(rng, 20, "robot", "pour_water") for _ in range(2)]
     )
     assert evaluate.main(["replay", f"dataset={robot_only}", f"out_dir={tmp_path}/rp"]) == 2
     err = capsys.readouterr().err

@@ -13,7 +13,6 @@ import sys
 import zipfile
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
 SOURCES = (
     "pyproject.toml",
     "README.md",
@@ -27,13 +26,13 @@ SOURCES = (
 GENERIC = ("policies", "eval", "data_adapters", "conf")
 
 
-def _build_wheel(tmp_path: Path) -> Path:
-    # Build from a copy: the shared working tree's build/ dir is left alone.
+def _build_wheel(tmp_path: Path, repo: Path) -> Path:
+    # Build from a copy (of the checkout `repo`): the shared working tree's build/ dir is left alone.
     src = tmp_path / "src"
     src.mkdir()
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info")
     for name in SOURCES:
-        path = REPO / name
+        path = repo / name
         if path.is_dir():
             shutil.copytree(path, src / name, ignore=ignore)
         elif path.exists():
@@ -61,8 +60,8 @@ def _build_wheel(tmp_path: Path) -> Path:
     return wheel
 
 
-def test_wheel_layout_and_imports_from_installed_copy(tmp_path):
-    wheel = _build_wheel(tmp_path)
+def test_wheel_layout_and_imports_from_installed_copy(tmp_path, repo_root):
+    wheel = _build_wheel(tmp_path, repo_root)
     names = zipfile.ZipFile(wheel).namelist()
     top_level = {n.split("/")[0] for n in names}
     for generic in GENERIC:
@@ -87,9 +86,9 @@ def test_wheel_layout_and_imports_from_installed_copy(tmp_path):
         ("data_adapters/assets", "data_adapters/assets"),
         ("eval/assets", "eval/assets"),
     ):
-        for path in (REPO / folder).rglob("*"):
+        for path in (repo_root / folder).rglob("*"):
             if path.suffix in (".yaml", ".yml", ".urdf", ".json"):
-                rel = path.relative_to(REPO / folder).as_posix()
+                rel = path.relative_to(repo_root / folder).as_posix()
                 assert f"dexroam_train/{installed}/{rel}" in names, (
                     f"{folder}/{rel} not in the wheel"
                 )

@@ -14,8 +14,6 @@ import pytest
 from dexroam_train import layout
 from dexroam_train.stats import QUANTILES, frame_stats
 
-from _train_data import make_dataset
-
 
 def _frames(root, feature):
     df = pd.concat(pd.read_parquet(p) for p in sorted((root / "data").rglob("*.parquet")))
@@ -35,7 +33,7 @@ def test_frame_stats_are_numpy_quantiles_of_the_frames():
 
 
 @pytest.fixture(scope="module")
-def dataset(tmp_path_factory):
+def dataset(tmp_path_factory, make_dataset):
     # two episodes whose frames differ: the mean of their quantiles is not a quantile of the union
     root = tmp_path_factory.mktemp("stats") / "ds"
     make_dataset(root, ["robot", "robot"], length=12)

@@ -4,15 +4,11 @@ from __future__ import annotations
 
 import itertools
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
-
-sys.path.insert(0, str(Path(__file__).parent))
-from _train_data import make_dataset
 
 from dexroam_train import layout
 from dexroam_train.training import mixture
@@ -22,7 +18,7 @@ LEN = 10
 
 
 @pytest.fixture(scope="module")
-def mixed_root(tmp_path_factory) -> Path:
+def mixed_root(tmp_path_factory, make_dataset) -> Path:
     root = tmp_path_factory.mktemp("mix") / "ds"
     return make_dataset(root, ["robot"] * 6 + ["human"] * 4, length=LEN)
 
@@ -58,7 +54,7 @@ def test_budgets_deterministic_nested_and_val_held_out(catalog):
         mixture.split_episodes(catalog, {"robot": 5}, 2, 0, 0)
 
 
-def test_budgets_per_task(tmp_path):
+def test_budgets_per_task(tmp_path, make_dataset):
     """budget_per_task: every count applies to each task (the paper's 50 human demos per task)."""
     roots = {
         task: make_dataset(
@@ -197,7 +193,7 @@ def test_stats_per_source_pooled_and_training_episodes_only(catalog, mixed_root)
     )
 
 
-def test_separate_roots_and_errors(tmp_path, mixed_root):
+def test_separate_roots_and_errors(tmp_path, mixed_root, make_dataset):
     robot = make_dataset(tmp_path / "robot", ["robot"] * 2, length=8)
     cat = mixture.build_catalog({"robot": [robot], "human": [mixed_root]}, horizon=H)
     assert (

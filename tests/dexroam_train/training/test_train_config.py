@@ -2,14 +2,8 @@
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import pytest
 from hydra.utils import instantiate
-
-sys.path.insert(0, str(Path(__file__).parent))
-from test_train_recipes import compose_train
 
 from dexroam_train.training.loop import warmup_steps_for
 from dexroam_train.training.recipes import optimizer_settings
@@ -27,7 +21,9 @@ def _policy(cfg):
         ("paper_groot", "dexroam_groot", 40_000, 6, 1e-4, 1e-5, 2_000, (0.95, 0.999), 0.0),
     ],
 )
-def test_paper_tables(experiment, policy_type, steps, per_gpu, lr, wd, warmup, betas, min_ratio):
+def test_paper_tables(
+    experiment, policy_type, steps, per_gpu, lr, wd, warmup, betas, min_ratio, compose_train
+):
     cfg = compose_train(
         [f"+experiment={experiment}", "data.robot.roots=[/d/robot]", "data.human.roots=[/d/human]"]
     )
@@ -51,7 +47,7 @@ def test_paper_tables(experiment, policy_type, steps, per_gpu, lr, wd, warmup, b
     assert optim["eps"] == 1e-8 and optim["grad_clip_norm"] == 1.0
 
 
-def test_lr_precedence_policy_preset_then_train_then_pretrain():
+def test_lr_precedence_policy_preset_then_train_then_pretrain(compose_train):
     cfg = compose_train(["policy=pi05_tiny"])
     policy = _policy(cfg)
     optim, origin = optimizer_settings(cfg, policy)

@@ -9,10 +9,8 @@ import json
 
 import torch
 
-from _train_data import make_dataset
 
-
-def test_accelerate_launch_two_cpu_processes(tmp_path, launch_two_processes):
+def test_accelerate_launch_two_cpu_processes(tmp_path, launch_two_processes, make_dataset):
     root = make_dataset(tmp_path / "mixed", ["robot"] * 3 + ["human"] * 2, length=8)
     out = tmp_path / "run"
     proc = launch_two_processes(
@@ -51,7 +49,7 @@ def test_accelerate_launch_two_cpu_processes(tmp_path, launch_two_processes):
     assert not torch.equal(rng["per_rank"][0]["torch"], rng["per_rank"][1]["torch"])
 
 
-def test_pi05_ddp_needs_no_unused_parameter_detection(tmp_path, launch_two_processes):
+def test_pi05_ddp_needs_no_unused_parameter_detection(tmp_path, launch_two_processes, make_dataset):
     """Every trainable pi0.5 parameter reaches the loss (the prefix-output-only ones are frozen),
     so DDP with find_unused_parameters=false, PyTorch's default and the fast path, runs."""
     root = make_dataset(tmp_path / "mixed", ["robot"] * 3 + ["human"] * 2, length=8)

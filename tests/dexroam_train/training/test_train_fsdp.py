@@ -13,7 +13,6 @@ import shutil
 import torch
 from safetensors.torch import load_file
 
-from _train_data import make_dataset
 from dexroam_train.training import checkpoints as ckpt_io
 
 STEPS = 4
@@ -37,7 +36,9 @@ def _fsdp_run(root, out, tmp_path, *extra: str) -> tuple[str, ...]:
     )
 
 
-def test_fsdp_two_cpu_processes_checkpoint_layout_and_exact_resume(tmp_path, launch_two_processes):
+def test_fsdp_two_cpu_processes_checkpoint_layout_and_exact_resume(
+    tmp_path, launch_two_processes, make_dataset
+):
     root = make_dataset(tmp_path / "robot", ["robot"] * 4, length=8)
     straight = tmp_path / "straight"
     proc = launch_two_processes(*_fsdp_run(root, straight, tmp_path))

@@ -12,9 +12,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))
-from _train_data import make_dataset
-
 from dexroam_train import layout
 
 COMMON = [
@@ -30,7 +27,7 @@ COMMON = [
 
 
 @pytest.fixture(scope="module")
-def roots(tmp_path_factory) -> dict[str, Path]:
+def roots(tmp_path_factory, make_dataset) -> dict[str, Path]:
     base = tmp_path_factory.mktemp("preflight")
     return {
         "robot": make_dataset(base / "robot", ["robot"] * 3, length=6, seed=1),  # 64x48 at 30 fps
@@ -186,10 +183,8 @@ def test_bad_settings_exit_2_with_the_key_named(roots, tmp_path, case, overrides
     assert not (tmp_path / "run" / "results.json").exists()  # neither trained nor "not applicable"
 
 
-def test_settings_checked_together(roots):
+def test_settings_checked_together(roots, compose_train):
     """Several bad settings: each one named, in one list (no CLI: the config as composed)."""
-    from test_train_recipes import compose_train
-
     from dexroam_train.training.preflight import PreflightError, check_run
 
     cfg = compose_train(

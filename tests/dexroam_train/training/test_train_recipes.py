@@ -14,9 +14,6 @@ from pathlib import Path
 import pytest
 from safetensors.torch import load_file
 
-sys.path.insert(0, str(Path(__file__).parent))
-from _train_data import make_dataset
-
 from dexroam_train.training.validation import METRICS
 
 TINY = [
@@ -30,21 +27,12 @@ TINY = [
 
 
 @pytest.fixture(scope="module")
-def roots(tmp_path_factory) -> dict[str, Path]:
+def roots(tmp_path_factory, make_dataset) -> dict[str, Path]:
     base = tmp_path_factory.mktemp("recipes")
     return {
         "robot": make_dataset(base / "robot", ["robot"] * 3, length=8, seed=1),
         "human": make_dataset(base / "human", ["human"] * 2, length=8, seed=2),
     }
-
-
-def compose_train(overrides: list[str]):
-    from hydra import compose, initialize_config_module
-    from hydra.core.global_hydra import GlobalHydra
-
-    GlobalHydra.instance().clear()
-    with initialize_config_module(config_module="dexroam_train.conf", version_base="1.3"):
-        return compose(config_name="train", overrides=overrides)
 
 
 def test_sweep_two_stage_reuse_not_applicable_and_report(roots, tmp_path):
@@ -151,7 +139,7 @@ def test_sweep_two_stage_reuse_not_applicable_and_report(roots, tmp_path):
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
 
 
-def test_cotrain_grad_accum_bf16_wandb_offline(roots, tmp_path):
+def test_cotrain_grad_accum_bf16_wandb_offline(roots, tmp_path, compose_train):
     from dexroam_train.training.recipes import run
 
     out = tmp_path / "run"
@@ -199,7 +187,7 @@ def test_cotrain_grad_accum_bf16_wandb_offline(roots, tmp_path):
     assert len(split["val"]) == 1 and split["val"][0] not in split["train"]["robot"]
 
 
-def test_stage2_starts_from_the_stage1_weights(roots, tmp_path):
+def test_stage2_starts_from_the_stage1_weights(roots, tmp_path, compose_train):
     """Stage 1 moves the weights far (lr 1e-2), stage 2 barely at all (lr 1e-9): the final
     weights must equal stage 1's, which a stage 2 that ignored its init would not (the expert's
     zero-initialized adaRMS layers would be back at ~0)."""
@@ -242,7 +230,9 @@ def test_stage2_starts_from_the_stage1_weights(roots, tmp_path):
         torch.testing.assert_close(s2[k], s1[k], rtol=0, atol=1e-6, msg=k)
 
 
-def test_stage1_cache_key_changes_with_what_changes_stage1(roots, tmp_path):
+def test_stage1_cache_key_changes_with_what_changes_stage1(
+    roots, tmp_path, make_dataset, compose_train
+):
     from dexroam_train.training import mixture
     from dexroam_train.training.recipes import _stage_spec, stage1_key
 
@@ -289,9 +279,7 @@ def test_stage1_cache_key_changes_with_what_changes_stage1(roots, tmp_path):
     assert key([], human_root=other) != key([], human_root=roots["human"])
 
 
-def test_datasets_must_agree_on_action_mode(tmp_path):
-    from _train_data import meta_only_dataset
-
+def test_datasets_must_agree_on_action_mode(tmp_path, meta_only_dataset):
     from dexroam_train.training.recipes import datasets_action_mode
 
     rel, ab, plain = (
@@ -305,7 +293,9 @@ def test_datasets_must_agree_on_action_mode(tmp_path):
 
 
 @pytest.mark.parametrize("policy", ["pi05_tiny", "groot_tiny"])
-def test_the_datasets_mode_is_a_typed_policy_config_field_saved_in_config_json(policy, tmp_path):
+def test_the_datasets_mode_is_a_typed_policy_config_field_saved_in_config_json(
+    policy, tmp_path, compose_train
+):
     from lerobot.configs.policies import PreTrainedConfig
 
     from dexroam_train.training.recipes import policy_config_factory

@@ -13,10 +13,6 @@ from pathlib import Path
 import torch
 from safetensors.torch import load_file
 
-sys.path.insert(0, str(Path(__file__).parent))
-from _train_data import make_dataset
-from test_train_recipes import compose_train
-
 STEPS = 10
 
 
@@ -45,7 +41,7 @@ def _overrides(robot: Path, human: Path, out: Path, cache: Path) -> list[str]:
     ]
 
 
-def test_sigkill_resume_matches_uninterrupted(tmp_path):
+def test_sigkill_resume_matches_uninterrupted(tmp_path, make_dataset, compose_train):
     from dexroam_train.training.recipes import run
 
     robot = make_dataset(tmp_path / "robot", ["robot"] * 3, length=8, seed=1)
