@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import itertools
 import shutil
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -26,11 +25,36 @@ import torch
 
 
 def _make_data(root: Path, episodes: int, length: int) -> Path:
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-    from _train_data import make_dataset  # synthetic HDF5 -> the project converter
+    """Synthetic DexRoam HDF5 episodes through the project converter (what the tests'
+    `make_dataset` fixture writes): robot then human episodes, 64x48 stereo video at 30 fps."""
+    from dexroam_train.data_adapters.dexroam_hdf5 import (
+        DexRoamHDF5Reader,
+        synthetic_dexroam_arrays,
+        write_dexroam_hdf5,
+    )
+    from dexroam_train.data_adapters.lerobot_writer import write_lerobot_dataset
 
     sources = ["robot"] * (episodes // 2) + ["human"] * (episodes - episodes // 2)
-    return make_dataset(root, sources, length=length, fps=30)
+    raw = root.parent / f"{root.name}_hdf5"
+    task = "pick the can"
+    converted = []
+    for ep, source in enumerate(sources):
+        path = write_dexroam_hdf5(
+            raw / f"episode_{ep:03d}.hdf5",
+            synthetic_dexroam_arrays(T=length, height=48, width=64, seed=ep),
+        )
+        converted += DexRoamHDF5Reader(source_tag=source, task=task).read(path)
+    write_lerobot_dataset(
+        converted,
+        root,
+        repo_id=f"test/{root.name}",
+        fps=30,
+        task=task,
+        action_mode="relative",
+        encode_workers=1,
+        show_progress=False,
+    )
+    return root
 
 
 def _time(loader_iter, batches: int) -> tuple[float, float]:
