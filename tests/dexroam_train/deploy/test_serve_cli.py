@@ -63,7 +63,7 @@ def test_serve_cli_serves_and_stops_on_sigterm(deploy_kit):
                 deploy_kit.gr00t_action_to_chunks(action)[0], direct["actions"]
             )
         proc.send_signal(signal.SIGTERM)  # the client is still connected
-        out, _ = proc.communicate(timeout=60)
+        out, _ = proc.communicate(timeout=300)  # a bound against a hang, not a speed limit
         client.close()
     finally:
         if proc.poll() is None:
@@ -82,7 +82,7 @@ def test_sigterm_while_loading_exits_cleanly(deploy_kit):
     try:
         assert proc.stdout.readline().startswith("loading ")  # torch and the policy come next
         proc.send_signal(signal.SIGTERM)
-        out, _ = proc.communicate(timeout=120)
+        out, _ = proc.communicate(timeout=300)  # a bound against a hang, not a speed limit
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -248,7 +248,7 @@ def test_api_token_and_kill(policy):
         assert right.call("ping", requires_input=False)["status"] == "ok"
         assert right.call("kill", requires_input=False) is None  # GR00T: reply, then stop
         right.close()
-        assert srv.stopped.wait(30)
+        assert srv.stopped.wait(120)  # the event, with the clients' long default bound
     with ZmqPolicyServer(policy, "127.0.0.1", 0, allow_kill=False) as srv:
         client = Gr00tWireClient(srv.port)
         with pytest.raises(RuntimeError, match="refuses 'kill'"):

@@ -41,6 +41,16 @@ def _overrides(robot: Path, human: Path, out: Path, cache: Path) -> list[str]:
     ]
 
 
+def _last_step(out: Path) -> int:
+    """The step of the checkpoint `last` points at (-1 while there is none)."""
+    try:
+        return json.loads(
+            (out / "checkpoints" / "last" / "training_state" / "training_step.json").read_text()
+        )["step"]
+    except (OSError, ValueError):
+        return -1
+
+
 def test_sigkill_resume_matches_uninterrupted(tmp_path, make_dataset, compose_train):
     from dexroam_train.training.recipes import run
 
@@ -52,8 +62,12 @@ def test_sigkill_resume_matches_uninterrupted(tmp_path, make_dataset, compose_tr
     cmd = [sys.executable, "-m", "dexroam_train", *_overrides(robot, human, killed, tmp_path / "c")]
     proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     target = killed / "checkpoints" / "000004"
-    deadline = time.time() + 400
-    while not target.exists() and proc.poll() is None and time.time() < deadline:
+    # Kill once the step-4 checkpoint is complete, i.e. once `last` points at it (or later): its
+    # directory appears at a rename and `last` follows only after an fsync, so a kill on the
+    # directory alone could still find `last` at step 2 on a busy machine. The bound is only
+    # against a hung run (an unloaded run gets there in seconds).
+    deadline = time.monotonic() + 900
+    while _last_step(killed) < 4 and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.02)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
