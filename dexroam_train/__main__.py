@@ -18,7 +18,7 @@ import hydra
 from omegaconf import DictConfig
 
 # The modules behind the entry points the help lists (conf/train.yaml hydra.help); bench/cli_help.py
-# and tests/test_cli_help.py time and check each one's --help.
+# and tests/dexroam_train/test_cli_help.py time and check each one's --help.
 ENTRY_MODULES = (
     "dexroam_train",
     "dexroam_train.convert",

@@ -2,7 +2,7 @@
 adapter -> DiT (cross-attention to VL tokens alternating with self-attention, AdaLayerNorm on the
 timestep) over [state token, (future tokens), action tokens], embodiment-specific encoders and
 decoder, flow matching with 4 Euler steps (Isaac-GR00T N1.7 design, our implementation; numerically
-the network LeRobot 0.7's `groot` builds, tests/test_groot_lerobot_parity.py).
+the network LeRobot 0.7's `groot` builds, tests/policies/groot/test_lerobot_parity.py).
 
 Batch contract (after the preprocessor): both stereo views (B, 3, H, W) in [0, 1], normalized
 `observation.state` (B, 53), the prompt tokens `observation.language.tokens` / `.attention_mask`
