@@ -96,12 +96,14 @@ def find_pretrained_dir(checkpoint: str | Path) -> Path:
 
 def find_train_config(pretrained: Path) -> TrainingRecord | None:
     """The training config saved in the checkpoint's pretrained_model/ directory (dexroam-train's
-    typed train_config.yaml, else stock lerobot-train's train_config.json); an unreadable one is
-    an error naming the file."""
+    typed train_config.yaml, else stock lerobot-train's train_config.json). One that cannot be
+    read costs the model card its training lines (a warning naming the file and key), not the
+    export: the weights, processors and config.json are what the robot runs."""
     try:
         return read_training_record(pretrained)
     except ValueError as exc:
-        raise BundleError(str(exc)) from None
+        logger.warning("%s; the model card will not describe the training", exc)
+        return None
 
 
 def resolve_action_mode(

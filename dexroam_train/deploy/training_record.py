@@ -31,34 +31,32 @@ class TrainingRecord:
     lines: list[str] = field(default_factory=list)
 
 
+def _node_line(label: str, node: dict[str, Any]) -> str:
+    """`- optimizer: `torch.optim.AdamW` lr=`1e-4`, ...` from a _target_ node."""
+    values = ", ".join(f"{k}=`{v}`" for k, v in node.items() if k != "_target_" and v is not None)
+    return f"- {label}: `{node.get('_target_')}` {values}"
+
+
 def _dexroam_record(path: Path) -> TrainingRecord:
     from dexroam_train.training.config import load_train_config, node_dict
 
     cfg = load_train_config(path)
-    optimizer, scheduler = node_dict(cfg.optimizer), node_dict(cfg.scheduler)
-    lines = [f"- recipe: `{cfg.recipe.name}`"]
+    train, recipe = cfg.train, cfg.recipe
+    lines = [f"- recipe: `{recipe.name}`"]
     for stage in ("stage1", "stage2"):
-        weights = getattr(cfg.recipe, stage)
+        weights = getattr(recipe, stage)
         if weights:
             lines.append(f"  - {stage} mixture weights: `{json.dumps(weights)}`")
+    stage1 = f" (stage 1: `{cfg.pretrain.steps}`)" if recipe.two_stage else ""
+    accumulation = f" x {train.grad_accum_steps} accumulation steps"
     lines += [
-        f"- steps: `{cfg.train.steps}`"
-        + (f" (stage 1: `{cfg.pretrain.steps}`)" if cfg.recipe.two_stage else ""),
-        f"- batch size: `{cfg.train.batch_size}` per process"
-        + (
-            f" x {cfg.train.grad_accum_steps} accumulation steps"
-            if cfg.train.grad_accum_steps > 1
-            else ""
-        ),
-        f"- optimizer: `{optimizer.get('_target_')}` "
-        + ", ".join(
-            f"{k}=`{v}`" for k, v in optimizer.items() if k != "_target_" and v is not None
-        ),
-        f"- scheduler: `{scheduler.get('_target_')}` "
-        + ", ".join(
-            f"{k}=`{v}`" for k, v in scheduler.items() if k != "_target_" and v is not None
-        ),
-        f"- gradient clipping: `{cfg.train.grad_clip_norm or 'off'}`; mixed precision: `{cfg.train.mixed_precision}`",
+        f"- steps: `{train.steps}`{stage1}",
+        f"- batch size: `{train.batch_size}` per process"
+        + (accumulation if train.grad_accum_steps > 1 else ""),
+        _node_line("optimizer", node_dict(cfg.optimizer)),
+        _node_line("scheduler", node_dict(cfg.scheduler)),
+        f"- gradient clipping: `{train.grad_clip_norm or 'off'}`; "
+        f"mixed precision: `{train.mixed_precision}`",
         f"- seed: `{cfg.seed}`",
     ]
     robot, human = cfg.data.robot, cfg.data.human
@@ -69,9 +67,8 @@ def _dexroam_record(path: Path) -> TrainingRecord:
     if cfg.data.mixed_roots:
         lines.append(f"- mixed human+robot data: `{cfg.data.mixed_roots}`")
     if robot.num_val_episodes:
-        lines.append(
-            f"- held-out robot validation episodes: {robot.num_val_episodes} (val_seed {robot.val_seed})"
-        )
+        held_out = f"{robot.num_val_episodes} (val_seed {robot.val_seed})"
+        lines.append(f"- held-out robot validation episodes: {held_out}")
     return TrainingRecord(path, "dexroam-train", cfg.to_dict(), cfg.data.action_mode, lines)
 
 
@@ -114,6 +111,5 @@ def read_training_record(pretrained: Path) -> TrainingRecord | None:
 
 
 def no_record_lines() -> list[str]:
-    return [
-        f"No training config was saved with the checkpoint ({' / '.join((DEXROAM_TRAIN_CONFIG, LEROBOT_TRAIN_CONFIG))})."
-    ]
+    names = f"{DEXROAM_TRAIN_CONFIG} / {LEROBOT_TRAIN_CONFIG}"
+    return [f"No readable training config in the checkpoint ({names}: missing or unreadable)."]

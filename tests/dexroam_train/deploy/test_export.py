@@ -295,6 +295,41 @@ def test_bundle_is_self_contained_with_a_local_tokenizer(tmp_path, deploy_kit):
     np.testing.assert_array_equal(bundle.infer(obs, seed=5)["actions"], expected)
 
 
+def test_training_records_are_read_typed(tmp_path, deploy_kit, caplog):
+    """dexroam-train's train_config.yaml (the typed config) and stock lerobot-train's
+    train_config.json each give the card's training lines; an unreadable one costs only those
+    lines (a warning naming the file and the key), not the export."""
+    import shutil
+
+    ck = deploy_kit.checkpoint("dexroam_pi05")
+    src = tmp_path / "ckpt"
+    shutil.copytree(find_pretrained_dir(ck["run_dir"]), src)
+    (src / "train_config.yaml").unlink()
+    lerobot_cfg = {
+        "steps": 3000,
+        "batch_size": 4,
+        "seed": 1,
+        "optimizer": {"type": "adamw", "lr": 2.5e-5, "weight_decay": 1e-10},
+        "scheduler": {"type": "cosine_decay_with_warmup", "num_warmup_steps": 1000},
+        "dataset": {"repo_id": "local/robot", "root": "/d/robot"},
+    }
+    (src / "train_config.json").write_text(json.dumps(lerobot_cfg))
+    export_bundle(src, tmp_path / "from_lerobot", check=False)
+    card = (tmp_path / "from_lerobot" / "README.md").read_text()
+    assert "- trained with stock lerobot-train" in card and "- learning rate: `2.5e-05`" in card
+    assert "- dataset: `local/robot` at `/d/robot`" in card
+    meta = json.loads((tmp_path / "from_lerobot" / "bundle.json").read_text())
+    assert meta["trained_with"] == "lerobot-train"
+
+    (src / "train_config.json").unlink()
+    (src / "train_config.yaml").write_text("train:\n  steps: many\n")
+    with caplog.at_level("WARNING"):
+        export_bundle(src, tmp_path / "unreadable", check=False)
+    assert "train_config.yaml" in caplog.text and "train.steps" in caplog.text
+    card = (tmp_path / "unreadable" / "README.md").read_text()
+    assert "No readable training config in the checkpoint" in card
+
+
 def test_action_mode_resolution():
     from dexroam_train.deploy.training_record import TrainingRecord
     from dexroam_train.export import resolve_action_mode
