@@ -3,7 +3,7 @@
 # optimizer.lr=3e-4. The values trained with are written back into the policy config
 # (optimizer_lr, ...), so every checkpoint's config.json says what was used.
 defaults:
-  - adamw_schema
+  - /adamw_schema@_here_
   - _self_
 _target_: torch.optim.AdamW
 lr: ${policy.optimizer_lr}

@@ -407,10 +407,12 @@ def register() -> None:
     from hydra.core.config_store import ConfigStore
 
     cs = ConfigStore.instance()
+    # at the root, not in the groups: the schemas are not options a user picks (--help lists the
+    # groups' options); the group files name them with `/<schema>@_here_`
     cs.store(name="train_schema", node=TrainConfig)
-    cs.store(group="optimizer", name="adamw_schema", node=AdamWConfig)
-    cs.store(group="scheduler", name="warmup_cosine_schema", node=WarmupCosineConfig)
-    cs.store(group="scheduler", name="policy_preset_schema", node=PolicyPresetSchedulerConfig)
+    cs.store(name="adamw_schema", node=AdamWConfig)
+    cs.store(name="warmup_cosine_schema", node=WarmupCosineConfig)
+    cs.store(name="policy_preset_schema", node=PolicyPresetSchedulerConfig)
 
 
 def _typed_node(node: Any) -> Any:

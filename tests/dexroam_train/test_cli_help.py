@@ -30,3 +30,19 @@ def test_help_does_not_import_heavy_libraries(module):
     }
     assert "dexroam_train" in imported  # -X importtime did report the imports
     assert not [h for h in HEAVY if h in imported], sorted(h for h in HEAVY if h in imported)
+
+
+def test_training_help_lists_the_groups_a_user_picks():
+    """The config groups and their options, the optimizer and scheduler among them; the
+    structured-config schemas the group files start from are not options."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "dexroam_train", "--help"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    groups = proc.stdout.split("== Configuration groups ==", 1)[1].split("== Config ==", 1)[0]
+    assert "optimizer: adamw" in groups and "scheduler: policy_preset, warmup_cosine" in groups
+    assert "recipe: cotrain, pretrain_cotrain_ft, pretrain_ft, robot_only" in groups
+    assert "schema" not in groups
