@@ -74,7 +74,7 @@ class Shared:
 
 
 def normalization_of(policy_config: Any) -> str:
-    """ "per_source" or "pooled" stats: the policy config's `per_source_stats` owns the choice."""
+    """Which normalization stats, per_source or pooled: the policy config's `per_source_stats`."""
     return "per_source" if getattr(policy_config, "per_source_stats", False) else "pooled"
 
 

@@ -5,10 +5,10 @@
     pretrain_ft           stage1 {human} -> stage2 {robot}
     pretrain_cotrain_ft   stage1 {human} -> stage2 {robot, human}
 
-Stage 2 (or the only stage) always gets the same budget (`train.*`), so recipes are compared at
-equal downstream finetuning. Stage 1 uses `pretrain.*` and runs in a cache directory keyed by a
-hash of everything that determines its result (policy config, human episodes, optimisation,
-seed, horizon, normalization): the runs of a sweep that differ only in the robot budget or the
+Stage 2 (or the only stage) always gets the same budget (`train.*`, the optimizer and scheduler
+nodes), so recipes are compared at equal downstream finetuning. Stage 1 uses `pretrain.*` and runs
+in a cache directory keyed by a hash of everything that determines its result (the policy config
+with its chunk and normalization, human episodes, optimizer and scheduler, seed): the runs of a sweep that differ only in the robot budget or the
 recipe's stage 2 reuse one finished stage-1 checkpoint instead of retraining it.
 
 A source whose budget leaves it with no training episodes is dropped from the stage's mixture.
