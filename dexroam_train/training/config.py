@@ -119,12 +119,9 @@ def betas_check(v: Any) -> str | None:
     return "two numbers in [0, 1), e.g. [0.9, 0.999]"
 
 
-def setting(default: Any = MISSING, *, check: Check | None = None, factory: Any = None) -> Any:
-    """A dataclass field whose allowed values are declared with it."""
-    metadata = {"check": check} if check else {}
-    if factory is not None:
-        return field(default_factory=factory, metadata=metadata)
-    return field(default=default, metadata=metadata)
+def setting(default: Any = MISSING, *, check: Check | None = None) -> Any:
+    """A dataclass field whose allowed values are declared with it (MISSING: no default)."""
+    return field(default=default, metadata={"check": check} if check else {})
 
 
 class Validated:
