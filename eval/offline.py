@@ -232,7 +232,13 @@ def evaluate_checkpoint(
         )
     space = ActionSpace(deployed.action_mode)
     action_mode = space.mode
-    horizon = int(horizon or deployed.horizon or 32)
+    chunk = int(deployed.horizon)  # the policy's chunk_size (config.json)
+    if horizon is not None and not 1 <= int(horizon) <= chunk:
+        raise ValueError(
+            f"horizon={horizon}: expected 1..{chunk} (the steps of the policy's {chunk}-step chunk "
+            "to evaluate; null: all of them)"
+        )
+    horizon = int(horizon or chunk)
     root = Path(dataset)
     recorded = DexroamDatasetMetadata(root).action_space
     if recorded != space:

@@ -97,6 +97,8 @@ def test_offline_evaluation_of_a_saved_checkpoint(tmp_path, held_out, deploy_kit
     for k, v in res["per_step"].items():
         assert v.shape == (deploy_kit.HORIZON,) and np.allclose(v, expected[k])
     assert len(res["plots"]) == 2 and all((tmp_path / "plots").glob("*.png"))
+    with pytest.raises(ValueError, match=r"horizon=9: expected 1\.\.\d+ .*chunk"):
+        off.evaluate_checkpoint(model_dir, root, horizon=9, stride=5)  # past the policy's chunk
     # the same through the CLI: table printed, json + plots written
     from dexroam_train import evaluate
 
