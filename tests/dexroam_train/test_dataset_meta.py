@@ -96,6 +96,9 @@ def test_untagged_dataset_needs_to_be_listed_under_a_source(tmp_path):
 def test_robot_only_training_on_a_merged_dataset_uses_its_robot_episodes(
     merged, tmp_path, compose_train
 ):
+    """Training, then evaluation, on what LeRobot's merge wrote."""
+    from dexroam_train.eval import offline
+    from dexroam_train.eval.dataset_io import load_episodes
     from dexroam_train.training.recipes import run
 
     out = tmp_path / "run"
@@ -121,3 +124,12 @@ def test_robot_only_training_on_a_merged_dataset_uses_its_robot_episodes(
     split = json.loads((out / "split.json").read_text())
     used = {int(k.split(":")[1]) for k in split["train"]["robot"] + split["val"]}
     assert used == {0, 1}  # the merged dataset's robot episodes only
+    # offline evaluation on the run's own held-out episode of the merged dataset
+    held_out = [int(k.split(":")[1]) for k in split["val"]]
+    result = offline.evaluate_checkpoint(out / "checkpoints" / "last", merged, episodes="val")
+    assert sorted(set(result["episode_of_chunk"].tolist())) == held_out
+    # the distribution / smoothness evaluations read its sources from the same columns
+    human, _ = load_episodes(merged, sources=("human",))
+    robot, _ = load_episodes(merged, sources=("robot",))
+    assert [(e.index, e.source) for e in human] == [(2, "human"), (3, "human")]
+    assert [(e.index, e.source) for e in robot] == [(0, "robot"), (1, "robot")]
