@@ -121,20 +121,26 @@ def meta_only_dataset():
     return _meta_only_dataset
 
 
-def _compose_train(overrides: list[str]):
+def _compose(config_name: str, overrides: list[str]):
     from hydra import compose, initialize_config_module
     from hydra.core.global_hydra import GlobalHydra
 
     GlobalHydra.instance().clear()
     with initialize_config_module(config_module="dexroam_train.conf", version_base="1.3"):
-        return compose(config_name="train", overrides=overrides)
+        return compose(config_name=config_name, overrides=overrides)
+
+
+@pytest.fixture(scope="session")
+def compose_config():
+    """Factory `compose_config(config_name, overrides) -> DictConfig`: one of the apps' configs
+    (conf/<config_name>.yaml) composed by Hydra, as its `python -m dexroam_train...` composes it."""
+    return _compose
 
 
 @pytest.fixture(scope="session")
 def compose_train():
-    """Factory `compose_train(overrides) -> DictConfig`: the training config (conf/train.yaml)
-    composed by Hydra with the given overrides, as `python -m dexroam_train` composes it."""
-    return _compose_train
+    """Factory `compose_train(overrides) -> DictConfig`: the training config (conf/train.yaml)."""
+    return lambda overrides: _compose("train", overrides)
 
 
 # ------------------------------------------------------------- deploy: checkpoints, bundles

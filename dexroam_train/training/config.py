@@ -421,16 +421,21 @@ def _typed_node(node: Any) -> Any:
     return node
 
 
+def _to_typed(cfg: Any) -> TrainConfig:
+    """A config mapping (composed by Hydra, or read from a file) as a TrainConfig: merged onto
+    the schema (a no-op for a composed one), optimizer/scheduler nodes typed by their _target_."""
+    merged = OmegaConf.merge(OmegaConf.structured(TrainConfig), cfg)
+    merged.optimizer = _typed_node(merged.optimizer)
+    merged.scheduler = _typed_node(merged.scheduler)
+    typed = OmegaConf.to_object(merged)
+    assert isinstance(typed, TrainConfig)
+    return typed
+
+
 def from_hydra(cfg: Any) -> TrainConfig:
     """The composed Hydra config as a `TrainConfig`; raises PreflightError naming every setting
     outside its range."""
-    typed = OmegaConf.to_object(cfg)
-    if not isinstance(typed, TrainConfig):  # composed without the schema (a bare mapping)
-        typed = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), cfg))
-    for key in ("optimizer", "scheduler"):  # nodes composed without their schema file
-        node = getattr(typed, key)
-        if isinstance(node, dict) and node.get("_target_") in NODE_SCHEMAS:
-            setattr(typed, key, OmegaConf.to_object(_typed_node(OmegaConf.create(node))))
+    typed = _to_typed(cfg)
     problems = typed.problems()
     if problems:
         raise PreflightError("invalid settings", problems)
@@ -504,15 +509,9 @@ def load_train_config(path: str | Path) -> TrainConfig:
     """A saved train_config.yaml, typed; errors name the file and the key."""
     path = Path(path)
     try:
-        raw = _migrate(OmegaConf.load(path))
-        raw.optimizer = _typed_node(raw.optimizer)
-        raw.scheduler = _typed_node(raw.scheduler)
-        merged = OmegaConf.merge(OmegaConf.structured(TrainConfig), raw)
-        typed = OmegaConf.to_object(merged)
+        return _to_typed(_migrate(OmegaConf.load(path)))
     except Exception as exc:  # omegaconf's errors name the key; add the file
         raise ValueError(f"{path}: not a dexroam-train training config: {exc}") from exc
-    assert isinstance(typed, TrainConfig)
-    return typed
 
 
 def node_dict(node: Any) -> dict[str, Any]:

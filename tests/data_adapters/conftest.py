@@ -184,18 +184,8 @@ def leftovers():
 
 
 # ---------------------------------------------------------------------------- converter config
-def _compose_convert(overrides: list[str]):
-    from hydra import compose as hydra_compose
-    from hydra import initialize_config_module
-    from hydra.core.global_hydra import GlobalHydra
-
-    GlobalHydra.instance().clear()
-    with initialize_config_module(config_module="dexroam_train.conf", version_base="1.3"):
-        return hydra_compose(config_name="convert", overrides=overrides)
-
-
 @pytest.fixture(scope="session")
-def compose_convert():
+def compose_convert(compose_config):
     """Factory `compose_convert(overrides) -> DictConfig`: the converter's config (conf/convert.yaml)
     composed by Hydra, as `python -m dexroam_train.convert` composes it."""
-    return _compose_convert
+    return lambda overrides: compose_config("convert", overrides)
