@@ -40,7 +40,7 @@ from dexroam_train.data_adapters.lerobot_writer import (
     dataset_features,
     write_lerobot_dataset,
 )
-from dexroam_train.layout import ACTION_DIM, ACTION_KEY, IMAGE_KEYS, STATE_KEY
+from dexroam_train.core.layout import ACTION_DIM, ACTION_KEY, IMAGE_KEYS, STATE_KEY
 
 TASK = "pick up the cup and place it on the tray"
 

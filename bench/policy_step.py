@@ -35,7 +35,7 @@ import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils.flop_counter import FlopCounterMode
 
-from dexroam_train import layout
+from dexroam_train.core import layout
 
 
 def _timeit(

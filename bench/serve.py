@@ -40,7 +40,7 @@ def build_bundle(policy_type: str, out: Path, height: int, width: int) -> Path:
     import torch
     from lerobot.configs.types import FeatureType, PolicyFeature
 
-    from dexroam_train import layout
+    from dexroam_train.core import layout
     from dexroam_train.deploy.export import export_bundle
     from dexroam_train.policies.factory import make_policy_and_processors
     from dexroam_train.training.checkpoints import save_checkpoint
@@ -204,7 +204,7 @@ def _policy_child(kind: str, bundle_dir: str, precomputed: bool, hw: tuple, thre
     import torch
 
     torch.set_num_threads(threads)
-    from dexroam_train.deploy.runtime import load_policy
+    from dexroam_train.policies.runtime import load_policy
     from dexroam_train.deploy.websocket_server import WebsocketPolicyServer
     from dexroam_train.deploy.zmq_server import ZmqPolicyServer
 
@@ -276,9 +276,9 @@ def main(argv: list[str] | None = None) -> None:
 
     torch.set_num_threads(args.threads)
 
-    from dexroam_train import layout
+    from dexroam_train.core import layout
     from dexroam_train.client import Gr00tClient, OpenpiClient, codec
-    from dexroam_train.deploy.runtime import load_policy
+    from dexroam_train.policies.runtime import load_policy
     from dexroam_train.deploy.websocket_server import WebsocketPolicyServer
     from dexroam_train.deploy.zmq_server import ZmqPolicyServer
 

@@ -16,7 +16,7 @@ import time
 
 import torch
 
-from dexroam_train import layout
+from dexroam_train.core import layout
 
 
 def _compose_policy(name: str, horizon: int):

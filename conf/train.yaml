@@ -85,7 +85,7 @@ hydra:
         python -m dexroam_train.export        checkpoint -> deployment bundle
         python -m dexroam_train.serve         serve a bundle: openpi protocol (websocket) / Isaac-GR00T (ZMQ)
         python -m dexroam_train.evaluate      distribution / smoothness / replay / TCS / offline metrics
-        python -m dexroam_train.stats         recompute a dataset's meta/stats.json after it was edited
+        python -m dexroam_train.core.stats         recompute a dataset's meta/stats.json after it was edited
         accelerate launch -m dexroam_train    multi-GPU / multi-node DDP, or FSDP with train.fsdp=true
     footer: |
       Examples:

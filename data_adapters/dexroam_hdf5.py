@@ -32,7 +32,7 @@ import h5py
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from dexroam_train import geometry as geo
+from dexroam_train.core import geometry as geo
 from dexroam_train.data_adapters.episode import (
     JOINT_UNIT_MARGIN,
     LEFT_VIEW,
@@ -42,7 +42,7 @@ from dexroam_train.data_adapters.episode import (
 )
 from dexroam_train.data_adapters.frames import StoredFrames
 from dexroam_train.data_adapters.reader import EpisodeReadError, discover_files
-from dexroam_train.layout import ACTION, SOURCES, STATE, XHAND_LIMITS
+from dexroam_train.core.layout import ACTION, SOURCES, STATE, XHAND_LIMITS
 
 HAND_DIM = STATE["hand_left"].dim  # 12 XHand joints
 HEAD_DIM = STATE["head"].dim  # yaw, pitch: the last HEAD_DIM joint-command columns

@@ -15,7 +15,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from dexroam_train.layout import HEAD_LIMITS, IMAGE_KEYS, STATE, XHAND_LIMITS
+from dexroam_train.core.layout import HEAD_LIMITS, IMAGE_KEYS, STATE, XHAND_LIMITS
 
 JOINT_UNIT_MARGIN = 0.35  # rad (20 deg) beyond the joint limits that recorded values may reach
 

@@ -27,9 +27,9 @@ from typing import Any
 import h5py
 import numpy as np
 
-from dexroam_train import geometry as geo
-from dexroam_train import layout
-from dexroam_train.action_space import ActionSpace
+from dexroam_train.core import geometry as geo
+from dexroam_train.core import layout
+from dexroam_train.core.action_space import ActionSpace
 from dexroam_train.data_adapters.alignment.embodiment import EmbodimentConfig
 from dexroam_train.data_adapters.alignment.pipeline import STAGE_LISTS, build_pipeline
 from dexroam_train.data_adapters.alignment.temporal import TemporalConfig

@@ -41,15 +41,16 @@ from typing import Any, Literal
 import av
 import numpy as np
 
-from dexroam_train import __version__, layout
-from dexroam_train.action_space import ActionSpace
-from dexroam_train.dataset_meta import SOURCE_FEATURE
+from dexroam_train import __version__
+from dexroam_train.core import layout
+from dexroam_train.core.action_space import ActionSpace
+from dexroam_train.core.dataset_meta import SOURCE_FEATURE
 from dexroam_train.data_adapters.alignment.action_semantic import episode_to_arrays
 from dexroam_train.data_adapters.episode import Episode
 from dexroam_train.data_adapters.frames import EncodedView, encode_view, quiet_ffmpeg
 from dexroam_train.data_adapters.reader import EpisodeReader, EpisodeReadError
-from dexroam_train.jsonable import to_jsonable
-from dexroam_train.stats import dataset_frame_stats, write_dataset_stats
+from dexroam_train.core.jsonable import to_jsonable
+from dexroam_train.core.stats import dataset_frame_stats, write_dataset_stats
 
 logger = logging.getLogger(__name__)
 
@@ -255,7 +256,7 @@ def _lerobot_columns(record: dict) -> dict:
 def read_episode_metadata(root: str | Path) -> list[dict]:
     """The converter's record of each episode (meta/dexroam_episodes.jsonl: source file,
     demonstrator, alignment details), ordered by episode_index. A human-readable record of the
-    conversion; what training and evaluation read is `dexroam_train.dataset_meta` (LeRobot's own
+    conversion; what training and evaluation read is `dexroam_train.core.dataset_meta` (LeRobot's own
     columns, which survive LeRobot's dataset tools, unlike this file)."""
     path = Path(root) / EPISODES_SIDECAR
     if not path.exists():
@@ -446,7 +447,7 @@ class _DatasetBuilder:
             "fps": self.fps,
             "image_size": list(self.image_hw),
             "video": asdict(self.video),
-            "layout": layout.describe(action_mode),
+            "layout": ActionSpace.parse(action_mode).describe(),
             **extra_info,
         }
         (self.root / DEXROAM_INFO).write_text(json.dumps(to_jsonable(info), indent=2))

@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from dexroam_train import geometry as geo
-from dexroam_train import layout
+from dexroam_train.core import geometry as geo
+from dexroam_train.core import layout
 from dexroam_train.data_adapters.episode import JOINT_UNIT_MARGIN, Episode
 from dexroam_train.data_adapters.frames import (
     SideBySideSource,

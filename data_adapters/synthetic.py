@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from dexroam_train import geometry as geo
+from dexroam_train.core import geometry as geo
 
 PHASES = ("idle", "walk", "turn", "reach", "grasp", "carry", "release", "retract")
 """Phase labels of the task-motion model, `TaskMotion.phase` indexes this tuple."""

@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dexroam_train import geometry as geo
-from dexroam_train import layout
+from dexroam_train.core import geometry as geo
+from dexroam_train.core import layout
 from dexroam_train.data_adapters import robot_teleop as rt
 from dexroam_train.data_adapters.synthetic import (
     TASK_TEXT,  # one instruction per task for both generators: "the same task" matches by text

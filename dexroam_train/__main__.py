@@ -1,7 +1,7 @@
 """`python -m dexroam_train`: the main command.
 
 - With no arguments: the bundled demo (synthetic human + robot demonstrations -> conversion ->
-  Human Pretrain + Cotrain FT with a tiny policy -> validation -> export), see training/demo.py.
+  Human Pretrain + Cotrain FT with a tiny policy -> validation -> export), see dexroam_train/demo.py.
 - With arguments: the Hydra training app (conf/train.yaml), e.g.
       python -m dexroam_train policy=groot recipe=pretrain_cotrain_ft \
           data.human.roots=[/d/human] data.robot.roots=[/d/robot] data.robot.num_episodes=25
@@ -26,7 +26,7 @@ ENTRY_MODULES = (
     "dexroam_train.export",
     "dexroam_train.serve",
     "dexroam_train.evaluate",
-    "dexroam_train.stats",
+    "dexroam_train.core.stats",
 )
 
 logger = logging.getLogger("dexroam_train")
@@ -71,7 +71,7 @@ def main() -> None:
 
     quiet_known_warnings()  # before LeRobot / torchvision are imported
     if len(sys.argv) == 1:
-        from dexroam_train.training.demo import main as demo_main
+        from dexroam_train.demo import main as demo_main
 
         demo_main()
         return

@@ -19,7 +19,7 @@ import hydra
 from hydra.utils import instantiate
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
-from dexroam_train import layout
+from dexroam_train.core import layout
 from dexroam_train.data_adapters.lerobot_writer import (
     DEXROAM_INFO,
     ConversionError,

@@ -32,7 +32,8 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from dexroam_train.jsonable import to_jsonable
+from dexroam_train.core.action_space import ActionSpace
+from dexroam_train.core.jsonable import to_jsonable
 
 COMMANDS = ("distribution", "smoothness", "replay", "tcs", "offline")
 
@@ -118,14 +119,14 @@ def run_distribution(cfg: DictConfig) -> dict:
             column,
             column
             if cfg.robot_stage0
-            else (lambda e: dist.absolute_actions_from_states(e.state, e.action)),
+            else (lambda e: ActionSpace().absolute_from_states(e.state, e.action)),
         )
     elif cfg.derive_stage0 and key == "action":
         stage0_origin = "derived"
         stage0 = (human, robot)
 
         def derived(e):
-            return dist.absolute_actions_from_states(e.state, e.action)
+            return ActionSpace().absolute_from_states(e.state, e.action)
 
         stage0_column = (derived, derived)
 
@@ -338,8 +339,8 @@ def _no_replay_episodes(cfg: DictConfig) -> str:
 def _replay_action_space(cfg: DictConfig):
     """The dataset's recorded action space (meta/dexroam.json; unrecorded: relative, the
     converters' default), unless `action_mode` is given."""
-    from dexroam_train.action_space import ActionSpace
-    from dexroam_train.dataset_meta import DexroamDatasetMetadata
+    from dexroam_train.core.action_space import ActionSpace
+    from dexroam_train.core.dataset_meta import DexroamDatasetMetadata
 
     if cfg.get("action_mode") is not None:
         return ActionSpace.parse(cfg.action_mode, where="action_mode=")
@@ -424,11 +425,7 @@ def run_offline(cfg: DictConfig) -> dict:
     res = off.evaluate_checkpoint(
         cfg.checkpoint,
         cfg.dataset,
-        episodes=(
-            cfg.episodes
-            if cfg.episodes is None or isinstance(cfg.episodes, str)
-            else list(cfg.episodes)
-        ),
+        episodes=cfg.episodes if isinstance(cfg.episodes, str) else list(cfg.episodes),
         sources=list(cfg.sources),
         horizon=cfg.horizon,
         stride=cfg.stride,
@@ -441,6 +438,16 @@ def run_offline(cfg: DictConfig) -> dict:
         max_plots=cfg.max_plots,
     )
     table = off.format_table(res["per_step"])
+    trained = res["episodes_trained_on"]
+    table += (
+        f"\n\nepisodes {res['episodes']} ({res['episodes_chosen']}); trained on: "
+        + (
+            "unknown (no split record)"
+            if trained is None
+            else (str(trained) if trained else "none")
+        )
+        + "\n"
+    )
     print(table)
     _write(out, "offline.md", table)
     arrays = ("pred", "target", "is_pad", "episode_of_chunk")

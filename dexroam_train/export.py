@@ -1,30 +1,56 @@
-"""`python -m dexroam_train.export <checkpoint> <out>`: kept as the entry point; the code lives in
-`dexroam_train.deploy` (export in `deploy.export`, loading in `deploy.runtime`)."""
+"""`python -m dexroam_train.export <checkpoint> <out>`: training checkpoint -> deployment bundle.
 
-from dexroam_train.deploy.export import (  # noqa: F401  (the public names this module always had)
-    ExportSummary,
-    export_bundle,
-    find_pretrained_dir,
-    find_train_config,
-    main,
-    make_self_contained,
-    resolve_action_mode,
-)
-from dexroam_train.deploy.manifest import (  # noqa: F401
-    BUNDLE_FORMAT,
-    BUNDLE_VERSION,
-    BundleError,
-    verify_manifest,
-    write_manifest,
-)
-from dexroam_train.deploy.model_card import model_card  # noqa: F401
-from dexroam_train.deploy.runtime import (  # noqa: F401
-    INFERENCE_DTYPES,
-    BundlePolicy,
-    DeployedPolicy,
-    load_bundle,
-    load_policy,
-)
+The bundle's layout and checks: `dexroam_train.deploy.export`. A bad command line or a checkpoint
+that cannot be exported is one line on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+from dexroam_train.cli import OneLineParser, fail
+from dexroam_train.core.action_space import ACTION_MODES
+from dexroam_train.deploy.export import export_bundle
+from dexroam_train.policies.bundle import BundleError
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = OneLineParser(
+        prog="python -m dexroam_train.export",
+        description="Training checkpoint -> deployment bundle.",
+    )
+    parser.add_argument(
+        "checkpoint", help="pretrained_model/ dir, checkpoints/<step>/, or a run directory"
+    )
+    parser.add_argument("out", help="bundle directory to write (must not exist unless --overwrite)")
+    parser.add_argument(
+        "--action-mode",
+        choices=ACTION_MODES,
+        default=None,
+        help="override the action mode (default: the policy config's action_mode field)",
+    )
+    parser.add_argument("--overwrite", action="store_true")
+    parser.add_argument("--no-check", action="store_true", help="skip the load-and-infer check")
+    parser.add_argument(
+        "--check-device", default=None, help="device of the check (default: cuda if available)"
+    )
+    args = parser.parse_args(argv)
+    try:
+        s = export_bundle(
+            args.checkpoint,
+            args.out,
+            args.action_mode,
+            args.overwrite,
+            check=not args.no_check,
+            check_device=args.check_device,
+        )
+    except BundleError as e:
+        fail(f"error: {e}")
+    total = sum(f["bytes"] for f in s.files.values())
+    print(
+        f"wrote bundle {s.bundle}: {s.policy_type}, horizon {s.horizon}, "
+        f"{s.n_parameters:,} parameters, action_mode {s.action_mode} ({s.action_mode_source}), "
+        f"{len(s.files)} files, {total / 2**20:.1f} MiB"
+    )
+
 
 if __name__ == "__main__":
     main()

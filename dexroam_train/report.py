@@ -25,7 +25,7 @@ from typing import Any
 def _metric_units() -> dict[str, str]:
     """Validation metric name -> unit, in report order. Imported when needed: the metrics'
     module brings torch, which `--help` should not wait for."""
-    from dexroam_train.training.validation import METRIC_UNITS
+    from dexroam_train.eval.action_errors import METRIC_UNITS
 
     return METRIC_UNITS
 

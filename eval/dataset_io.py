@@ -2,7 +2,7 @@
 
 Metrics need only `observation.state` and `action`, so this reads the parquet data through stock
 `LeRobotDataset(...).hf_dataset` (no video decoding) and groups it by episode. The per-episode
-`source` and `task` come from `dexroam_train.dataset_meta` (LeRobot's own columns, so they
+`source` and `task` come from `dexroam_train.core.dataset_meta` (LeRobot's own columns, so they
 survive LeRobot's dataset tools); episodes without a source tag get `default_source`.
 """
 
@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dexroam_train import layout
-from dexroam_train.dataset_meta import DexroamDatasetMetadata
+from dexroam_train.core import layout
+from dexroam_train.core.dataset_meta import DexroamDatasetMetadata
 
 
 @dataclass

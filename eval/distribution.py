@@ -444,24 +444,6 @@ def plot_pca(
     return save_figure(fig, path, dpi=120, tight=True)
 
 
-def absolute_actions_from_states(state: np.ndarray, action: np.ndarray) -> np.ndarray:
-    """The retargeted-absolute action representation rebuilt from a (T, 53) state sequence and
-    its (T, 56) actions: next-step hands, arm/torso pose9, head (the last frame holds); the base
-    keeps its planar motion. Equals `action_semantic.build_action(..., "absolute")` of the
-    episode the state came from (used when no stage-0 dataset was written)."""
-    from dexroam_train import layout
-    from dexroam_train.action_space import ActionSpace
-
-    space = ActionSpace("absolute")
-    state = np.asarray(state, dtype=np.float64)
-    action = np.asarray(action, dtype=np.float64)
-    nxt = np.concatenate([state[1:], state[-1:]], axis=0)
-    s = layout.split_state(nxt)
-    parts = {c: s[c] for c in space.absolute_components}  # all of them state components
-    parts |= {c: action[:, layout.action_slice(c)] for c in space.relative_components}  # base
-    return layout.join_action(parts)
-
-
 def plot_pca_grid(
     grid: Sequence[Sequence[StageResult | None]],
     path: str | Path,

@@ -2,7 +2,7 @@
 
 A policy predicts an action chunk (H, 56) from each evaluated frame; it is compared with the
 recorded chunk. Errors per component and per horizon step use the project's one error function
-(`dexroam_train.training.validation.component_errors`: arms/torso in mm and degrees, hands and
+(`dexroam_train.eval.action_errors.component_errors`: arms/torso in mm and degrees, hands and
 head in rad, base in mm and degrees). Two views of the relative components:
 
 - `compose=False`: the per-step relative actions themselves (dT_k, per-step base motion);
@@ -22,10 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-from dexroam_train import layout
-from dexroam_train.action_space import ActionSpace
+from dexroam_train.core import layout
+from dexroam_train.core.action_space import ActionSpace
+from dexroam_train.core.split_record import SPLIT_FILE, SplitRecord, read_split
 from dexroam_train.eval.plotting import pyplot, save_figure
-from dexroam_train.training.validation import METRIC_UNITS, component_errors
+from dexroam_train.eval.action_errors import METRIC_UNITS, component_errors
 
 
 def trajectory_view(chunks: np.ndarray, action_mode: ActionSpace | str = "relative") -> np.ndarray:
@@ -153,49 +154,65 @@ def pretrained_dir(checkpoint: str | Path) -> Path:
 
 
 def held_out_episodes(checkpoint: str | Path, dataset: str | Path) -> list[int]:
-    """The robot validation episodes the training run held out, inside `dataset`: rebuilt from
-    the checkpoint's train_config.yaml (data roots, data.robot.num_val_episodes, val_seed) with
-    the training's own catalog and split (dexroam_train.training.mixture)."""
-    from dexroam_train.training import mixture
-    from dexroam_train.training.config import load_train_config
-
-    path = pretrained_dir(checkpoint) / "train_config.yaml"
-    if not path.is_file():
-        raise FileNotFoundError(
-            f"{path}: no training config to rebuild the split; pass episodes=[...]"
-        )
-    cfg = load_train_config(path)  # typed: a malformed file is an error naming it and the key
-    data = cfg.data
-    try:
-        catalog = mixture.build_catalog(
-            {"robot": data.robot.roots, "human": data.human.roots},
-            mixed_roots=data.mixed_roots,
-            horizon=1,
-        )
-        split = mixture.split_episodes(
-            catalog,
-            {},
-            data.robot.num_val_episodes,
-            data.robot.val_seed,
-            cfg.seed,
-            per_task=data.budget_per_task,
-        )
-    except Exception as exc:  # name the file whose content did not rebuild
-        raise ValueError(f"{path}: cannot rebuild the validation split: {exc}") from exc
-    root = Path(dataset).expanduser().resolve()
-    episodes = [e.episode_index for e in split.val if catalog.roots[e.dataset] == root]
+    """The robot validation episodes the training run held out, inside `dataset`: read from the
+    split record the trainer saved with the checkpoint (`dexroam_split.json`)."""
+    record = _split_of(checkpoint)
+    episodes = record.held_out(dataset)
     if not episodes:
         raise ValueError(
-            f"{path}: the run held out no episodes of {root} "
-            f"(validation roots: {sorted({str(catalog.roots[e.dataset]) for e in split.val})})"
+            f"{pretrained_dir(checkpoint) / SPLIT_FILE}: the run held out no episodes of "
+            f"{Path(dataset).expanduser().resolve()} (its datasets: {list(record.datasets)}); "
+            "pass episodes=[...] or episodes=all"
         )
     return episodes
+
+
+def _split_of(checkpoint: str | Path) -> SplitRecord:
+    directory = pretrained_dir(checkpoint)
+    record = read_split(directory)
+    if record is None:
+        raise FileNotFoundError(
+            f"{directory / SPLIT_FILE}: no split record (a checkpoint not written by "
+            "dexroam-train, e.g. stock lerobot-train): pass episodes=[...] or episodes=all"
+        )
+    return record
+
+
+def select_episodes(
+    checkpoint: str | Path,
+    dataset: str | Path,
+    episodes: Sequence[int] | str,
+    source_of: dict[int, str],
+    sources: Sequence[str],
+) -> tuple[list[int], str, list[int] | None]:
+    """(episodes to evaluate, how they were chosen, those the weights were trained on or None when
+    the checkpoint has no split record). episodes: "val" (the run's held-out episodes, the
+    default), "all" (every episode of `sources`) or explicit indices."""
+    if isinstance(episodes, str):
+        if episodes == "val":
+            chosen, how = held_out_episodes(checkpoint, dataset), "held out by the training run"
+        elif episodes == "all":
+            chosen = [index for index, source in source_of.items() if source in sources]
+            how = f"every episode of sources {list(sources)}"
+        else:
+            raise ValueError(
+                f"episodes={episodes!r}: expected val (the run's held-out episodes), all, or a "
+                "list of indices"
+            )
+    else:
+        chosen, how = sorted(int(e) for e in episodes), "given"
+        unknown = sorted(set(chosen) - set(source_of))
+        if unknown:
+            raise ValueError(f"episodes={unknown}: not in {dataset} (it has {len(source_of)})")
+    record = read_split(pretrained_dir(checkpoint))
+    trained = None if record is None else sorted(set(chosen) & set(record.trained_on(dataset)))
+    return chosen, how, trained
 
 
 def evaluate_checkpoint(
     checkpoint: str | Path,
     dataset: str | Path,
-    episodes: Sequence[int] | str | None = None,
+    episodes: Sequence[int] | str = "val",
     sources: Sequence[str] = ("robot",),
     horizon: int | None = None,
     stride: int = 8,
@@ -208,28 +225,23 @@ def evaluate_checkpoint(
     max_plots: int = 2,
 ) -> dict:
     """Predict a chunk every `stride` frames of the held-out episodes and compare with the
-    recorded chunks. episodes: indices, "val" (the training run's own validation episodes, see
-    `held_out_episodes`) or None (every episode of `sources`). The policy is loaded by the
-    deployment runtime (`dexroam_train.deploy.load_policy`: an export bundle or a
+    recorded chunks. episodes: "val" (the default: the episodes the training run held out, read
+    from the split record saved with the checkpoint), "all" (every episode of `sources`) or
+    indices; the result names them and which of them the weights were trained on. The policy is loaded by the
+    deployment runtime (`dexroam_train.policies.runtime.load_policy`: an export bundle or a
     `pretrained_model/` checkpoint), so what is evaluated is what a robot runs. action_mode: None
     takes the policy's recorded mode (bundle.json, or the checkpoint's config.json `action_mode`
-    field); a value is needed only for a checkpoint saved before that field existed, and one
-    that contradicts a recorded mode is refused. The dataset must record the same mode.
+    field); a value that contradicts it is refused. The dataset must record the same mode.
     Returns {"per_step": {metric: (H,)}, "summary": ..., "frames": n,
     "episodes": [...], "plots": [...]}."""
     import torch
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from tqdm.auto import tqdm
 
-    from dexroam_train.deploy.runtime import load_policy
-    from dexroam_train.dataset_meta import DexroamDatasetMetadata
+    from dexroam_train.policies.runtime import load_policy
+    from dexroam_train.core.dataset_meta import DexroamDatasetMetadata
 
     deployed = load_policy(pretrained_dir(checkpoint), device=device, action_mode=action_mode)
-    if deployed.action_mode is None:
-        raise ValueError(
-            f"{deployed.directory}: the checkpoint records no action_mode (saved before its "
-            "config.json had the field): pass action_mode=relative|absolute"
-        )
     space = ActionSpace(deployed.action_mode)
     action_mode = space.mode
     chunk = int(deployed.horizon)  # the policy's chunk_size (config.json)
@@ -246,16 +258,13 @@ def evaluate_checkpoint(
             f"{root / 'meta/dexroam.json'}: the dataset's actions are {recorded.mode}, the "
             f"policy's {space.mode}: its recorded chunks cannot be compared with the predictions"
         )
-    if isinstance(episodes, str):
-        if episodes != "val":
-            raise ValueError(f"episodes must be a list of indices, 'val' or None, got {episodes!r}")
-        episodes = held_out_episodes(checkpoint, root)
     # untagged datasets (not converted by this project) are robot data, as the public release
     source_of = {
         e.index: e.source for e in DexroamDatasetMetadata(root, default_source="robot").episodes
     }
-    if episodes is None:
-        episodes = [index for index, source in source_of.items() if source in sources]
+    episodes, chosen_how, trained_on = select_episodes(
+        checkpoint, root, episodes, source_of, sources
+    )
     if not episodes:
         raise ValueError(f"{root}: no episodes of sources {list(sources)} to evaluate")
     fps = LeRobotDataset(
@@ -317,6 +326,8 @@ def evaluate_checkpoint(
         "summary": summarize_errors(per_step),
         "frames": len(pred),
         "episodes": [int(e) for e in episodes],
+        "episodes_chosen": chosen_how,
+        "episodes_trained_on": trained_on,
         "horizon": horizon,
         "plots": plots,
         "action_mode": action_mode,

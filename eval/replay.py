@@ -28,9 +28,9 @@ from typing import Literal
 import numpy as np
 import pinocchio as pin
 
-from dexroam_train import geometry as geo
-from dexroam_train import layout
-from dexroam_train.action_space import ActionSpace
+from dexroam_train.core import geometry as geo
+from dexroam_train.core import layout
+from dexroam_train.core.action_space import ActionSpace
 
 URDF_NAME = "s1_like.urdf"
 POSE_TARGETS = ("torso", "arm_left", "arm_right")  # solved in this order
@@ -45,8 +45,8 @@ REPORT_COMPONENTS = ("torso", "arm_left", "arm_right", "head")
 
 
 def default_urdf() -> Path:
-    """Path of the bundled S1-like URDF (package data of dexroam_train.eval.assets)."""
-    return Path(str(resources.files("dexroam_train.eval.assets").joinpath(URDF_NAME)))
+    """Path of the bundled S1-like URDF (package data of dexroam_train.core, assets/)."""
+    return Path(str(resources.files("dexroam_train.core") / "assets" / URDF_NAME))
 
 
 # --------------------------------------------------------------------------- targets

@@ -37,7 +37,7 @@ from typing import Literal
 
 import numpy as np
 
-from dexroam_train import layout
+from dexroam_train.core import layout
 
 SPARC_CUTOFF_HZ = 10.0
 SPARC_AMPLITUDE_THRESHOLD = 0.05

@@ -22,8 +22,8 @@ from typing import Any  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from dexroam_train import geometry as geo  # noqa: E402
-from dexroam_train import layout  # noqa: E402
+from dexroam_train.core import geometry as geo  # noqa: E402
+from dexroam_train.core import layout  # noqa: E402
 
 TESTS_ROOT = Path(__file__).resolve().parent
 
@@ -348,7 +348,7 @@ class DeployKit:
             optimizer=None,
             scheduler=None,
             sampler_state=None,
-            config_yaml=self.train_config(ds, policy_type),
+            model_files={"train_config.yaml": self.train_config(ds, policy_type)},
         )
         return {"run_dir": run, "policy": policy, "pre": pre, "post": post}
 
@@ -356,7 +356,7 @@ class DeployKit:
         """The exported bundle of `checkpoint(policy_type, action_mode)` (exported once)."""
         key = (policy_type, action_mode)
         if key not in self._bundles:
-            from dexroam_train.export import export_bundle
+            from dexroam_train.deploy.export import export_bundle
 
             ck = self.checkpoint(policy_type, action_mode)
             out = self.root / f"bundle_{policy_type}_{action_mode}"

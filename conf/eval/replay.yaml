@@ -6,7 +6,7 @@ default_source: human
 targets: states        # states | actions_closed_loop (T_t dT_t) | actions_open_loop (integrated)
 action_mode: null      # null: the dataset's recorded mode (meta/dexroam.json); relative | absolute overrides it
 max_episodes: null     # per task
-urdf: null             # null: the bundled eval/assets/s1_like.urdf
+urdf: null             # null: the bundled dexroam_train/core/assets/s1_like.urdf
 ik:
   damping: 1.0e-4
   max_iterations: 60

@@ -29,8 +29,8 @@ from typing import Any
 
 import numpy as np
 
-from dexroam_train import geometry as geo
-from dexroam_train import layout
+from dexroam_train.core import geometry as geo
+from dexroam_train.core import layout
 
 POSE_COMPONENTS = ("torso", "arm_left", "arm_right")
 """Robot pose components fed by a body joint; the head is fed by the headset."""

@@ -37,8 +37,8 @@ from typing import Any, Literal
 import numpy as np
 import yaml
 
-from dexroam_train import layout
-from dexroam_train.data_adapters.assets import xhand_urdf
+from dexroam_train.core import layout
+from dexroam_train.core import xhand
 
 Side = Literal["left", "right"]
 SIDES: tuple[Side, Side] = ("left", "right")
@@ -61,16 +61,16 @@ DEFAULTS: dict[str, Any] = {
 }
 """The public alignment's retargeting settings (also in assets/xhand_{side}.yml)."""
 
-ASSET_DIR = xhand_urdf.ASSET_DIR
+ASSET_DIR = xhand.ASSET_DIR
 
 
 def _check_side(side: str) -> Side:
-    return xhand_urdf.check_side(side)  # type: ignore[return-value]
+    return xhand.check_side(side)  # type: ignore[return-value]
 
 
 def sdk_joint_names(side: Side) -> list[str]:
     """`{side}_hand_<joint>` names in SDK order (layout.XHAND_JOINTS)."""
-    return xhand_urdf.joint_names(side)
+    return xhand.joint_names(side)
 
 
 def reorder_indices(source_names: list[str], target_names: list[str]) -> np.ndarray:
@@ -82,7 +82,7 @@ def reorder_indices(source_names: list[str], target_names: list[str]) -> np.ndar
 
 
 def retargeting_config_path(side: Side) -> Path:
-    return xhand_urdf.retargeting_config_path(side)
+    return xhand.retargeting_config_path(side)
 
 
 def load_retargeting_dict(path: str | Path) -> dict[str, Any]:
@@ -430,11 +430,11 @@ def xhand_link_positions(
     import pinocchio as pin
 
     side = _check_side(side)
-    model, data = _pin_model(str(urdf_path or xhand_urdf.urdf_path(side)))
-    prefix = xhand_urdf.link_prefix(side)
+    model, data = _pin_model(str(urdf_path or xhand.urdf_path(side)))
+    prefix = xhand.link_prefix(side)
     pin_names = [n for i, n in enumerate(model.names) if model.nqs[i] > 0]
     to_pin = reorder_indices(sdk_joint_names(side), pin_names)  # SDK -> pinocchio order
-    names = [xhand_urdf.base_link(side) if name == "link" else prefix + name for name in links]
+    names = [xhand.base_link(side) if name == "link" else prefix + name for name in links]
     frame_ids = [model.getFrameId(n) for n in names]
     if any(f >= model.nframes for f in frame_ids):
         raise ValueError(f"unknown link among {links} in {urdf_path or side}")
@@ -451,7 +451,7 @@ def xhand_link_positions(
 def xhand_fk(side: Side, q: np.ndarray, urdf_path: str | Path | None = None) -> np.ndarray:
     """Fingertip positions (thumb, index, middle, ring, pinky) in the hand link:
     (..., 12) SDK-order joints -> (..., 5, 3)."""
-    return xhand_link_positions(side, q, xhand_urdf.TIP_LINKS, urdf_path)
+    return xhand_link_positions(side, q, xhand.TIP_LINKS, urdf_path)
 
 
 # Robot links standing in for each of the 25 WebXR joints (None = interpolated).

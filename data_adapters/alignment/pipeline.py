@@ -22,7 +22,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from dexroam_train.action_space import ActionSpace
+from dexroam_train.core.action_space import ActionSpace
 from dexroam_train.data_adapters.alignment.embodiment import EmbodimentConfig, align_body
 from dexroam_train.data_adapters.alignment.temporal import (
     TargetLength,

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from dexroam_train import geometry as geo
+from dexroam_train.core import geometry as geo
 from dexroam_train.data_adapters.episode import Episode, ResampledFrames
 
 

@@ -1,9 +1,9 @@
-"""Deployment: bundles, the one runtime, and the policy servers.
+"""Deployment: bundles and the policy servers.
 
 - `export`: checkpoint -> bundle (atomic, manifest, recorded action mode, model card from
-  `templates/model_card.md`); `manifest`: file names and integrity checks.
-- `runtime`: `load_policy(dir)` -> `DeployedPolicy` (observation -> batch -> chunk ->
-  ActionDecoder), used by the servers, the offline evaluation and the export check.
+  `templates/model_card.md`). The bundle's file names and integrity checks
+  (`dexroam_train.policies.bundle`) and the runtime that loads it
+  (`dexroam_train.policies.runtime.load_policy`) live with the policies, below evaluation.
 - `inputs`: client observations (openpi keys, Isaac-GR00T modalities) -> the runtime's.
 - `websocket_server` (openpi's protocol), `zmq_server` (Isaac-GR00T's protocol), `serve` (CLI).
 
@@ -16,15 +16,10 @@ import importlib
 from typing import Any
 
 _EXPORTS = {
-    "BundleError": "manifest",
-    "verify_manifest": "manifest",
     "export_bundle": "export",
     "ExportSummary": "export",
     "find_pretrained_dir": "export",
     "resolve_action_mode": "export",
-    "load_policy": "runtime",
-    "load_bundle": "runtime",
-    "DeployedPolicy": "runtime",
     "InputMapping": "inputs",
     "WebsocketPolicyServer": "websocket_server",
     "ZmqPolicyServer": "zmq_server",

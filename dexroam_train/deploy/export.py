@@ -1,8 +1,9 @@
-"""Training checkpoint -> deployment bundle (`python -m dexroam_train.export <checkpoint> <out>`).
+"""Training checkpoint -> deployment bundle (`export_bundle`; the command line is
+`python -m dexroam_train.export <checkpoint> <out>`).
 
-A bundle is one directory that a robot computer loads with `dexroam_train.deploy.load_policy`
-(torch, safetensors, LeRobot's policy/processor classes, `dexroam_train.{policies, layout,
-geometry, action_decoder, deploy}`): no Hydra, no training code. It is also a valid LeRobot
+A bundle is one directory that a robot computer loads with
+`dexroam_train.policies.runtime.load_policy` (torch, safetensors, LeRobot's policy/processor
+classes, `dexroam_train.{core, policies}`): no Hydra, no training or deployment code. It is also a valid LeRobot
 `pretrained_model` directory, so stock `PreTrainedPolicy.from_pretrained(bundle)` works too.
 
     <bundle>/
@@ -13,7 +14,7 @@ geometry, action_decoder, deploy}`): no Hydra, no training code. It is also a va
                                               processor pipelines with their normalization state
       (any other file of the checkpoint's pretrained_model/, e.g. tokenizer files)
       normalization_stats.json                the normalization tensors, human-readable
-      action_layout.json                      layout.describe() + action_mode (+ where it came from:
+      action_layout.json                      ActionSpace().describe() + action_mode (+ where it came from:
                                               the policy config's typed action_mode field)
       train_config.json                       the training config, when the checkpoint has one
       bundle.json                             what load_policy reads first (type, horizon, ...)
@@ -38,10 +39,9 @@ from typing import Any
 
 import numpy as np
 
-from dexroam_train import layout
-from dexroam_train.action_space import ACTION_MODES, ActionSpace
-from dexroam_train.deploy.cli import OneLineParser, fail
-from dexroam_train.deploy.manifest import (
+from dexroam_train.core import layout
+from dexroam_train.core.action_space import ActionSpace
+from dexroam_train.policies.bundle import (
     ACTION_LAYOUT,
     BUNDLE_FORMAT,
     BUNDLE_META,
@@ -55,7 +55,7 @@ from dexroam_train.deploy.manifest import (
     write_manifest,
 )
 from dexroam_train.deploy.model_card import model_card
-from dexroam_train.deploy.runtime import feature_shapes, horizon_of
+from dexroam_train.policies.runtime import feature_shapes, horizon_of
 from dexroam_train.deploy.training_record import (
     LEROBOT_TRAIN_CONFIG,
     TrainingRecord,
@@ -289,7 +289,7 @@ def export_bundle(
             config_json = json.dumps(training.config, indent=2, default=str)
             (tmp / LEROBOT_TRAIN_CONFIG).write_text(config_json)
         (tmp / "normalization_stats.json").write_text(json.dumps(_processor_stats(tmp), indent=1))
-        action_layout = layout.describe(mode)
+        action_layout = ActionSpace.parse(mode).describe()
         action_layout.update({"action_mode": mode, "action_mode_source": mode_source})
         (tmp / ACTION_LAYOUT).write_text(json.dumps(action_layout, indent=2))
         meta = {
@@ -355,7 +355,7 @@ def _package_version() -> str:
 
 def _check_bundle(directory: Path, device: str | None = None) -> None:
     """Load the bundle as a robot would (the deployment runtime) and run one dummy observation."""
-    from dexroam_train.deploy.runtime import load_policy
+    from dexroam_train.policies.runtime import load_policy
 
     policy = load_policy(directory, device=device, verify=True)
     actions = policy.infer(policy.dummy_observation(), seed=0)["actions"]
@@ -363,47 +363,3 @@ def _check_bundle(directory: Path, device: str | None = None) -> None:
         raise BundleError(
             f"{directory}: check inference gave actions of shape {actions.shape} / non-finite"
         )
-
-
-def main(argv: list[str] | None = None) -> None:
-    parser = OneLineParser(
-        prog="python -m dexroam_train.export",
-        description="Training checkpoint -> deployment bundle.",
-    )
-    parser.add_argument(
-        "checkpoint", help="pretrained_model/ dir, checkpoints/<step>/, or a run directory"
-    )
-    parser.add_argument("out", help="bundle directory to write (must not exist unless --overwrite)")
-    parser.add_argument(
-        "--action-mode",
-        choices=ACTION_MODES,
-        default=None,
-        help="override the action mode (default: the policy config's action_mode field)",
-    )
-    parser.add_argument("--overwrite", action="store_true")
-    parser.add_argument("--no-check", action="store_true", help="skip the load-and-infer check")
-    parser.add_argument(
-        "--check-device", default=None, help="device of the check (default: cuda if available)"
-    )
-    args = parser.parse_args(argv)
-    try:
-        s = export_bundle(
-            args.checkpoint,
-            args.out,
-            args.action_mode,
-            args.overwrite,
-            check=not args.no_check,
-            check_device=args.check_device,
-        )
-    except BundleError as e:
-        fail(f"error: {e}")
-    total = sum(f["bytes"] for f in s.files.values())
-    print(
-        f"wrote bundle {s.bundle}: {s.policy_type}, horizon {s.horizon}, "
-        f"{s.n_parameters:,} parameters, action_mode {s.action_mode} ({s.action_mode_source}), "
-        f"{len(s.files)} files, {total / 2**20:.1f} MiB"
-    )
-
-
-if __name__ == "__main__":
-    main()

@@ -27,10 +27,10 @@ from typing import Any
 
 import numpy as np
 
-from dexroam_train import layout
-from dexroam_train.action_space import DEFAULT_ACTION_MODE, ActionSpace
+from dexroam_train.core import layout
+from dexroam_train.core.action_space import DEFAULT_ACTION_MODE, ActionSpace
 from dexroam_train.client import keys as wire_keys
-from dexroam_train.deploy.runtime import TASK_KEY
+from dexroam_train.policies.runtime import TASK_KEY
 
 SEED_KEY = "seed"  # optional int in an openpi observation / GR00T options: fixes the sampling noise
 

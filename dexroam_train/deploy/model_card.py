@@ -8,8 +8,8 @@ from __future__ import annotations
 from importlib import resources
 from string import Template
 
-from dexroam_train import layout
-from dexroam_train.action_space import ActionSpace
+from dexroam_train.core import layout
+from dexroam_train.core.action_space import ActionSpace
 from dexroam_train.deploy.training_record import (
     LEROBOT_TRAIN_CONFIG,
     TrainingRecord,
@@ -64,7 +64,7 @@ def load_template() -> Template:
 
 def model_card(meta: dict, policy_cfg: dict, training: TrainingRecord | None) -> str:
     """README.md of a bundle from its bundle.json fields, policy config and training config."""
-    desc = layout.describe(meta["action_mode"])
+    desc = ActionSpace.parse(meta["action_mode"]).describe()
     n = int(meta["n_parameters"])
     inputs = "\n".join(f"- `{k}`: {v}" for k, v in meta["input_features"].items())
     values = {

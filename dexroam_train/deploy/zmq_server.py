@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from dexroam_train import layout
+from dexroam_train.core import layout
 from dexroam_train.client.codec import packb, unpackb
 from dexroam_train.deploy.inputs import (
     InputError,

@@ -4,7 +4,8 @@
         000500/
             pretrained_model/      policy.save_pretrained (config.json, model.safetensors),
                                    pre/postprocessor.save_pretrained (processor json + safetensors),
-                                   train_config.yaml (the composed Hydra config)
+                                   train_config.yaml (the typed training config),
+                                   dexroam_split.json (the episodes trained on and held out)
             training_state/        optimizer_state.pt, scheduler_state.json, rng_state.pt,
                                    sampler_state.json, training_step.json
         last -> 000500             symlink (replaced atomically)
@@ -23,7 +24,7 @@ import os
 import random
 import shutil
 from pathlib import Path
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -94,13 +95,15 @@ def save_checkpoint(
     optimizer: torch.optim.Optimizer | None,
     scheduler: Any | None,
     sampler_state: dict[str, Any] | None,
-    config_yaml: str | None = None,
+    model_files: Mapping[str, str] | None = None,
     extra: dict[str, Any] | None = None,
     rng_states: list[dict[str, Any]] | None = None,
     model_state: dict[str, torch.Tensor] | None = None,
     optimizer_state: dict[str, Any] | None = None,
 ) -> Path:
     """Write checkpoint `step` atomically and point `last` at it. Returns its directory.
+    model_files: file name -> text written into pretrained_model/ (the training config, the
+    split record).
     rng_states: every rank's `rng_state()` (gathered by the caller); None = this process only.
     model_state / optimizer_state: the full states gathered from a sharded run (written in the
     single-process layout instead of `policy.state_dict()` / `optimizer.state_dict()`)."""
@@ -123,8 +126,8 @@ def save_checkpoint(
         preprocessor.save_pretrained(model_dir)
     if postprocessor is not None:
         postprocessor.save_pretrained(model_dir)
-    if config_yaml is not None:
-        (model_dir / "train_config.yaml").write_text(config_yaml)
+    for name, text in (model_files or {}).items():
+        (model_dir / name).write_text(text)
 
     state_dir = tmp / TRAINING_STATE_DIR
     state_dir.mkdir(parents=True)

@@ -28,8 +28,8 @@ from typing import Any
 
 from omegaconf import MISSING, OmegaConf
 
-from dexroam_train import layout
-from dexroam_train.action_space import ACTION_MODES
+from dexroam_train.core import layout
+from dexroam_train.core.action_space import ACTION_MODES
 
 
 # ----------------------------------------------------------------------------------------------

@@ -21,7 +21,8 @@ from typing import Any
 
 import torch
 
-from dexroam_train import layout
+from dexroam_train.core import layout
+from dexroam_train.core.split_record import SPLIT_FILE, SplitRecord, read_split
 from dexroam_train.training import checkpoints as ckpt_io
 from dexroam_train.training import sharding
 from dexroam_train.training import mixture
@@ -162,6 +163,21 @@ def _micro_batches(loader: Any):
         yield from loader
 
 
+def checkpoint_records(spec: StageSpec, split: SplitRecord) -> dict[str, str]:
+    """The files every checkpoint of this stage carries beside the weights: the training config
+    and the split (with the stage-1 split it started from, so evaluation knows every episode the
+    weights have seen)."""
+    init = None
+    if spec.init_from is not None:
+        model_dir = Path(spec.init_from)
+        init = read_split(model_dir / ckpt_io.PRETRAINED_MODEL_DIR) or read_split(model_dir)
+    record = SplitRecord(split.datasets, split.train, split.val, init)
+    files = {SPLIT_FILE: json.dumps(record.to_json(), indent=1)}
+    if spec.config_yaml is not None:
+        files["train_config.yaml"] = spec.config_yaml
+    return files
+
+
 def train_stage(spec: StageSpec, shared: Shared) -> dict[str, Any]:
     """Train one stage; returns {"checkpoint", "val", "steps", "final_loss", "seconds"}."""
     from accelerate.utils import set_seed
@@ -174,6 +190,7 @@ def train_stage(spec: StageSpec, shared: Shared) -> dict[str, Any]:
     stats_split = mixture.Split(train=train_eps, val=shared.split.val)
     policy_config = shared.policy_config_factory()
     stats = mixture.training_stats(shared.catalog, stats_split, normalization_of(policy_config))
+    model_files = checkpoint_records(spec, mixture.split_record(shared.catalog, stats_split))
     policy, pre, post = build_policy(shared, stats, policy_config)
     if spec.init_from is not None:
         ckpt_io.load_policy_weights(policy, spec.init_from)
@@ -290,7 +307,7 @@ def train_stage(spec: StageSpec, shared: Shared) -> dict[str, Any]:
                 optimizer.optimizer if hasattr(optimizer, "optimizer") else optimizer,
                 scheduler,
                 sampler.state_dict(consumed),
-                spec.config_yaml,
+                model_files,
                 extra={"stage": spec.name, "samples_consumed": consumed},
                 rng_states=rng_states,
                 model_state=model_state,

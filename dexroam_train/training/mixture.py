@@ -14,7 +14,7 @@ Pieces, each small:
                      the sampler's whole state is the number of samples consumed; resuming skips to
                      that position. DDP ranks take interleaved positions of the one global stream.
 - `training_stats`   per-source (or pooled) normalization stats over the frames of the training
-                     episodes only (exact quantiles, `dexroam_train.stats`).
+                     episodes only (exact quantiles, `dexroam_train.core.stats`).
 """
 
 from __future__ import annotations
@@ -30,9 +30,10 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset, Sampler
 
-from dexroam_train import layout
-from dexroam_train.dataset_meta import DexroamDatasetMetadata
-from dexroam_train.stats import features_stats, read_frames
+from dexroam_train.core import layout
+from dexroam_train.core.dataset_meta import DexroamDatasetMetadata
+from dexroam_train.core.split_record import SplitRecord
+from dexroam_train.core.stats import features_stats, read_frames
 
 logger = logging.getLogger(__name__)
 
@@ -147,6 +148,17 @@ class Split:
             "train": {s: [e.key for e in eps] for s, eps in self.train.items()},
             "val": [e.key for e in self.val],
         }
+
+
+def split_record(catalog: EpisodeCatalog, split: Split) -> SplitRecord:
+    """The split as saved with checkpoints: dataset roots and (dataset, episode) pairs."""
+    return SplitRecord(
+        datasets=tuple(str(r) for r in catalog.roots),
+        train={
+            s: tuple((e.dataset, e.episode_index) for e in eps) for s, eps in split.train.items()
+        },
+        val=tuple((e.dataset, e.episode_index) for e in split.val),
+    )
 
 
 def _take(episodes: list[EpisodeRef], n: int | None, seed: int, what: str) -> list[EpisodeRef]:
@@ -368,7 +380,7 @@ def training_stats(
 ) -> dict[str, Any]:
     """Stats for the policy processors: `{"robot": stats, "human": stats}` (per_source) or one
     pooled LeRobot-style stats dict, computed from the frames of the training episodes only
-    (validation excluded): exact quantiles, as openpi's norm stats (`dexroam_train.stats`).
+    (validation excluded): exact quantiles, as openpi's norm stats (`dexroam_train.core.stats`).
     A source without training episodes borrows the other's stats."""
     if mode not in ("per_source", "pooled"):
         raise ValueError(f"data.normalization must be per_source or pooled, got {mode!r}")

@@ -8,7 +8,7 @@ expected and what was found. `python -m dexroam_train` turns the error into exit
 - The settings are checked where they are declared (training/config.py: each field's range, by
   its key, e.g. `train.steps`, `recipe.stage2.robot`), when the typed config is built.
 - `check_datasets(...)`: every dataset's metadata (no frames are decoded): state/action widths
-  against `dexroam_train.layout`, camera keys and image sizes, fps and the converter's
+  against `dexroam_train.core.layout`, camera keys and image sizes, fps and the converter's
   `action_mode` across datasets, the task list, and enough episodes per source for the
   validation hold-out, the budgets and the recipe's sources.
 """
@@ -19,8 +19,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from dexroam_train import layout
-from dexroam_train.action_space import ACTION_MODES
+from dexroam_train.core import layout
+from dexroam_train.core.action_space import ACTION_MODES
 from dexroam_train.training.config import PreflightError, Problem, TrainConfig
 
 __all__ = ["PreflightError", "Problem", "check_datasets", "check_run"]
@@ -61,7 +61,7 @@ class DatasetSummary:
 def _read_summary(root: Path, sources: set[str], problems: list[Problem]) -> DatasetSummary | None:
     """Read one dataset's metadata (the project's reader of converted datasets, on LeRobot's);
     what cannot be read becomes a problem (and None)."""
-    from dexroam_train.dataset_meta import DatasetMetadataError, DexroamDatasetMetadata
+    from dexroam_train.core.dataset_meta import DatasetMetadataError, DexroamDatasetMetadata
 
     where = str(root)
     if not (root / "meta" / "info.json").is_file():
@@ -105,7 +105,7 @@ def _layout_problems(ds: DatasetSummary) -> list[Problem]:
         (layout.ACTION_KEY, layout.ACTION_DIM, layout.action_names()),
     ):
         ft = ds.features.get(key)
-        expected = f"shape ({dim},) (the {dim}-D layout of dexroam_train.layout)"
+        expected = f"shape ({dim},) (the {dim}-D layout of dexroam_train.core.layout)"
         if ft is None:
             problems.append(Problem(str(ds.root), key, expected, "no such feature"))
             continue

@@ -29,8 +29,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from dexroam_train.action_space import DEFAULT_ACTION_MODE, ActionSpace
-from dexroam_train.dataset_meta import DexroamDatasetMetadata
+from dexroam_train.core.action_space import DEFAULT_ACTION_MODE, ActionSpace
+from dexroam_train.core.dataset_meta import DexroamDatasetMetadata
 from dexroam_train.training import mixture, preflight
 from dexroam_train.training.config import TrainConfig, from_hydra, node_dict
 from dexroam_train.training.loop import Shared, StageSpec, train_stage

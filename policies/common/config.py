@@ -15,8 +15,8 @@ from typing import Any
 from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.optim.optimizers import AdamWConfig
 
-from dexroam_train import layout
-from dexroam_train.action_space import ActionSpace
+from dexroam_train.core import layout
+from dexroam_train.core.action_space import ActionSpace
 
 logger = logging.getLogger(__name__)
 
@@ -37,7 +37,7 @@ class ChunkPolicyConfigMixin:
         root = getattr(dataset_meta, "root", None)
         if root is None:
             return
-        from dexroam_train.dataset_meta import DEXROAM_INFO, DexroamDatasetMetadata
+        from dexroam_train.core.dataset_meta import DEXROAM_INFO, DexroamDatasetMetadata
 
         recorded = DexroamDatasetMetadata(root).action_mode
         if recorded is None or recorded == self.action_mode:

@@ -28,7 +28,7 @@ from lerobot.processor import ProcessorStep, ProcessorStepRegistry
 from lerobot.processor import EnvTransition, TransitionKey
 from torch import Tensor
 
-from dexroam_train import layout
+from dexroam_train.core import layout
 
 logger = logging.getLogger(__name__)
 

@@ -29,7 +29,7 @@ from lerobot.utils.constants import (
 )
 from torch import Tensor
 
-from dexroam_train import layout
+from dexroam_train.core import layout
 from dexroam_train.policies.common.normalization import (
     make_normalizer_steps,  # also registers the steps
 )

@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from dexroam_train import layout
+from dexroam_train.core import layout
 
 ImageNorm = Literal["minus_one_one", "imagenet", "none"]
 IMAGENET_MEAN = (0.485, 0.456, 0.406)

@@ -28,7 +28,7 @@ from lerobot.configs.policies import PreTrainedConfig
 from lerobot.configs.types import NormalizationMode
 from lerobot.optim.schedulers import CosineDecayWithWarmupSchedulerConfig
 
-from dexroam_train import layout
+from dexroam_train.core import layout
 from dexroam_train.policies.common.config import ChunkPolicyConfigMixin, default_features
 from dexroam_train.policies.common.tokenizer import BUILTIN_CHAT
 
@@ -165,7 +165,7 @@ class DexroamGrootConfig(ChunkPolicyConfigMixin, PreTrainedConfig):
         }
     )
     per_source_stats: bool = False  # per-source (robot/human) stats selected by source_id
-    # What the 56-D action slots mean (`dexroam_train.action_space`): set by the trainer from the
+    # What the 56-D action slots mean (`dexroam_train.core.action_space`): set by the trainer from the
     # datasets' recorded mode and saved in config.json, where export, serving and evaluation read it
     action_mode: str = "relative"
     # GR00T N1.7's clip_outliers: min-max / quantile-normalized state and action clamped to

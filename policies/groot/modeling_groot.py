@@ -25,7 +25,7 @@ from lerobot.utils.constants import OBS_LANGUAGE_ATTENTION_MASK, OBS_LANGUAGE_TO
 from torch import Tensor, nn
 from transformers import Qwen3VLConfig, Qwen3VLModel
 
-from dexroam_train import layout
+from dexroam_train.core import layout
 from dexroam_train.policies.common import flow_matching as fm
 from dexroam_train.policies.common import vision
 from dexroam_train.policies.common.compile import SamplingStep

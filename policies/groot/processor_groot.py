@@ -29,7 +29,7 @@ from lerobot.processor import (
     RenameObservationsProcessorStep,
 )
 
-from dexroam_train import layout
+from dexroam_train.core import layout
 from dexroam_train.policies.common.processing import (
     PromptTokensStep,
     make_pipelines,

@@ -16,7 +16,7 @@ from lerobot.configs.policies import PreTrainedConfig
 from lerobot.configs.types import NormalizationMode
 from lerobot.optim.schedulers import CosineDecayWithWarmupSchedulerConfig
 
-from dexroam_train import layout
+from dexroam_train.core import layout
 from dexroam_train.policies.common.config import ChunkPolicyConfigMixin, default_features
 
 # Published sizes. PaliGemma-3B-pt-224 (Beyer et al. 2024): SigLIP So400m/14 at 224 px (27 layers,
@@ -129,7 +129,7 @@ class DexroamPi05Config(ChunkPolicyConfigMixin, PreTrainedConfig):
         }
     )
     per_source_stats: bool = False  # one stats set per layout.SOURCES entry (needs source_id)
-    # What the 56-D action slots mean (`dexroam_train.action_space`): set by the trainer from the
+    # What the 56-D action slots mean (`dexroam_train.core.action_space`): set by the trainer from the
     # datasets' recorded mode and saved in config.json, where export, serving and evaluation read it
     action_mode: str = "relative"
 

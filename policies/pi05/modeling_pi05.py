@@ -28,7 +28,7 @@ from lerobot.utils.constants import OBS_LANGUAGE_ATTENTION_MASK, OBS_LANGUAGE_TO
 from torch import Tensor, nn
 from transformers.models.gemma.modeling_gemma import GemmaRMSNorm
 
-from dexroam_train import layout
+from dexroam_train.core import layout
 from dexroam_train.policies.common import flow_matching as fm
 from dexroam_train.policies.common.compile import SamplingStep
 from dexroam_train.policies.pi05.backbone import AdaRMSNorm, PaliGemmaWithExpert, make_att_2d_masks

@@ -25,7 +25,7 @@ from lerobot.processor import (
 )
 from torch import Tensor
 
-from dexroam_train import layout
+from dexroam_train.core import layout
 from dexroam_train.policies.common.processing import (
     PromptTokensStep,
     make_pipelines,

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dexroam_train import layout
-from dexroam_train.deploy import load_policy
+from dexroam_train.core import layout
+from dexroam_train.policies.runtime import load_policy
 from dexroam_train.deploy.websocket_server import WebsocketPolicyServer
 from dexroam_train.deploy.zmq_server import ZmqPolicyServer
 

@@ -12,7 +12,7 @@ import h5py
 import numpy as np
 import pytest
 
-from dexroam_train import geometry as geo
+from dexroam_train.core import geometry as geo
 
 
 # ------------------------------------------------------------------------- recorder captures

@@ -17,7 +17,7 @@ def test_reader_matches_raw_arrays(tmp_path, raw_arrays, write_h5, expected_stat
     quaternion of frame 0 reads as identity; images come back RGB."""
     from dexroam_train.data_adapters.alignment.action_semantic import episode_to_arrays
     from dexroam_train.data_adapters.dexroam_hdf5 import DexRoamHDF5Reader
-    from dexroam_train.layout import IMAGE_KEYS
+    from dexroam_train.core.layout import IMAGE_KEYS
 
     a = raw_arrays(T=12)
     assert np.allclose(a[f"/fk_poses_dict_from_state/{ARMS[0]}"][0, 3:], 0.0)

@@ -12,8 +12,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from dexroam_train import layout
-from dexroam_train.dataset_meta import DexroamDatasetMetadata
+from dexroam_train.core.action_space import ActionSpace
+from dexroam_train.core import layout
+from dexroam_train.core.dataset_meta import DexroamDatasetMetadata
 from dexroam_train.data_adapters.dexroam_hdf5 import DexRoamHDF5Reader
 from dexroam_train.data_adapters.lerobot_writer import (
     read_episode_metadata,
@@ -207,7 +208,7 @@ def test_metadata_files(cli_dataset):
 
     dex = json.loads((root / "meta/dexroam.json").read_text())
     assert dex["action_mode"] == "relative" and dex["layout"] == json.loads(
-        json.dumps(layout.describe())
+        json.dumps(ActionSpace().describe())
     )
     assert dex["converter_version"]
 

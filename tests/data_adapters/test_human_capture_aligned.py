@@ -15,7 +15,7 @@ from dexroam_train.data_adapters.dexroam_hdf5 import (
     write_dexroam_hdf5,
 )
 from dexroam_train.data_adapters.human_capture import HumanCaptureReader
-from dexroam_train.layout import ACTION, IMAGE_KEYS, STATE
+from dexroam_train.core.layout import ACTION, IMAGE_KEYS, STATE
 
 EPISODES = ("episode0001", "episode0002", "episode0003")  # tests/fixtures/dexroam_capture
 BODY = [STATE[c].slice for c in ("arm_left", "arm_right", "torso", "head")]

@@ -15,7 +15,7 @@ from dexroam_train.data_adapters.synthetic import (
     simulate_task_motion,
     write_recorder_capture,
 )
-from dexroam_train.layout import IMAGE_KEYS
+from dexroam_train.core.layout import IMAGE_KEYS
 
 LEFT, RIGHT = IMAGE_KEYS
 BODY_ONLY = ["embodiment", "action_semantic"]

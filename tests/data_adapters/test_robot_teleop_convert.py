@@ -10,10 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
-from dexroam_train import layout
+from dexroam_train.core import layout
+from dexroam_train.core.action_space import ActionSpace, encode_state
 from dexroam_train.data_adapters import robot_teleop as rt
 from dexroam_train.data_adapters import synthetic_teleop as st
-from dexroam_train.data_adapters.alignment import action_semantic as sem
 from dexroam_train.data_adapters.lerobot_writer import read_episode_metadata
 
 
@@ -56,8 +56,8 @@ def test_convert_robot_teleop_and_read_back(tmp_path: Path):
     reader = rt.RobotTeleopReader(sbs_width=128, sbs_height=48, view_width=None, view_height=None)
     episodes = [reader.read(p)[0] for p in sorted(paths)]
     assert ds.num_episodes == 2 and len(ds) == sum(len(e) for e in episodes)
-    states = np.concatenate([sem.build_state(e) for e in episodes])
-    actions = np.concatenate([sem.build_action(e) for e in episodes])
+    states = np.concatenate([encode_state(e) for e in episodes])
+    actions = np.concatenate([ActionSpace().encode(e, dtype=np.float32) for e in episodes])
     for i in (0, 7, len(ds) - 1):
         item = ds[i]
         np.testing.assert_allclose(item[layout.STATE_KEY].numpy(), states[i], rtol=0, atol=1e-6)

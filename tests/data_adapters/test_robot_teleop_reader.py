@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from dexroam_train import geometry as geo
-from dexroam_train import layout
+from dexroam_train.core import geometry as geo
+from dexroam_train.core import layout
 from dexroam_train.data_adapters import robot_teleop as rt
 from dexroam_train.data_adapters import synthetic_teleop as st
 from dexroam_train.data_adapters.alignment import action_semantic as sem

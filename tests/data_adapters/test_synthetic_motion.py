@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import yaml
 
-from dexroam_train import geometry as geo
+from dexroam_train.core import geometry as geo
 from dexroam_train.data_adapters.synthetic import (
     PHASES,
     TASKS,

@@ -83,8 +83,7 @@ def test_wheel_layout_and_imports_from_installed_copy(tmp_path, repo_root):
     # warns about them, so check that none is dropped)
     for folder, installed in (
         ("conf", "conf"),
-        ("data_adapters/assets", "data_adapters/assets"),
-        ("eval/assets", "eval/assets"),
+        ("dexroam_train/core/assets", "core/assets"),
     ):
         for path in (repo_root / folder).rglob("*"):
             if path.suffix in (".yaml", ".yml", ".urdf", ".json"):

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from dexroam_train.report import main, make_report
-from dexroam_train.training.validation import METRICS
+from dexroam_train.eval.action_errors import METRICS
 
 
 def _write(d: Path, recipe: str, robot: int, seed: int, value: float | None) -> None:

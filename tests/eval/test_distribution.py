@@ -154,8 +154,10 @@ def test_compare_sources_protocol_is_seeded_and_detects_alignment(tmp_path):
 
 
 def test_absolute_actions_from_states_match_action_semantic(make_s1_episode):
-    from dexroam_train.data_adapters.alignment.action_semantic import build_action, build_state
+    from dexroam_train.core.action_space import ActionSpace, encode_state
 
     ep = make_s1_episode(np.random.default_rng(8), 12, "human", "pick_chips_can")
-    got = dist.absolute_actions_from_states(build_state(ep), build_action(ep))
-    assert np.allclose(got, build_action(ep, "absolute"), atol=1e-6)
+    got = ActionSpace().absolute_from_states(
+        encode_state(ep), ActionSpace().encode(ep, dtype=np.float32)
+    )
+    assert np.allclose(got, ActionSpace.parse("absolute").encode(ep, dtype=np.float32), atol=1e-6)

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from dexroam_train import geometry as geo
-from dexroam_train import layout
+from dexroam_train.core import geometry as geo
+from dexroam_train.core import layout
 from dexroam_train.eval import offline as off
 
 
@@ -46,14 +46,13 @@ def test_per_step_errors_known_answers():
     assert "| arm_left.pos_mm | mm |" in off.format_table(composed)
 
 
-def test_trajectory_view_matches_action_decoder(make_s1_episode):
-    from dexroam_train.action_decoder import ActionDecoder
-    from dexroam_train.data_adapters.alignment.action_semantic import build_action, build_state
+def test_trajectory_view_matches_decode(make_s1_episode):
+    from dexroam_train.core.action_space import ActionSpace, encode_state
 
     ep = make_s1_episode(np.random.default_rng(0), 9, "robot", "pour_water")
-    state, action = build_state(ep), build_action(ep)
+    state, action = encode_state(ep), ActionSpace().encode(ep, dtype=np.float32)
     view = off.trajectory_view(action[None, :8])
-    commands = ActionDecoder().decode(action[:8], state[0])
+    commands = ActionSpace().decode(action[:8], state[0])
     T0inv = geo.inverse(geo.pose9_to_matrix(state[0, layout.state_slice("arm_left")]))
     got = geo.pose9_to_matrix(view[0, :, layout.action_slice("arm_left")])
     assert np.allclose(got, T0inv @ commands.arm_left, atol=1e-5)
@@ -71,7 +70,8 @@ def held_out(tmp_path_factory, make_s1_episode, write_episodes):
 def test_offline_evaluation_of_a_groot_checkpoint(held_out, deploy_kit):
     _, root = held_out
     ck = deploy_kit.checkpoint("dexroam_groot", "relative")
-    res = off.evaluate_checkpoint(next(ck["run_dir"].rglob("pretrained_model")), root, stride=7)
+    model_dir = next(ck["run_dir"].rglob("pretrained_model"))
+    res = off.evaluate_checkpoint(model_dir, root, episodes="all", stride=7)
     assert res["frames"] == 4 and res["pred"].shape == (4, deploy_kit.HORIZON, layout.ACTION_DIM)
     assert all(
         np.isfinite(v).all() and v.shape == (deploy_kit.HORIZON,) for v in res["per_step"].values()
@@ -82,14 +82,17 @@ def test_offline_evaluation_of_a_saved_checkpoint(tmp_path, held_out, deploy_kit
     eps, root = held_out
     ck = deploy_kit.checkpoint("dexroam_pi05", "relative")
     model_dir = next(ck["run_dir"].rglob("pretrained_model"))
-    res = off.evaluate_checkpoint(model_dir, root, stride=5, plot_dir=tmp_path / "plots")
+    res = off.evaluate_checkpoint(
+        model_dir, root, episodes="all", stride=5, plot_dir=tmp_path / "plots"
+    )
+    assert res["episodes_trained_on"] is None  # a checkpoint without a split record
     assert (
         res["horizon"] == deploy_kit.HORIZON and res["frames"] == 6
     )  # frames 0, 5, 10 of 2 episodes
     # recorded chunks are the dataset's next H actions, padded past the episode end
-    from dexroam_train.data_adapters.alignment.action_semantic import build_action
+    from dexroam_train.core.action_space import ActionSpace
 
-    rec = build_action(eps[0])
+    rec = ActionSpace().encode(eps[0], dtype=np.float32)
     first = np.flatnonzero(res["episode_of_chunk"] == 0)
     assert np.allclose(res["target"][first[1]], rec[5 : 5 + deploy_kit.HORIZON], atol=1e-6)
     assert res["is_pad"][first[2]].tolist() == [False] * 4  # frames 10..13 exist
@@ -98,7 +101,10 @@ def test_offline_evaluation_of_a_saved_checkpoint(tmp_path, held_out, deploy_kit
         assert v.shape == (deploy_kit.HORIZON,) and np.allclose(v, expected[k])
     assert len(res["plots"]) == 2 and all((tmp_path / "plots").glob("*.png"))
     with pytest.raises(ValueError, match=r"horizon=9: expected 1\.\.\d+ .*chunk"):
-        off.evaluate_checkpoint(model_dir, root, horizon=9, stride=5)  # past the policy's chunk
+        off.evaluate_checkpoint(model_dir, root, "all", horizon=9, stride=5)  # past the chunk
+    # the default is the run's held-out episodes: without a split record, an explicit choice
+    with pytest.raises(FileNotFoundError, match="dexroam_split.json: no split record.*episodes=all"):
+        off.evaluate_checkpoint(model_dir, root, stride=5)
     # the same through the CLI: table printed, json + plots written
     from dexroam_train import evaluate
 
@@ -125,35 +131,39 @@ def test_offline_evaluation_of_a_saved_checkpoint(tmp_path, held_out, deploy_kit
         chunks["pred"].shape == (2, deploy_kit.HORIZON, layout.ACTION_DIM) and "pred" not in res_cli
     )
 
-    # episodes=val: the run's own validation split, rebuilt from its train_config.yaml
+    # the default (episodes=val): the episodes the run held out, from the split record the
+    # trainer saves with each checkpoint; the report says which episodes the weights saw
     import shutil
 
-    from omegaconf import OmegaConf
+    from dexroam_train.core.split_record import SplitRecord, write_split
 
     copy = tmp_path / "ckpt"
     shutil.copytree(model_dir, copy)
-    cfg = OmegaConf.create(deploy_kit.train_config(root, "dexroam_pi05"))
-    cfg.data.robot.num_val_episodes, cfg.data.robot.val_seed = 1, 3
-    (copy / "train_config.yaml").write_text(OmegaConf.to_yaml(cfg))
-    from dexroam_train.training import mixture
-
-    cat = mixture.build_catalog({"robot": [root], "human": []}, horizon=1)
-    expected = [e.episode_index for e in mixture.split_episodes(cat, {}, 1, 3, 7).val]
-    assert off.held_out_episodes(copy, root) == expected and len(expected) == 1
-    res_val = off.evaluate_checkpoint(copy, root, episodes="val", stride=5)
-    assert set(res_val["episode_of_chunk"].tolist()) == set(expected)
+    write_split(copy, SplitRecord((str(root.resolve()),), {"robot": ((0, 0),)}, ((0, 1),)))
+    assert off.held_out_episodes(copy, root) == [1]
+    res_val = off.evaluate_checkpoint(copy, root, stride=5)
+    assert set(res_val["episode_of_chunk"].tolist()) == {1}
+    assert res_val["episodes_chosen"] == "held out by the training run"
+    assert res_val["episodes_trained_on"] == []
+    res_all = off.evaluate_checkpoint(copy, root, episodes="all", stride=5)
+    assert res_all["episodes"] == [0, 1] and res_all["episodes_trained_on"] == [0]
+    with pytest.raises(ValueError, match="episodes=\\[7\\]: not in"):
+        off.evaluate_checkpoint(copy, root, episodes=[7], stride=5)
+    other = tmp_path / "other_dataset"
+    with pytest.raises(ValueError, match="held out no episodes of"):
+        off.held_out_episodes(copy, other)
 
 
 def test_offline_evaluation_takes_the_policys_recorded_mode(held_out, deploy_kit):
     """The mode is the checkpoint's config.json `action_mode`; a dataset of the other mode, or an
     explicit mode contradicting the checkpoint's, is refused before any prediction."""
-    from dexroam_train.deploy.manifest import BundleError
+    from dexroam_train.policies.bundle import BundleError
 
     _, root = held_out  # relative actions
     model_dir = next(
         deploy_kit.checkpoint("dexroam_pi05", "absolute")["run_dir"].rglob("pretrained_model")
     )
     with pytest.raises(ValueError, match="dataset's actions are relative, the policy's absolute"):
-        off.evaluate_checkpoint(model_dir, root, stride=7)
+        off.evaluate_checkpoint(model_dir, root, "all", stride=7)
     with pytest.raises(BundleError, match="records action_mode 'absolute', not 'relative'"):
-        off.evaluate_checkpoint(model_dir, root, stride=7, action_mode="relative")
+        off.evaluate_checkpoint(model_dir, root, "all", stride=7, action_mode="relative")

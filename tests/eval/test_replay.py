@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from dexroam_train import geometry as geo
-from dexroam_train.data_adapters.alignment.action_semantic import build_action, build_state
+from dexroam_train.core import geometry as geo
+from dexroam_train.core.action_space import ActionSpace, encode_state
 from dexroam_train.eval import replay as rp
 
 
@@ -97,7 +97,7 @@ def test_unreachable_targets_are_reported_as_ik_failures(reachable_targets):
 
 def test_targets_from_states_and_composed_actions_agree(make_s1_episode):
     ep = make_s1_episode(np.random.default_rng(3), 15, "human", "pour_water")
-    state, action = build_state(ep), build_action(ep)
+    state, action = encode_state(ep), ActionSpace().encode(ep, dtype=np.float32)
     from_states = rp.targets_from_states(state)
     closed = rp.targets_from_actions(state, action, mode="closed_loop")
     opened = rp.targets_from_actions(state, action, mode="open_loop")
@@ -106,7 +106,9 @@ def test_targets_from_states_and_composed_actions_agree(make_s1_episode):
         assert np.allclose(closed.poses[c][:-1], from_states.poses[c][1:], atol=1e-5)
         assert np.allclose(opened.poses[c][:-1], from_states.poses[c][1:], atol=1e-4)
         assert np.allclose(from_states.poses[c], getattr(ep, c), atol=1e-6)
-    absolute = rp.targets_from_actions(state, build_action(ep, "absolute"), semantics="absolute")
+    absolute = rp.targets_from_actions(
+        state, ActionSpace.parse("absolute").encode(ep, dtype=np.float32), semantics="absolute"
+    )
     assert np.allclose(
         absolute.poses["torso"][:-1], geo.pose9_to_matrix(state[1:, 18:27]), atol=1e-5
     )
@@ -115,7 +117,7 @@ def test_targets_from_states_and_composed_actions_agree(make_s1_episode):
 def test_replay_decodes_actions_with_the_datasets_recorded_mode(tmp_path, meta_only_dataset):
     from omegaconf import OmegaConf
 
-    from dexroam_train.action_space import ActionSpace
+    from dexroam_train.core.action_space import ActionSpace
     from dexroam_train.evaluate import _replay_action_space
 
     ab, plain = (

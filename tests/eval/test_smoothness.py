@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from dexroam_train import layout
+from dexroam_train.core import layout
 from dexroam_train.eval import smoothness as sm
 
 # Minimum-jerk point-to-point movement x(t) = A (10 tau^3 - 15 tau^4 + 6 tau^5), tau = t / T.

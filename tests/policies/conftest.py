@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import torch
 
-from dexroam_train import layout
+from dexroam_train.core import layout
 
 TASKS = ["pick up the cup and place it on the table", "open the drawer"]
 

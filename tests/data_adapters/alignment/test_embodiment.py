@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dexroam_train import geometry as geo
+from dexroam_train.core import geometry as geo
 from dexroam_train.data_adapters.alignment.embodiment import EmbodimentConfig, align_body
 from dexroam_train.data_adapters.human_capture import HumanCaptureReader
 from dexroam_train.data_adapters.synthetic import (

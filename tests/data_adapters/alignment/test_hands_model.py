@@ -1,4 +1,4 @@
-"""The XHand model (assets/xhand_urdf.py) and the dex-retargeting configs next to it.
+"""The XHand model (assets/xhand.py) and the dex-retargeting configs next to it.
 
 Checks the real model's frame convention (z along the fingers, flexion about +y toward +x,
 thumb on -y left / +y right), names `{side}_hand_<joint>`, limits, the thumb_rota_joint1 rpy,
@@ -13,15 +13,15 @@ import pytest
 import yaml
 from scipy.spatial.transform import Rotation
 
-from dexroam_train import layout
+from dexroam_train.core import layout
 from dexroam_train.data_adapters.alignment import hands as H
-from dexroam_train.data_adapters.assets import xhand_urdf
+from dexroam_train.core import xhand
 
 SIDES = ("left", "right")
 
 
 def _model(side: str):
-    model = pin.buildModelFromUrdf(str(xhand_urdf.urdf_path(side)))
+    model = pin.buildModelFromUrdf(str(xhand.urdf_path(side)))
     return model, model.createData()
 
 
@@ -34,8 +34,8 @@ def _q(**joints: float) -> np.ndarray:
 
 @pytest.mark.parametrize("side", SIDES)
 def test_urdf_files_match_generator_names_and_limits(side):
-    path = xhand_urdf.urdf_path(side)
-    assert path.read_text() == xhand_urdf.urdf_text(side), f"regenerate {path.name}"
+    path = xhand.urdf_path(side)
+    assert path.read_text() == xhand.urdf_text(side), f"regenerate {path.name}"
     model, _ = _model(side)
     assert model.nq == 12
     names = [n for i, n in enumerate(model.names) if model.nqs[i] > 0]
@@ -45,7 +45,7 @@ def test_urdf_files_match_generator_names_and_limits(side):
         i = model.joints[model.getJointId(name)].idx_q
         assert model.lowerPositionLimit[i] == pytest.approx(layout.XHAND_LIMITS[k, 0])
         assert model.upperPositionLimit[i] == pytest.approx(layout.XHAND_LIMITS[k, 1])
-    for link in [f"{side}_hand_link"] + xhand_urdf.tip_links(side):
+    for link in [f"{side}_hand_link"] + xhand.tip_links(side):
         assert model.existFrame(link), link
 
 
@@ -104,11 +104,11 @@ def test_right_hand_mirrors_left():
 
 @pytest.mark.parametrize("side", SIDES)
 def test_retargeting_yml_has_the_public_settings(side):
-    cfg = yaml.safe_load(xhand_urdf.retargeting_config_path(side).read_text())["retargeting"]
+    cfg = yaml.safe_load(xhand.retargeting_config_path(side).read_text())["retargeting"]
     assert cfg["type"] == "vector" and cfg["target_joint_names"] is None
     assert cfg["target_origin_link_names"] == [f"{side}_hand_link"] * 5
-    assert cfg["target_task_link_names"] == xhand_urdf.tip_links(side)
+    assert cfg["target_task_link_names"] == xhand.tip_links(side)
     assert cfg["target_link_human_indices"] == [[0] * 5, [4, 9, 14, 19, 24]]
     assert (cfg["scaling_factor"], cfg["huber_delta"], cfg["normal_delta"]) == (1.2, 0.02, 0.008)
     assert cfg["low_pass_alpha"] == 0.5 and cfg["add_dummy_free_joint"] is False
-    assert (xhand_urdf.ASSET_DIR / cfg["urdf_path"]).resolve() == xhand_urdf.urdf_path(side)
+    assert (xhand.ASSET_DIR / cfg["urdf_path"]).resolve() == xhand.urdf_path(side)

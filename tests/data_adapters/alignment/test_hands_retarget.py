@@ -15,7 +15,7 @@ import pytest
 import yaml
 from scipy.spatial.transform import Rotation
 
-from dexroam_train import layout
+from dexroam_train.core import layout
 from dexroam_train.data_adapters.alignment import hands as H
 
 

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from dexroam_train import geometry as geo
+from dexroam_train.core import geometry as geo
+from dexroam_train.core.action_space import base_motion
 from dexroam_train.data_adapters.alignment import action_semantic as sem
 from dexroam_train.data_adapters.alignment.temporal import (
     TargetLength,
@@ -109,7 +110,7 @@ def test_base_yaw_across_pi_stays_continuous():
     assert np.allclose(yaw[0], 3.0) and np.allclose(
         geo.wrap_angle(yaw[-1]), geo.wrap_angle(3.0 + 0.02 * 59)
     )
-    deltas = sem.base_actions(out)[:-1]
+    deltas = base_motion(out)[:-1]
     assert np.abs(deltas[:, 2]).max() < 0.02  # no spurious +-2pi turn in the base action
     # planar path is kept: the summed motion reaches the original end point
     end = geo.integrate_planar(deltas, out.base_pose[0])[-1]
@@ -128,7 +129,7 @@ def test_images_use_nearest_frames_and_base_delta_is_integrated():
     recorded.base_pose, recorded.base_delta = None, steps
     out = resample_by_progress(recorded, 19)
     assert out.base_delta is None and out.base_pose is not None
-    total = geo.integrate_planar(sem.base_actions(out)[:-1])[-1]
+    total = geo.integrate_planar(base_motion(out)[:-1])[-1]
     assert np.allclose(total, geo.integrate_planar(steps[:-1])[-1], atol=1e-9)
 
 

@@ -14,9 +14,12 @@ import numpy as np
 import pytest
 import torch
 
-from dexroam_train import layout
-from dexroam_train.action_decoder import ActionDecoder
-from dexroam_train.export import BundleError, export_bundle, find_pretrained_dir, load_bundle, main
+from dexroam_train.core.action_space import ActionSpace
+from dexroam_train.core import layout
+from dexroam_train.deploy.export import export_bundle, find_pretrained_dir
+from dexroam_train.export import main
+from dexroam_train.policies.bundle import BundleError
+from dexroam_train.policies.runtime import load_bundle
 
 POLICY_TYPES = ["dexroam_pi05", "dexroam_groot"]
 
@@ -37,7 +40,7 @@ def test_bundle_reproduces_the_original_policy(policy_type, tmp_path, deploy_kit
     assert not np.allclose(bundle.infer(obs, seed=5)["actions"], expected)
     # commands are the decoder's output on the returned actions, in the recorded action mode
     assert bundle.metadata["action_mode"] == "absolute"
-    cmd = ActionDecoder("absolute").decode(got["actions"], obs[layout.STATE_KEY]).to_dict()
+    cmd = ActionSpace("absolute").decode(got["actions"], obs[layout.STATE_KEY]).to_dict()
     np.testing.assert_allclose(got["commands"]["arm_left"], cmd["arm_left"])
     np.testing.assert_allclose(got["commands"]["base_path"], cmd["base_path"])
 
@@ -98,7 +101,7 @@ def test_bundle_contents_and_model_card(deploy_kit):
     assert meta["n_parameters"] > 1000
     act_layout = json.loads((out / "action_layout.json").read_text())
     assert (
-        act_layout["action"] == layout.describe("absolute")["action"]
+        act_layout["action"] == ActionSpace.parse("absolute").describe()["action"]
     )  # the fixture trained absolute actions
     assert act_layout["action_mode"] == "absolute"
     assert act_layout["action_mode_source"] == "policy config (config.json)"
@@ -130,7 +133,7 @@ def test_load_path_imports_neither_hydra_nor_training(tmp_path, deploy_kit):
     code = textwrap.dedent(f"""
         import json, sys
         import numpy as np
-        from dexroam_train.deploy import load_policy
+        from dexroam_train.policies.runtime import load_policy
         data = np.load({str(obs_file)!r})
         obs = {{k: data[k] for k in data.files}}
         obs["task"] = {obs["task"]!r}
@@ -154,13 +157,10 @@ def test_load_path_imports_neither_hydra_nor_training(tmp_path, deploy_kit):
     )
     allowed = {
         "dexroam_train",
-        "dexroam_train.deploy",
-        "dexroam_train.deploy.runtime",
-        "dexroam_train.deploy.manifest",
-        "dexroam_train.action_decoder",
-        "dexroam_train.action_space",
-        "dexroam_train.layout",
-        "dexroam_train.geometry",
+        "dexroam_train.core",
+        "dexroam_train.core.action_space",
+        "dexroam_train.core.layout",
+        "dexroam_train.core.geometry",
     }
     assert "dexroam_train.policies.pi05.modeling_pi05" in ours
     assert [
@@ -332,7 +332,7 @@ def test_training_records_are_read_typed(tmp_path, deploy_kit, caplog):
 
 def test_action_mode_resolution():
     from dexroam_train.deploy.training_record import TrainingRecord
-    from dexroam_train.export import resolve_action_mode
+    from dexroam_train.deploy.export import resolve_action_mode
 
     # the policy config's typed field (config.json) is where the trainer puts the mode
     def recorded(mode):  # a checkpoint's training record (train_config.yaml's data.action_mode)
@@ -385,7 +385,7 @@ def test_runtime_loads_a_plain_checkpoint_too(tmp_path, deploy_kit):
     refused; a checkpoint saved before the field existed needs the mode given to decode."""
     import shutil
 
-    from dexroam_train.deploy import load_policy
+    from dexroam_train.policies.runtime import load_policy
 
     ck = deploy_kit.checkpoint("dexroam_pi05")
     pretrained = find_pretrained_dir(ck["run_dir"])

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from dexroam_train.client import Gr00tClient, OpenpiClient
-from dexroam_train.deploy import load_policy
+from dexroam_train.policies.runtime import load_policy
 
 
 def _free_port() -> int:

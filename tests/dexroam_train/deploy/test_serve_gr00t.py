@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 import zmq
 
-from dexroam_train.deploy import load_policy
+from dexroam_train.policies.runtime import load_policy
 from dexroam_train.deploy.zmq_server import ZmqPolicyServer
 
 

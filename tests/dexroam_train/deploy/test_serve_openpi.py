@@ -27,8 +27,9 @@ import pytest
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
-from dexroam_train import layout
-from dexroam_train.deploy import InputMapping, load_policy
+from dexroam_train.core import layout
+from dexroam_train.deploy import InputMapping
+from dexroam_train.policies.runtime import load_policy
 from dexroam_train.deploy.websocket_server import WebsocketPolicyServer
 
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from dexroam_train import layout
+from dexroam_train.core import layout
 from dexroam_train.training import mixture
 
 H = 6

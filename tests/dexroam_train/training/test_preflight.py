@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dexroam_train import layout
+from dexroam_train.core import layout
 
 COMMON = [
     "policy=pi05_tiny",

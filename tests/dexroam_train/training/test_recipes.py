@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 from safetensors.torch import load_file
 
-from dexroam_train.training.validation import METRICS
+from dexroam_train.eval.action_errors import METRICS
 
 TINY = [
     "policy.chunk_size=4",
@@ -119,7 +119,8 @@ def test_sweep_two_stage_reuse_not_applicable_and_report(roots, tmp_path):
     assert any(x.get("final") for x in lines)
 
     # the CLI's checkpoint is a deployable one: export -> bundle -> inference with absolute commands
-    from dexroam_train.export import export_bundle, load_bundle
+    from dexroam_train.deploy.export import export_bundle
+    from dexroam_train.policies.runtime import load_bundle
 
     bundle = export_bundle(last, tmp_path / "bundle").bundle
     policy = load_bundle(bundle, device="cpu")

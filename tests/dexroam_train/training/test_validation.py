@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from dexroam_train import geometry, layout
+from dexroam_train.core import geometry, layout
 from dexroam_train.training.schedules import lr_lambda, warmup_steps_for
-from dexroam_train.training.validation import METRICS, ErrorAccumulator, component_errors
+from dexroam_train.eval.action_errors import METRICS, ErrorAccumulator, component_errors
 
 
 def _identity_action(n: int) -> np.ndarray:

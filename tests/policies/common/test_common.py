@@ -10,7 +10,7 @@ from lerobot.processor import PolicyProcessorPipeline
 from lerobot.processor.converters import policy_action_to_transition, transition_to_policy_action
 from torch import nn
 
-from dexroam_train import layout
+from dexroam_train.core import layout
 from dexroam_train.policies.common import flow_matching as fm
 from dexroam_train.policies.common import normalization as nz
 from dexroam_train.policies.common import pretrained, tokenizer, vision

@@ -29,7 +29,7 @@ from lerobot.policies.groot.modeling_groot import GrootPolicy
 from safetensors.torch import load_file
 from transformers import Qwen2VLImageProcessor, Qwen3VLConfig, Qwen3VLVideoProcessor
 
-from dexroam_train import layout
+from dexroam_train.core import layout
 from dexroam_train.policies.common.tokenizer import build_tiny_tokenizer
 from dexroam_train.policies.factory import make_policy_and_processors
 from dexroam_train.policies.groot.configuration_groot import DexroamGrootConfig

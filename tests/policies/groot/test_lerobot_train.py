@@ -7,7 +7,7 @@ from pathlib import Path
 
 import torch
 
-from dexroam_train import layout
+from dexroam_train.core import layout
 
 
 def test_lerobot_train_two_steps_cpu(tmp_path: Path, converted_dataset, run_lerobot_train) -> None:

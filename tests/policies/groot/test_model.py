@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from dexroam_train import layout
+from dexroam_train.core import layout
 from dexroam_train.policies.common.processing import load_pre_post_processors
 from dexroam_train.policies.factory import make_policy_and_processors
 from dexroam_train.policies.groot.configuration_groot import DexroamGrootConfig

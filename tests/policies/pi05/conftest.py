@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import pytest
 import torch
 
-from dexroam_train import layout
+from dexroam_train.core import layout
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ from lerobot.policies.common.vla_utils import (
     resize_with_pad_torch,
 )
 
-from dexroam_train import layout
+from dexroam_train.core import layout
 from dexroam_train.policies.pi05.backbone import make_att_2d_masks
 from dexroam_train.policies.pi05.images import prepare_images
 from dexroam_train.policies.pi05.modeling_pi05 import DexroamPi05Policy

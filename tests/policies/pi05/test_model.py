@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from dexroam_train import layout
+from dexroam_train.core import layout
 from dexroam_train.policies.common import flow_matching as fm
 from dexroam_train.policies.pi05.backbone import AdaRMSNorm, make_att_2d_masks
 from dexroam_train.policies.pi05.modeling_pi05 import DexroamPi05Policy

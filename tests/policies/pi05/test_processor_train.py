@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from dexroam_train import layout
+from dexroam_train.core import layout
 from dexroam_train.policies.pi05.backbone import make_att_2d_masks
 from dexroam_train.policies.pi05.configuration_pi05 import DexroamPi05Config
 from dexroam_train.policies.pi05.processor_pi05 import (

@@ -1,13 +1,15 @@
-"""The one deployment runtime: `load_policy(dir)` -> observation -> batch -> chunk -> ActionDecoder.
+"""The one policy runtime: `load_policy(dir)` -> observation -> batch -> chunk -> absolute commands.
 
-Used alike by the servers, the offline evaluation (`dexroam_train.eval.offline`) and the export's
-load-and-infer check, so what is evaluated and checked is what a robot runs.
+Used alike by the servers (`dexroam_train.deploy`), the offline and closed-loop evaluations
+(`dexroam_train.eval`) and the export's load-and-infer check, so what is evaluated and checked is
+what a robot runs. It lives with the policies (below evaluation and deployment in the layers):
+loading a trained policy and decoding its chunks is what both of them need.
 
-`load_policy` reads an export bundle (manifest verified, action mode as recorded) or a plain
-LeRobot `pretrained_model/` directory (a training checkpoint: no manifest, the action mode must be
-given to decode commands). It imports torch, safetensors, LeRobot's policy/processor classes,
-`dexroam_train.policies`, `layout`, `geometry`, `action_decoder` and this package: never Hydra nor
-`dexroam_train.training` (a test checks `sys.modules` in a fresh interpreter).
+`load_policy` reads an export bundle (manifest verified, action mode as recorded in bundle.json)
+or a plain LeRobot `pretrained_model/` directory (a training checkpoint: the action mode is its
+config.json's `action_mode` field). It imports torch, safetensors, LeRobot's policy/processor
+classes, `dexroam_train.policies` and `dexroam_train.core`: never Hydra nor the training or
+deployment code (a test checks `sys.modules` in a fresh interpreter).
 """
 
 from __future__ import annotations
@@ -21,10 +23,9 @@ from typing import Any
 
 import numpy as np
 
-from dexroam_train import layout
-from dexroam_train.action_decoder import ActionDecoder
-from dexroam_train.action_space import ActionSpace
-from dexroam_train.deploy.manifest import (
+from dexroam_train.core import layout
+from dexroam_train.core.action_space import ActionSpace
+from dexroam_train.policies.bundle import (
     ACTION_LAYOUT,
     BUNDLE_FORMAT,
     BUNDLE_META,
@@ -62,7 +63,7 @@ class DeployedPolicy:
         postprocessor: Any,
         meta: dict,
         device: str,
-        action_mode: str | None,
+        action_mode: str,
     ):
         self.directory = directory
         self.policy = policy
@@ -70,19 +71,17 @@ class DeployedPolicy:
         self.postprocessor = postprocessor
         self.meta = meta
         self.device = device
-        self.decoder = ActionDecoder(action_mode) if action_mode is not None else None
+        self.space = ActionSpace.parse(action_mode, where=f"{directory}: action_mode")
         self.is_bundle = (directory / BUNDLE_META).is_file()
         layout_file = directory / ACTION_LAYOUT
         self.action_layout = (
-            json.loads(layout_file.read_text())
-            if layout_file.is_file()
-            else layout.describe(action_mode or "relative")
+            json.loads(layout_file.read_text()) if layout_file.is_file() else self.space.describe()
         )
         self._warned_sizes: set[tuple[int, ...]] = set()
 
     @property
-    def action_mode(self) -> str | None:
-        return self.decoder.action_mode if self.decoder is not None else None
+    def action_mode(self) -> str:
+        return self.space.mode
 
     @property
     def horizon(self) -> int | None:
@@ -209,13 +208,8 @@ class DeployedPolicy:
         return self.predict_batch(self.to_batch(observation), seed=seed)[0]
 
     def decode(self, actions: np.ndarray, state: np.ndarray) -> dict:
-        if self.decoder is None:
-            raise BundleError(
-                f"{self.directory}: no action_mode recorded (a checkpoint saved before its "
-                f"{CONFIG} had the action_mode field); "
-                "load_policy(..., action_mode='relative'|'absolute') to decode commands"
-            )
-        return self.decoder.decode(actions, np.asarray(state, dtype=np.float64)).to_dict()
+        """Absolute commands (`ActionSpace.decode`, joints clipped to the limits) as a dict."""
+        return self.space.decode(actions, np.asarray(state, dtype=np.float64)).to_dict()
 
     def infer(self, observation: dict, seed: int | None = None) -> dict:
         actions = self.predict_chunk(observation, seed=seed).astype(np.float32)
@@ -223,7 +217,7 @@ class DeployedPolicy:
 
     def dummy_observation(self, height: int | None = None, width: int | None = None) -> dict:
         """A valid observation (grey images, a neutral state) for checks and warm-up."""
-        from dexroam_train import geometry as geo
+        from dexroam_train.core import geometry as geo
 
         shape = self.meta.get("input_features", {}).get(layout.IMAGE_KEYS[0]) or [3, 48, 64]
         h = height or int(shape[-2])
@@ -237,10 +231,6 @@ class DeployedPolicy:
         obs[layout.STATE_KEY] = state
         obs[TASK_KEY] = "warm-up"
         return obs
-
-
-# Kept for callers of the former `dexroam_train.export.BundlePolicy`.
-BundlePolicy = DeployedPolicy
 
 
 def horizon_of(policy_cfg: dict) -> int | None:
@@ -287,8 +277,7 @@ def _checkpoint_meta(directory: Path) -> dict:
         "input_features": feature_shapes(cfg, "input_features"),
         "output_features": feature_shapes(cfg, "output_features"),
         "policy_config": cfg,
-        # the policy config's typed field; checkpoints saved before it existed have none
-        "action_mode": cfg.get("action_mode"),
+        "action_mode": cfg.get("action_mode"),  # the policy config's typed field
     }
 
 
@@ -309,9 +298,9 @@ def load_policy(
     dtype: None keeps the trained dtypes; "bfloat16" casts the weights for GPU serving (pi0.5
     keeps its norms float32), "float32" for exact CPU inference.
     action_mode: how the decoder reads the arm/torso slots. A bundle records it in bundle.json, a
-    checkpoint in its config.json (the policy config's `action_mode` field); an explicit value
-    that disagrees is refused. Only a checkpoint saved before that field existed needs it given
-    to decode commands."""
+    checkpoint in its config.json (the policy config's `action_mode` field); that record is the
+    one owner: an explicit value is only checked against it, and a directory without the record
+    is refused (it was not written by this version's trainer or export)."""
     import torch
     from lerobot.configs.policies import PreTrainedConfig
 
@@ -333,17 +322,22 @@ def load_policy(
     else:
         meta, recorded_in = _checkpoint_meta(directory), directory / CONFIG
     recorded = meta.get("action_mode")
-    if recorded is not None:
-        try:
-            recorded = ActionSpace.parse(recorded, where=str(recorded_in)).mode
-        except ValueError as exc:
-            raise BundleError(str(exc)) from None
-        if action_mode is not None and action_mode != recorded:
-            raise BundleError(
-                f"{recorded_in}: the {'bundle' if recorded_in.name == BUNDLE_META else 'checkpoint'}"
-                f" records action_mode {recorded!r}, not {action_mode!r}"
-            )
-    action_mode = recorded or action_mode
+    if recorded is None:
+        raise BundleError(
+            f"{recorded_in}: no field 'action_mode' (written by an earlier dexroam-train: the "
+            "policy config records it since the action space got its one owner; re-export or "
+            "retrain with this version)"
+        )
+    try:
+        recorded = ActionSpace.parse(recorded, where=str(recorded_in)).mode
+    except ValueError as exc:
+        raise BundleError(str(exc)) from None
+    if action_mode is not None and action_mode != recorded:
+        raise BundleError(
+            f"{recorded_in}: the {'bundle' if recorded_in.name == BUNDLE_META else 'checkpoint'}"
+            f" records action_mode {recorded!r}, not {action_mode!r}"
+        )
+    action_mode = recorded
     device = device or ("cuda" if torch.cuda.is_available() else "cpu")
 
     # Importing the policy's modeling and processor modules registers its config class and its

@@ -9,7 +9,7 @@
 4. export the final checkpoint as a deployment bundle;
 5. print what was written where.
 
-`python -m dexroam_train.training.demo --out DIR --robot-episodes 6 --steps 40 ...` runs a
+`python -m dexroam_train.demo --out DIR --robot-episodes 6 --steps 40 ...` runs a
 smaller or larger variant (the tests use a reduced one).
 """
 
@@ -150,7 +150,7 @@ def train_demo(s: DemoSettings, robot_root: Path, human_root: Path) -> dict[str,
 
 def export_demo(checkpoint: Path, out: Path) -> Path | None:
     try:
-        from dexroam_train.export import export_bundle
+        from dexroam_train.deploy.export import export_bundle
     except ImportError:  # export not installed in this checkout
         return None
     return export_bundle(checkpoint, out, overwrite=True).bundle
@@ -217,7 +217,7 @@ def main(argv: list[str] | None = None) -> None:
 
     quiet_known_warnings()
     ap = argparse.ArgumentParser(
-        prog="python -m dexroam_train.training.demo", description=__doc__.split("\n\n")[0]
+        prog="python -m dexroam_train.demo", description=__doc__.split("\n\n")[0]
     )
     ap.add_argument(
         "--out", default=None, help="output directory (default outputs/demo/<timestamp>)"

@@ -1,4 +1,4 @@
-"""The read side of converted datasets (`dexroam_train.dataset_meta`): every episode's source comes
+"""The read side of converted datasets (`dexroam_train.core.dataset_meta`): every episode's source comes
 from LeRobot's own columns, so it survives LeRobot's dataset tools (merge, delete, split), and
 training on the edited datasets uses the right episodes."""
 
@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 
-from dexroam_train.dataset_meta import DatasetMetadataError, DexroamDatasetMetadata
+from dexroam_train.core.dataset_meta import DatasetMetadataError, DexroamDatasetMetadata
 from dexroam_train.training import mixture
 
 

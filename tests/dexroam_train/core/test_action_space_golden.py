@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dexroam_train.action_space import ActionSpace
-from dexroam_train.data_adapters.alignment.action_semantic import build_state
+from dexroam_train.core.action_space import ActionSpace
+from dexroam_train.core.action_space import encode_state
 from dexroam_train.data_adapters.dexroam_hdf5 import (
     DexRoamHDF5Reader,
     synthetic_dexroam_arrays,
@@ -32,7 +32,7 @@ def episode(tmp_path_factory):
 
 @pytest.mark.parametrize("mode", ["relative", "absolute"])
 def test_encode_and_decode_reproduce_the_recorded_arrays(mode, golden, episode):
-    state = build_state(episode, dtype=np.float64)
+    state = encode_state(episode, dtype=np.float64)
     np.testing.assert_allclose(state, golden["state"], atol=FLOAT32_TOLERANCE)
     space = ActionSpace(mode)
     actions = space.encode(episode)

@@ -209,44 +209,6 @@ def join_action(parts: dict[str, np.ndarray]) -> np.ndarray:
     return join(parts, ACTION_COMPONENTS)
 
 
-def describe(action_mode: str = "relative") -> dict:
-    """A JSON-serializable description of both spaces (saved with datasets and export bundles).
-    action_mode="absolute" (the paper's ablation): the arm/torso action slots hold the next
-    absolute root-frame pose instead of the relative transform (`action_space.ActionSpace`
-    says which components are relative)."""
-    from dexroam_train.action_space import ActionSpace  # imports this module
-
-    space = ActionSpace.parse(action_mode, where="layout.describe(action_mode)")
-
-    def comp(c: Component, is_action: bool) -> dict:
-        semantics = c.semantics
-        if is_action:
-            semantics = "relative" if space.is_relative(c.name) else "absolute"
-        return {
-            "start": c.start,
-            "end": c.stop,
-            "kind": c.kind,
-            "semantics": semantics,
-            "units": c.units,
-            "names": list(c.dim_names),
-        }
-
-    return {
-        "rot6d": "first two rows of the rotation matrix, row-major (r00 r01 r02 r10 r11 r12)",
-        "action_mode": space.mode,
-        "relative_pose": "dT_t = T_t^-1 T_{t+1}, targets compose as T_t @ dT_t",
-        "planar": "(dx, dy, dtheta) of the next base pose in the current base frame",
-        "state": {
-            "dim": STATE_DIM,
-            "components": {c.name: comp(c, False) for c in STATE_COMPONENTS},
-        },
-        "action": {
-            "dim": ACTION_DIM,
-            "components": {c.name: comp(c, True) for c in ACTION_COMPONENTS},
-        },
-    }
-
-
 # Data sources. The mixture loader puts `SOURCE_ID_KEY` (int64, index into SOURCES) in every
 # batch; policies map it to an embodiment id by config. Stock lerobot-train batches lack it:
 # policies then assume "robot".

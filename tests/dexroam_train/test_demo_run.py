@@ -9,7 +9,7 @@ from pathlib import Path
 
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from dexroam_train.training.demo import DemoSettings, run_demo
+from dexroam_train.demo import DemoSettings, run_demo
 
 
 def test_demo_reduced_end_to_end(tmp_path, capsys):

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from dexroam_train import geometry as geo
+from dexroam_train.core import geometry as geo
 
 
 def random_poses(rng, shape):

@@ -1,4 +1,4 @@
-"""ActionDecoder against known answers: composed relative transforms, absolute mode, base path
+"""ActionSpace.decode against known answers: composed relative transforms, absolute mode, base path
 across +-pi, clipping, shapes and errors."""
 
 from __future__ import annotations
@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from dexroam_train import geometry as geo
-from dexroam_train import layout
-from dexroam_train.action_decoder import ActionDecoder, RobotCommands
-from dexroam_train.data_adapters.alignment.action_semantic import build_action, build_state
+from dexroam_train.core import geometry as geo
+from dexroam_train.core import layout
+from dexroam_train.core.action_space import RobotCommands
+from dexroam_train.core.action_space import ActionSpace, encode_state
 from dexroam_train.data_adapters.episode import Episode
 
 BASE = layout.action_slice("base")
@@ -46,10 +46,10 @@ def _episode(rng: np.random.Generator, n: int = 20) -> Episode:
 def test_relative_chunk_composes_to_known_absolute_targets():
     rng = np.random.default_rng(0)
     ep = _episode(rng)
-    state = build_state(ep).astype(np.float64)
-    action = build_action(ep, "relative").astype(np.float64)
+    state = encode_state(ep).astype(np.float64)
+    action = ActionSpace.parse("relative").encode(ep, dtype=np.float32).astype(np.float64)
     t, H = 3, 8
-    cmd = ActionDecoder("relative").decode(action[t : t + H], state[t])
+    cmd = ActionSpace("relative").decode(action[t : t + H], state[t])
     assert isinstance(cmd, RobotCommands) and cmd.horizon == H
     for name in layout.POSE_COMPONENTS:
         truth = getattr(ep, name)[t + 1 : t + H + 1]
@@ -88,7 +88,7 @@ def test_hand_built_chunk_known_answer():
         p1[6:9] += 0.01 * p1[3:6]
         chunk[0, layout.action_slice(name)] = p0
         chunk[1, layout.action_slice(name)] = p1
-    cmd = ActionDecoder().decode(chunk, state)
+    cmd = ActionSpace().decode(chunk, state)
     np.testing.assert_allclose(cmd.arm_right[0, :3, 3], [1.1, 0.0, 0.0], atol=1e-12)
     np.testing.assert_allclose(cmd.arm_right[1, :3, 3], [1.1, 0.1, 0.0], atol=1e-12)
     np.testing.assert_allclose(cmd.torso[1, :3, :3], geo.rot_z(np.pi / 2), atol=1e-12)
@@ -97,13 +97,13 @@ def test_hand_built_chunk_known_answer():
 def test_absolute_mode_passes_targets_through():
     rng = np.random.default_rng(1)
     ep = _episode(rng)
-    state = build_state(ep).astype(np.float64)
-    action = build_action(ep, "absolute").astype(np.float64)
-    cmd = ActionDecoder("absolute").decode(action[:5], state[0])
+    state = encode_state(ep).astype(np.float64)
+    action = ActionSpace.parse("absolute").encode(ep, dtype=np.float32).astype(np.float64)
+    cmd = ActionSpace("absolute").decode(action[:5], state[0])
     for name in layout.POSE_COMPONENTS:
         np.testing.assert_allclose(getattr(cmd, name), getattr(ep, name)[1:6], atol=1e-5)
     # the same chunk read as relative would be wrong: the mode matters
-    wrong = ActionDecoder("relative").decode(action[:5], state[0])
+    wrong = ActionSpace("relative").decode(action[:5], state[0])
     assert np.abs(wrong.arm_left[:, :3, 3] - ep.arm_left[1:6, :3, 3]).max() > 1e-2
     assert cmd.to_dict()["action_mode"] == "absolute"
 
@@ -116,7 +116,7 @@ def test_planar_integration_across_pi():
     state = np.zeros(layout.STATE_DIM)
     for name in layout.POSE_COMPONENTS:
         state[layout.state_slice(name)] = geo.matrix_to_pose9(np.eye(4))
-    path = ActionDecoder().decode(chunk, state).base_path
+    path = ActionSpace().decode(chunk, state).base_path
     expected_xy = [[0, 0], [1, 0], [1, 1], [0, 1], [0, 0]]
     np.testing.assert_allclose(path[:, :2], expected_xy, atol=1e-12)
     np.testing.assert_allclose(path[:, 2], np.arange(5) * np.pi / 2, atol=1e-12)  # continuous
@@ -125,7 +125,7 @@ def test_planar_integration_across_pi():
     chunk[:, BASE] = [0.1, 0.0, 0.0]
     chunk[0, DTHETA] = np.pi - 0.05
     chunk[1:, DTHETA] = 0.1  # yaw goes pi-0.05 -> pi+0.05 -> ...
-    path = ActionDecoder().decode(chunk, state).base_path
+    path = ActionSpace().decode(chunk, state).base_path
     assert np.all(np.diff(path[1:, 2]) > 0)
     assert path[2, 2] > np.pi
     np.testing.assert_allclose(
@@ -141,7 +141,7 @@ def test_clipping_to_hardware_limits():
     chunk[:, layout.action_slice("hand_right")] = -5.0
     chunk[:, layout.action_slice("head")] = [[3.0, -3.0], [0.1, 0.2], [-2.0, 2.0]]
     state = np.zeros(layout.STATE_DIM)
-    cmd = ActionDecoder().decode(chunk, state)
+    cmd = ActionSpace().decode(chunk, state)
     np.testing.assert_array_equal(
         cmd.hand_left, np.broadcast_to(layout.XHAND_LIMITS[:, 1], (3, 12))
     )
@@ -150,16 +150,16 @@ def test_clipping_to_hardware_limits():
     )
     np.testing.assert_allclose(cmd.head, [[1.57, -1.22], [0.1, 0.2], [-1.57, 1.22]])
     assert cmd.clipped == {"hand_left": 36, "hand_right": 36, "head": 4}
-    raw = ActionDecoder(clip_hands=False, clip_head=False).decode(chunk, state)
+    raw = ActionSpace().decode(chunk, state, clip_hands=False, clip_head=False)
     assert raw.hand_left.max() == 5.0 and raw.clipped["head"] == 0
 
 
 def test_batched_chunks_match_per_sample():
     rng = np.random.default_rng(2)
     eps = [_episode(rng) for _ in range(3)]
-    states = np.stack([build_state(e)[0] for e in eps])
-    actions = np.stack([build_action(e)[:6] for e in eps])
-    dec = ActionDecoder()
+    states = np.stack([encode_state(e)[0] for e in eps])
+    actions = np.stack([ActionSpace().encode(e, dtype=np.float32)[:6] for e in eps])
+    dec = ActionSpace()
     batched = dec.decode(actions, states)
     assert batched.arm_left.shape == (3, 6, 4, 4) and batched.base_path.shape == (3, 7, 3)
     for b in range(3):
@@ -171,7 +171,7 @@ def test_batched_chunks_match_per_sample():
 
 
 def test_bad_inputs_name_the_problem():
-    dec = ActionDecoder()
+    dec = ActionSpace()
     with pytest.raises(ValueError, match="actions"):
         dec.decode(np.zeros((4, layout.ACTION_DIM - 1)), np.zeros(layout.STATE_DIM))
     with pytest.raises(ValueError, match="observation.state"):
@@ -181,4 +181,4 @@ def test_bad_inputs_name_the_problem():
     with pytest.raises(ValueError, match=r"non-finite value at index \[2, 7\]"):
         dec.decode(bad, np.zeros(layout.STATE_DIM))
     with pytest.raises(ValueError, match="action_mode"):
-        ActionDecoder("delta")
+        ActionSpace("delta")

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from dexroam_train import geometry as geo
-from dexroam_train import layout
-from dexroam_train.action_space import ACTION_MODES, ActionSpace
-from dexroam_train.data_adapters.alignment.action_semantic import build_action, build_state
+from dexroam_train.core import geometry as geo
+from dexroam_train.core import layout
+from dexroam_train.core.action_space import ACTION_MODES, ActionSpace
+from dexroam_train.core.action_space import encode_state
 from dexroam_train.data_adapters.episode import Episode
 
 
@@ -68,7 +68,7 @@ def test_relative_and_absolute_components_follow_the_mode():
     for space in (rel, ab):
         names = set(space.relative_components) | set(space.absolute_components)
         assert names == {c.name for c in layout.ACTION_COMPONENTS}
-        described = layout.describe(space.mode)["action"]["components"]
+        described = ActionSpace.parse(space.mode).describe()["action"]["components"]
         assert {n for n, c in described.items() if c["semantics"] == "relative"} == set(
             space.relative_components
         )
@@ -79,7 +79,7 @@ def test_decode_inverts_encode(mode: str):
     ep = _episode()
     space = ActionSpace.parse(mode)
     actions = space.encode(ep)
-    state = build_state(ep, dtype=np.float64)
+    state = encode_state(ep, dtype=np.float64)
     assert actions.shape == (len(ep), layout.ACTION_DIM) and actions.dtype == np.float64
     for t, H in ((0, 15), (4, 6)):
         cmd = space.decode(actions[t : t + H], state[t])
@@ -99,7 +99,9 @@ def test_decode_inverts_encode(mode: str):
         yaw_err = np.angle(np.exp(1j * (cmd.base_path[:, 2] - truth[:, 2])))
         np.testing.assert_allclose(yaw_err, 0.0, atol=1e-6)
     # the dataset's float32 actions are the same encoding
-    np.testing.assert_allclose(build_action(ep, mode), actions.astype(np.float32))
+    np.testing.assert_allclose(
+        ActionSpace.parse(mode).encode(ep, dtype=np.float32), actions.astype(np.float32)
+    )
 
 
 def test_known_answers():
@@ -126,7 +128,7 @@ def test_known_answers():
     ab = ActionSpace("absolute").encode(ep)[:, sl]
     np.testing.assert_allclose(ab[:, 0], [0.1, 0.3, 0.3])  # the next pose, held at the end
     # a chunk of two +0.5 m steps from a state at x = 1 reaches x = 1.5 and 2.0
-    state = build_state(ep, dtype=np.float64)[0]
+    state = encode_state(ep, dtype=np.float64)[0]
     state[layout.state_slice("arm_left")][0] = 1.0
     chunk = np.zeros((2, layout.ACTION_DIM))
     chunk[:, sl] = geo.matrix_to_pose9(np.eye(4))

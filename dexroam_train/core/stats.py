@@ -12,7 +12,7 @@ themselves, exactly:
   float32 per frame: about 440 MB for a million frames), so exact is affordable.
 
 Used by the dataset writer (`meta/stats.json` of a new dataset), by the trainer (stats over the
-training episodes only, per source and pooled) and by `python -m dexroam_train.stats ROOT`, which
+training episodes only, per source and pooled) and by `python -m dexroam_train.core.stats ROOT`, which
 recomputes a dataset's `meta/stats.json` after it was edited (e.g. by `lerobot-edit-dataset`).
 """
 
@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dexroam_train import layout
+from dexroam_train.core import layout
 
 QUANTILES: dict[str, float] = {"q01": 0.01, "q10": 0.10, "q50": 0.50, "q90": 0.90, "q99": 0.99}
 QUANTILE_METHOD = "linear"
@@ -130,7 +130,7 @@ def write_dataset_stats(root: str | Path, stats: Mapping[str, Mapping[str, np.nd
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m dexroam_train.stats",
+        prog="python -m dexroam_train.core.stats",
         description="Recompute a converted dataset's meta/stats.json (state and action: exact "
         "quantiles, min/max/mean/std over every frame), e.g. after lerobot-edit-dataset.",
     )

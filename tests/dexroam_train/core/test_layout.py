@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from dexroam_train import layout
+from dexroam_train.core.action_space import ActionSpace
+from dexroam_train.core import layout
 
 
 def test_dimensions_and_contiguity():
@@ -55,7 +56,7 @@ def test_split_join_round_trip():
 
 
 def test_describe_is_consistent():
-    d = layout.describe()
+    d = ActionSpace().describe()
     assert d["action"]["components"]["base"] == {
         "start": 53,
         "end": 56,
@@ -68,7 +69,9 @@ def test_describe_is_consistent():
         d["action"]["components"]["arm_left"]["semantics"] == "relative"
         and d["action_mode"] == "relative"
     )
-    ab = layout.describe("absolute")  # the ablation: arm/torso slots hold the next absolute pose
+    ab = ActionSpace.parse(
+        "absolute"
+    ).describe()  # the ablation: arm/torso slots hold the next absolute pose
     assert {n: c["semantics"] for n, c in ab["action"]["components"].items()} == {
         "hand_left": "absolute",
         "hand_right": "absolute",
@@ -80,7 +83,7 @@ def test_describe_is_consistent():
     }
     assert ab["state"] == d["state"]
     with pytest.raises(ValueError, match="action_mode"):
-        layout.describe("delta")
+        ActionSpace.parse("delta").describe()
     assert layout.XHAND_LIMITS.shape == (12, 2)
     assert (layout.XHAND_LIMITS[:, 0] < layout.XHAND_LIMITS[:, 1]).all()
 

@@ -27,17 +27,32 @@ deployment surface that loads without the training code.
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
-from typing import TYPE_CHECKING, Literal
+from typing import Literal, Protocol
 
 import numpy as np
 
-from dexroam_train import geometry as geo
-from dexroam_train import layout
+from dexroam_train.core import geometry as geo
+from dexroam_train.core import layout
 
-if TYPE_CHECKING:
-    from dexroam_train.data_adapters.episode import Episode
 
 ActionMode = Literal["relative", "absolute"]
+
+
+class Trajectories(Protocol):
+    """What the encoders read: a demonstration's absolute per-component trajectories in the
+    robot's frames (`data_adapters.episode.Episode` is one)."""
+
+    arm_left: np.ndarray  # (T, 4, 4) poses in the base / root frame
+    arm_right: np.ndarray
+    torso: np.ndarray
+    hand_left: np.ndarray  # (T, 12) joint positions (rad)
+    hand_right: np.ndarray
+    head: np.ndarray  # (T, 2) yaw, pitch (rad)
+    base_pose: np.ndarray | None  # (T, 3) planar x, y, yaw in a fixed frame, or
+    base_delta: np.ndarray | None  # (T, 3) recorded per-step planar motion
+    recorded_relative: dict[str, np.ndarray] | None  # (T, 4, 4) dT as a recorder wrote them
+
+
 ACTION_MODES: tuple[str, ...] = ("relative", "absolute")
 DEFAULT_ACTION_MODE: ActionMode = "relative"
 
@@ -81,13 +96,75 @@ class ActionSpace:
             return False
         return component.semantics == "relative"
 
-    # ------------------------------------------------------------------ encode / decode
-    def encode(self, episode: Episode) -> np.ndarray:
-        """(T, 56) float64 actions of an episode's absolute trajectories."""
-        # imported here: the deployment surface loads without the data adapters
-        from dexroam_train.data_adapters.alignment.action_semantic import build_action
+    def describe(self) -> dict:
+        """A JSON-serializable description of both spaces in this mode (saved with datasets and
+        export bundles): every component's slice, kind, units, dimension names and whether its
+        action slots are relative or absolute here."""
 
-        return build_action(episode, self, dtype=np.float64)
+        def component(c: layout.Component, is_action: bool) -> dict:
+            semantics = c.semantics
+            if is_action:
+                semantics = "relative" if self.is_relative(c.name) else "absolute"
+            return {
+                "start": c.start,
+                "end": c.stop,
+                "kind": c.kind,
+                "semantics": semantics,
+                "units": c.units,
+                "names": list(c.dim_names),
+            }
+
+        return {
+            "rot6d": "first two rows of the rotation matrix, row-major (r00 r01 r02 r10 r11 r12)",
+            "action_mode": self.mode,
+            "relative_pose": "dT_t = T_t^-1 T_{t+1}, targets compose as T_t @ dT_t",
+            "planar": "(dx, dy, dtheta) of the next base pose in the current base frame",
+            "state": {
+                "dim": layout.STATE_DIM,
+                "components": {c.name: component(c, False) for c in layout.STATE_COMPONENTS},
+            },
+            "action": {
+                "dim": layout.ACTION_DIM,
+                "components": {c.name: component(c, True) for c in layout.ACTION_COMPONENTS},
+            },
+        }
+
+    # ------------------------------------------------------------------ encode / decode
+    def encode(self, trajectories: Trajectories, dtype: type = np.float64) -> np.ndarray:
+        """(T, 56) actions of a demonstration's absolute trajectories (the paper's action
+        semantics, section 3.2): relative poses dT_t = T_t^-1 T_{t+1} in their own current frame
+        (or the next absolute pose in absolute mode), next-step hand and head joints, the planar
+        base motion in the current base frame. The last frame has no successor and holds
+        (identity motion, current joints, zero base motion). Computed in float64, returned as
+        `dtype` (datasets store float32)."""
+        parts: dict[str, np.ndarray] = {
+            name: next_step(getattr(trajectories, name))
+            for name in (*layout.HAND_COMPONENTS, "head")
+        }
+        parts["base"] = base_motion(trajectories)
+        recorded = trajectories.recorded_relative or {}
+        for name in layout.POSE_COMPONENTS:
+            poses = getattr(trajectories, name)
+            if not self.is_relative(name):
+                parts[name] = geo.matrix_to_pose9(next_step(poses))
+            elif name in recorded:
+                parts[name] = geo.matrix_to_pose9(recorded[name])
+            else:
+                parts[name] = geo.matrix_to_pose9(relative_motion(poses))
+        return layout.join_action(parts).astype(dtype)
+
+    def absolute_from_states(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
+        """(T, 56) absolute-mode actions rebuilt from a (T, 53) state sequence and its actions in
+        this mode: the next step's poses, hands and head (the last frame holds); the base keeps
+        its planar motion. Equals `ActionSpace("absolute").encode` of the demonstration the
+        states came from."""
+        state = np.asarray(state, dtype=np.float64)
+        action = np.asarray(action, dtype=np.float64)
+        following = layout.split_state(next_step(state))
+        absolute = ActionSpace("absolute")
+        parts = {c: following[c] for c in absolute.absolute_components}
+        parts |= {c: action[:, layout.action_slice(c)] for c in absolute.relative_components}
+        return layout.join_action(parts)
 
     def decode(
         self,
@@ -204,6 +281,43 @@ class RobotCommands:
 
 
 # ---------------------------------------------------------------------- helpers
+def encode_state(trajectories: Trajectories, dtype: type = np.float32) -> np.ndarray:
+    """(T, 53) states (float32 by default, as datasets store them) of absolute trajectories."""
+    parts = {
+        name: geo.matrix_to_pose9(getattr(trajectories, name)) for name in layout.POSE_COMPONENTS
+    }
+    parts |= {name: getattr(trajectories, name) for name in (*layout.HAND_COMPONENTS, "head")}
+    return layout.join_state(parts).astype(dtype)
+
+
+def next_step(values: np.ndarray) -> np.ndarray:
+    """values[t+1] for t < T-1, values[T-1] for the last frame (hold)."""
+    return np.concatenate([values[1:], values[-1:]], axis=0)
+
+
+def relative_motion(poses: np.ndarray) -> np.ndarray:
+    """(T, 4, 4) absolute poses -> (T, 4, 4) with T_t^-1 T_{t+1}, identity at the last frame."""
+    rel = np.broadcast_to(np.eye(4), poses.shape).copy()
+    if len(poses) > 1:
+        rel[:-1] = geo.consecutive_relative(poses)
+    return rel
+
+
+def base_motion(trajectories: Trajectories) -> np.ndarray:
+    """(T, 3) planar base motion (dx, dy, dtheta) in the current base frame: from the base poses
+    when recorded, else the recorded deltas, else none (a fixed base)."""
+    T = len(trajectories.hand_left)
+    if trajectories.base_pose is not None:
+        out = np.zeros((T, 3))
+        if T > 1:
+            pose = trajectories.base_pose
+            out[:-1] = geo.planar_delta_xyyaw(pose[:-1], pose[1:])
+        return out
+    if trajectories.base_delta is not None:
+        return np.asarray(trajectories.base_delta, dtype=np.float64)
+    return np.zeros((T, 3))
+
+
 def compose_relative_chunk(T0: np.ndarray, dT: np.ndarray) -> np.ndarray:
     """T0 (..., 4, 4), dT (..., H, 4, 4) -> targets (..., H, 4, 4); target k = T0 dT_0 ... dT_k."""
     out = np.empty(dT.shape, dtype=np.float64)

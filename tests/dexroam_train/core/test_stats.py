@@ -1,5 +1,5 @@
 """Dataset stats are stats of the frames: exact quantiles over every frame (as openpi's norm
-stats), written by the converter and recomputed by `python -m dexroam_train.stats ROOT`."""
+stats), written by the converter and recomputed by `python -m dexroam_train.core.stats ROOT`."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from dexroam_train import layout
-from dexroam_train.stats import QUANTILES, frame_stats
+from dexroam_train.core import layout
+from dexroam_train.core.stats import QUANTILES, frame_stats
 
 
 def _frames(root, feature):
@@ -67,7 +67,9 @@ def test_stats_cli_recomputes_after_lerobot_deletes_an_episode(dataset, tmp_path
     delete_episodes(src, [0], output_dir=edited, repo_id="local/stats_edited")
     (edited / "meta" / "dexroam.json").write_text((dataset / "meta" / "dexroam.json").read_text())
     run = subprocess.run(
-        [sys.executable, "-m", "dexroam_train.stats", str(edited)], capture_output=True, text=True
+        [sys.executable, "-m", "dexroam_train.core.stats", str(edited)],
+        capture_output=True,
+        text=True,
     )
     assert run.returncode == 0, run.stderr
     assert "over" in run.stdout and str(edited) in run.stdout
@@ -81,7 +83,9 @@ def test_stats_cli_recomputes_after_lerobot_deletes_an_episode(dataset, tmp_path
 
 def test_stats_cli_on_a_directory_that_is_no_dataset(tmp_path):
     run = subprocess.run(
-        [sys.executable, "-m", "dexroam_train.stats", str(tmp_path)], capture_output=True, text=True
+        [sys.executable, "-m", "dexroam_train.core.stats", str(tmp_path)],
+        capture_output=True,
+        text=True,
     )
     assert run.returncode == 2
     assert run.stderr.strip().startswith("error:") and "Traceback" not in run.stderr

@@ -24,8 +24,8 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any
 
-from dexroam_train import layout
-from dexroam_train.action_space import DEFAULT_ACTION_MODE, ActionSpace
+from dexroam_train.core import layout
+from dexroam_train.core.action_space import DEFAULT_ACTION_MODE, ActionSpace
 
 DEXROAM_INFO = "meta/dexroam.json"
 SOURCE_COLUMN = "dexroam/source"  # in LeRobot's meta/episodes table

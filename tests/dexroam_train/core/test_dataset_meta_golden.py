@@ -1,5 +1,5 @@
 """Golden input and output of the one reader of converted datasets: a mixed robot + human
-dataset written by the converter before `dexroam_train.dataset_meta` existed (and before the
+dataset written by the converter before `dexroam_train.core.dataset_meta` existed (and before the
 writer added the per-frame `dexroam.source_id` feature), with the episodes that version's
 trainer catalog read from it (tests/fixtures/golden/mixed_dataset_v0*). Today's reader, catalog
 and preflight must read the same episodes from it, so datasets converted then still train."""
@@ -11,7 +11,7 @@ import shutil
 
 import pytest
 
-from dexroam_train.dataset_meta import DexroamDatasetMetadata
+from dexroam_train.core.dataset_meta import DexroamDatasetMetadata
 from dexroam_train.training import mixture
 from dexroam_train.training.preflight import check_datasets
 
