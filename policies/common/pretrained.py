@@ -19,7 +19,9 @@ Strict loading (`strict=True`, or `check_report` on a report): the load FAILS, l
 offending groups, when a source tensor is unused (other than dropped on purpose, or matching
 `allow_unused`), a model tensor keeps its fresh init (missing, not matching `allow_missing`), or
 a tensor is re-initialized that `expected_reinit` does not declare. Patterns are regexes matched
-in full against source keys (unused) or model keys (missing, re-initialized).
+in full against source keys (unused) or model keys (missing, re-initialized). A policy's default
+declaration is `width_reinit`: its width-dependent modules, each only where this checkpoint's
+state / action width differs from the model's (at equal widths a wrong shape fails).
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from __future__ import annotations
 import json
 import logging
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -134,6 +136,36 @@ def check_report(
     raise PretrainedLoadError("\n".join(lines))
 
 
+@dataclass(frozen=True)
+class WidthDependent:
+    """A module whose weight holds a slot width (state or action dimension) on one axis: a width
+    that differs from the checkpoint's is the one expected reason to re-initialize it."""
+
+    modules: str  # regex (full match) of the module's model keys, weight and bias
+    weight: str  # the model key of its weight
+    axis: int  # the weight's axis holding the width
+
+
+def width_reinit(report: LoadReport, width_dependent: Sequence[WidthDependent]) -> list[str]:
+    """The `modules` regexes of those width-dependent modules whose weight this load
+    re-initialized because the width differs, and only the width (every other axis equal). A
+    re-initialized module whose width matches (another hidden size or slot count) is not among
+    them, so a strict load that declares only these fails on it."""
+    shapes = {key: (src, dst) for key, src, dst in report.reinitialized}
+    explained = []
+    for dep in width_dependent:
+        if dep.weight not in shapes:
+            continue
+        src, dst = shapes[dep.weight]
+        same_rank = len(src) == len(dst)
+        others_equal = same_rank and all(
+            s == d for i, (s, d) in enumerate(zip(src, dst, strict=True)) if i != dep.axis
+        )
+        if others_equal and src[dep.axis] != dst[dep.axis]:
+            explained.append(dep.modules)
+    return explained
+
+
 def map_key(key: str, rules: Sequence[KeyRule]) -> tuple[bool, str | None]:
     """(matched, target) for one source key; target None means 'drop on purpose'."""
     for pattern, target in rules:
@@ -152,13 +184,14 @@ def load_with_key_map(
     whole_modules: bool = True,
     tied: Sequence[str] = (),
     strict: bool = False,
-    expected_reinit: Sequence[str] = (),
+    expected_reinit: Sequence[str] | Callable[[LoadReport], Sequence[str]] = (),
     allow_unused: Sequence[str] = (),
     allow_missing: Sequence[str] = (),
     source_name: str = "checkpoint",
 ) -> LoadReport:
     """Copy `source_state` into `model` through `rules`, returning the report (also logged).
-    `strict=True` checks it with `check_report` (before anything is copied)."""
+    `strict=True` checks it with `check_report` (before anything is copied); `expected_reinit`
+    may be a function of the report (e.g. `width_reinit`, which needs the shapes it found)."""
     target_state = model.state_dict()
     report = LoadReport()
     to_load: dict[str, Tensor] = {}
@@ -196,6 +229,8 @@ def load_with_key_map(
     if strict_unmapped and report.unused:
         raise KeyError(f"checkpoint keys without a rule: {report.unused[:10]}")
     if strict:
+        if callable(expected_reinit):
+            expected_reinit = expected_reinit(report)
         check_report(
             report,
             expected_reinit=expected_reinit,

@@ -16,8 +16,11 @@ Layouts (source key -> our `DexroamGrootModel` key), recognized from the tensor 
 With the release's slot widths (`max_state_dim = max_action_dim = 132`, 32 embodiment slots) every
 tensor of an N1.7 checkpoint loads one to one (the LM head is the tied copy of the embeddings).
 With native 53/56-D slots the three width-dependent projections (state encoder layer1, action
-encoder w1, action decoder layer2; weight and bias) are re-initialized: `REINIT_53_56D`, the
-default of `pretrained_reinit`. Loading is strict by default (policies/common/pretrained.py).
+encoder w1, action decoder layer2; weight and bias) are re-initialized. The default of
+`pretrained_reinit` declares each of them only where the checkpoint's slot width differs from the
+model's (`width_reinit`): at equal widths (the release's 132-D slots on a 132-D model) a
+wrong-shaped tensor fails the strict load like any other. Loading is strict by default
+(policies/common/pretrained.py).
 """
 
 from __future__ import annotations
@@ -34,19 +37,23 @@ from dexroam_train.policies.common.pretrained import (
     KeyRule,
     LoadReport,
     PretrainedLoadError,
+    WidthDependent,
     check_report,
     key_groups,
     load_with_key_map,
     read_state_dict,
+    width_reinit,
 )
 
 logger = logging.getLogger(__name__)
 
-# the documented re-initialized projections at native 53/56-D widths (model keys)
-REINIT_53_56D = [
-    r"state_encoder\.layer1\.(weight|bias)",
-    r"action_encoder\.w1\.(weight|bias)",
-    r"action_decoder\.layer2\.(weight|bias)",
+# The width-dependent projections (model keys): re-initialized as whole modules (weight and bias)
+# when the checkpoint's state or action slot width differs, e.g. at native 53/56-D slots from the
+# release's 132-D ones (CategorySpecificLinear weights are (slots, in, out)).
+WIDTH_DEPENDENT = [
+    WidthDependent(r"state_encoder\.layer1\.(weight|bias)", "state_encoder.layer1.weight", 1),
+    WidthDependent(r"action_encoder\.w1\.(weight|bias)", "action_encoder.w1.weight", 1),
+    WidthDependent(r"action_decoder\.layer2\.(weight|bias)", "action_decoder.layer2.weight", 2),
 ]
 # an LM head is the tied copy of the token embeddings (Qwen3-VL-2B ties them)
 TIED_LM_HEAD = [r"(.*\.)?lm_head\.weight"]
@@ -212,8 +219,12 @@ def load_groot_state(
     return load_with_key_map(model, state, key_map(name, config.select_layer), tied=TIED_LM_HEAD)
 
 
-def declared_reinit(config) -> list[str]:
-    return list(REINIT_53_56D if config.pretrained_reinit is None else config.pretrained_reinit)
+def declared_reinit(config, report: LoadReport) -> list[str]:
+    """What `report` may re-initialize: `pretrained_reinit` as written, or by default
+    (`None`) the width-dependent projections where this checkpoint's widths differ."""
+    if config.pretrained_reinit is not None:
+        return list(config.pretrained_reinit)
+    return width_reinit(report, WIDTH_DEPENDENT)
 
 
 def load_pretrained(model: torch.nn.Module, config) -> dict[str, LoadReport]:
@@ -254,7 +265,7 @@ def check_combined(reports: dict[str, LoadReport], config) -> None:
         path = config.pretrained_vlm_path if name == "vlm" else config.pretrained_groot_path
         check_report(
             other,
-            expected_reinit=declared_reinit(config),
+            expected_reinit=declared_reinit(config, rep),
             allow_unused=config.pretrained_allow_unused,
             allow_missing=config.pretrained_allow_missing,
             source=str(path),

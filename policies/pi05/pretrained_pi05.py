@@ -18,8 +18,8 @@ either bare (converted openpi checkpoints such as lerobot/pi05_base) or under a 
 `paligemma.vision_tower...`, `paligemma.multi_modal_projector...`,
 `paligemma.language_model.model...`; those are mapped too. Text heads (`lm_head`) are dropped on
 purpose: pi0.5 here trains no text loss. The action projections are re-initialized as whole
-modules when their shapes differ (32-D openpi actions vs our 56-D), as the paper does, and are the
-only re-initialization the strict load accepts by default.
+modules when their action width differs (32-D openpi actions vs our 56-D), as the paper does, and
+are the only re-initialization the strict load accepts by default (from a 56-D checkpoint, none).
 """
 
 from __future__ import annotations
@@ -34,8 +34,10 @@ from torch import Tensor, nn
 from dexroam_train.policies.common.pretrained import (
     KeyRule,
     LoadReport,
+    WidthDependent,
     load_with_key_map,
     read_state_dict,
+    width_reinit,
 )
 
 logger = logging.getLogger(__name__)
@@ -84,10 +86,14 @@ LEROBOT_PI05_KEY_MAP: list[KeyRule] = [
 
 # Re-initialized as a whole if any of their tensors has another shape in the checkpoint.
 
-# Tensors that hold the action width: LeRobot/openpi pad actions to 32-D, the project's are 56-D,
+# Modules that hold the action width: LeRobot/openpi pad actions to 32-D, the project's are 56-D,
 # so these are re-initialized (as whole modules, bias included) and declared as such for the
-# strict load (`pretrained_reinit` overrides). pi0.5 has no state projection (state is text).
-REINIT_ACTION_PROJECTIONS: list[str] = [r"model\.action_(in|out)_proj\.(weight|bias)"]
+# strict load where the checkpoint's action width differs (`pretrained_reinit` overrides); from a
+# 56-D checkpoint a wrong shape there fails. pi0.5 has no state projection (state is text).
+ACTION_WIDTH_DEPENDENT = [
+    WidthDependent(r"model\.action_in_proj\.(weight|bias)", "model.action_in_proj.weight", 1),
+    WidthDependent(r"model\.action_out_proj\.(weight|bias)", "model.action_out_proj.weight", 0),
+]
 
 _EMBED_SRC = (
     _SRC + r"paligemma\.(?:model\.language_model|language_model\.model)\.embed_tokens\.weight"
@@ -105,9 +111,13 @@ def rules_for(state: dict[str, Tensor]) -> list[KeyRule]:
     return [(_LM_HEAD_SRC, _DST + "language_model.embed_tokens.weight"), *LEROBOT_PI05_KEY_MAP]
 
 
-def declared_reinit(config) -> list[str]:
+def declared_reinit(config, report: LoadReport) -> list[str]:
+    """What `report` may re-initialize: `pretrained_reinit` as written, or by default (`None`)
+    the action projections where this checkpoint's action width differs."""
     reinit = getattr(config, "pretrained_reinit", None)
-    return list(REINIT_ACTION_PROJECTIONS if reinit is None else reinit)
+    if reinit is not None:
+        return list(reinit)
+    return width_reinit(report, ACTION_WIDTH_DEPENDENT)
 
 
 def load_lerobot_pi05_state(
@@ -123,7 +133,7 @@ def load_lerobot_pi05_state(
         state,
         rules_for(state),
         strict=bool(getattr(cfg, "pretrained_strict", True)),
-        expected_reinit=declared_reinit(cfg),
+        expected_reinit=lambda report: declared_reinit(cfg, report),
         allow_unused=list(getattr(cfg, "pretrained_allow_unused", None) or []),
         allow_missing=list(getattr(cfg, "pretrained_allow_missing", None) or []),
         source_name=source_name,

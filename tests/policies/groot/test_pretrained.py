@@ -331,6 +331,91 @@ def test_released_n1d7_layout_at_native_56d_reinitializes_only_the_projections(m
         check_combined({"groot": rep}, DexroamGrootConfig(preset="n1d7", pretrained_reinit=[]))
 
 
+def _resized(state: dict, key: str, shape: tuple[int, ...]) -> dict:
+    """`state` with tensor `key` replaced by one of another shape (same device and dtype)."""
+    out = dict(state)
+    out[key] = torch.empty(shape, device=state[key].device, dtype=state[key].dtype)
+    return out
+
+
+@pytest.mark.parametrize(
+    ("key", "shape", "named"),
+    [
+        # another hidden size at the release's own 132-D state width
+        ("action_head.state_encoder.layer1.W", (32, 132, 512), "state_encoder.layer1.weight"),
+        # another hidden size at the release's own 132-D action width
+        ("action_head.action_decoder.layer2.W", (32, 512, 132), "action_decoder.layer2.weight"),
+        ("action_head.action_encoder.W1.b", (32, 7), "action_encoder.w1.bias"),
+    ],
+)
+def test_at_release_widths_a_wrong_shaped_projection_fails_the_strict_load(
+    meta_state, key: str, shape: tuple[int, ...], named: str
+) -> None:
+    model, cfg = _meta_model()  # 132-D slots, as the release
+    assert cfg.pretrained_reinit is None  # the default declaration
+    rep = load_groot_state(model, _resized(meta_state("isaac_gr00t_n1d7_3b.json"), key, shape), cfg)
+    assert named in {k for k, _, _ in rep.reinitialized}
+    with pytest.raises(PretrainedLoadError, match="does not declare") as err:
+        check_combined({"groot": rep}, cfg)
+    assert f"    {named}: checkpoint [{', '.join(map(str, shape))}]" in str(err.value)
+
+
+def test_default_reinit_follows_each_slot_width_of_the_checkpoint(meta_state) -> None:
+    # the model's state slots differ from the release's (53 vs 132), its action slots do not:
+    # the state projection may be re-initialized, a wrong-shaped action projection may not
+    model, cfg = _meta_model(max_state_dim=53)
+    release = meta_state("isaac_gr00t_n1d7_3b.json")
+    rep = load_groot_state(model, release, cfg)
+    assert {k for k, _, _ in rep.reinitialized} == {
+        "state_encoder.layer1.weight",
+        "state_encoder.layer1.bias",
+    }
+    check_combined({"groot": rep}, cfg)
+    bad = _resized(release, "action_head.action_encoder.W1.W", (32, 132, 1000))
+    rep = load_groot_state(model, bad, cfg)
+    with pytest.raises(PretrainedLoadError, match="does not declare") as err:
+        check_combined({"groot": rep}, cfg)
+    assert "action_encoder.w1.weight" in str(err.value)
+    assert "state_encoder.layer1" not in str(err.value)  # that one a width change explains
+    # a width change plus another difference (hidden size) is not explained by the width
+    both = _resized(release, "action_head.state_encoder.layer1.W", (32, 132, 512))
+    with pytest.raises(PretrainedLoadError, match="state_encoder.layer1.weight"):
+        check_combined({"groot": load_groot_state(model, both, cfg)}, cfg)
+
+
+def test_policy_at_the_checkpoint_widths_refuses_a_wrong_shaped_state_encoder(tmp_path) -> None:
+    """Through the policy and a checkpoint file at tiny size: the checkpoint's slots are 53/56-D
+    as the model's, so a corrupt `state_encoder.layer1` (another hidden size) fails the load."""
+    torch.manual_seed(0)
+    cfg = DexroamGrootConfig()  # native 53/56-D slots
+    src = n1d7_state(cfg)
+    hid, d, p = cfg.hidden_size, cfg.input_embedding_dim, "action_head"
+    src[f"{p}.state_encoder.layer1.W"] = torch.randn(N_SLOTS, 53, 7)  # hidden 7: corrupt
+    src[f"{p}.action_encoder.W1.W"] = torch.randn(N_SLOTS, 56, d)
+    src[f"{p}.action_decoder.layer2.W"] = torch.randn(N_SLOTS, hid, 56)
+    src[f"{p}.action_decoder.layer2.b"] = torch.randn(N_SLOTS, 56)
+    base = {
+        "pretrained_groot_path": str(_save(tmp_path, src)),
+        "pretrained_embodiment_slots": [3, 4],
+    }
+    with pytest.raises(PretrainedLoadError, match="does not declare") as err:
+        DexroamGrootPolicy(DexroamGrootConfig(**base))
+    assert "state_encoder.layer1.weight: checkpoint [2, 53, 7] vs model [2, 53, 128]" in str(
+        err.value
+    )
+    assert "action_encoder.w1" not in str(err.value)  # its shape matches: loaded
+    # an explicit pretrained_reinit is the user's own declaration and applies as written
+    explicit = [r"state_encoder\.layer1\.(weight|bias)"]
+    DexroamGrootPolicy(DexroamGrootConfig(**base, pretrained_reinit=explicit))
+    # wider slots than the checkpoint's: the width change explains the action projections, not
+    # the state encoder's other hidden size
+    with pytest.raises(PretrainedLoadError, match="does not declare") as err:
+        DexroamGrootPolicy(DexroamGrootConfig(**base, max_state_dim=70, max_action_dim=60))
+    text = str(err.value)
+    assert "state_encoder.layer1.weight: checkpoint [2, 53, 7] vs model [2, 70, 128]" in text
+    assert "action_encoder.w1" not in text and "action_decoder.layer2" not in text
+
+
 def test_released_n1d5_layout_is_refused(meta_state) -> None:
     state = meta_state("isaac_gr00t_n1d5_3b.json")
     assert len(state) == 899

@@ -151,6 +151,30 @@ def test_strict_load_fails_listing_the_groups_and_copies_nothing(tiny_pi05_confi
     assert len(load_lerobot_pi05_state(named, state).missing) == 3
 
 
+def test_from_a_56d_checkpoint_a_wrong_shaped_action_projection_fails(tiny_pi05_config) -> None:
+    """The default declaration covers the action projections only where the checkpoint's action
+    width differs: at 56-D (the project's own checkpoints) another width of the expert side is
+    a failure, not a silent re-initialization."""
+    torch.manual_seed(0)
+    policy = DexroamPi05Policy(tiny_pi05_config(pretrained_allow_unused=[r".*future.*"]))
+    state = synthetic_lerobot_state(policy, action_dim=56)
+    width = policy.config.expert_width
+    state["action_in_proj.weight"] = torch.randn(width + 8, 56)  # 56-D, but another width
+    state["action_in_proj.bias"] = torch.randn(width + 8)
+    with pytest.raises(PretrainedLoadError, match="does not declare") as err:
+        load_lerobot_pi05_state(policy, state)
+    text = str(err.value)
+    assert f"model.action_in_proj.weight: checkpoint [{width + 8}, 56] vs model [{width}, 56]" in (
+        text
+    )
+    assert "action_out_proj" not in text  # its shapes match: it loads
+    # the same corruption in a 32-D checkpoint: the width change does not explain it either
+    state32 = synthetic_lerobot_state(policy, action_dim=32)
+    state32["action_in_proj.weight"] = torch.randn(width + 8, 32)
+    with pytest.raises(PretrainedLoadError, match=r"model\.action_in_proj\.weight"):
+        load_lerobot_pi05_state(policy, state32)
+
+
 def test_pretrained_path_in_config_loads_at_construction(tmp_path, tiny_pi05_config) -> None:
     torch.manual_seed(0)
     donor = DexroamPi05Policy(tiny_pi05_config())
