@@ -46,8 +46,6 @@ from dexroam_train.policies.common.tokenizer import (
 
 from dexroam_train.policies.groot.configuration_groot import DexroamGrootConfig
 
-DEFAULT_TASK = "Perform the task."  # N1.7's prompt for an empty task
-
 
 def formalize_language(text: str) -> str:
     """GR00T N1.7's `formalize_language`: lower case, every character other than letters,
@@ -110,14 +108,18 @@ class GrootPromptTokenizerStep(PromptTokensStep):
         }
 
     def prompt(self, task: str) -> str:
-        """The chat-formatted prompt of one sample, image placeholders expanded."""
-        text = (formalize_language(task) if self.formalize else task) if task else ""
+        """The chat-formatted prompt of one sample, image placeholders expanded. An empty task
+        (or one formalizing to nothing) stays empty, as in the N1.7 release's processor, which
+        puts the text as it is after the images (docs/policy_groot.md: not LeRobot 0.7's
+        "perform the task")."""
+        task = task or ""  # None from a batch without text: empty as well
+        text = formalize_language(task) if self.formalize else task
         conversation = [
             {
                 "role": "user",
                 "content": [
                     *[{"type": "image"} for _ in range(self.num_views)],
-                    {"type": "text", "text": text or DEFAULT_TASK},
+                    {"type": "text", "text": text},
                 ],
             }
         ]
