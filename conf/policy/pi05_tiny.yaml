@@ -9,7 +9,7 @@ num_inference_steps: 10
 # masked black image slots after the two views (+experiment=paper_pi05 sets 1: pi0.5's three slots)
 empty_cameras: 0
 tokenizer_path: builtin:tiny
-tokenizer_max_length: 128
+tokenizer_max_length: 256         # a 53-D state takes up to 171 tokens of the tiny BPE; the rest is the task's
 state_bins: 256
 per_source_stats: true            # normalization stats per source (false: pooled over robot + human)
 pretrained_weights_path: null

@@ -60,7 +60,9 @@ PRESETS: dict[str, dict[str, object]] = {
         "vocab_size": 512,  # the offline byte-level BPE of common.tokenizer (512 incl. specials)
         "expert_width": 32,
         "expert_mlp_dim": 64,
-        "tokenizer_max_length": 128,
+        # the tiny BPE writes a bin in 1-3 tokens: a 53-D state takes up to 171 with the prompt's
+        # frame, which leaves 85 for the task (a 20-word task takes ~50)
+        "tokenizer_max_length": 256,
         "tokenizer_path": "builtin:tiny",
     },
 }

@@ -5,6 +5,9 @@ pooled or per-source stats) -> discretize the normalized state into 256 bins ove
 write it into the prompt "Task: <task>, State: <b0 b1 ...>;\\nAction: " (openpi
 `PaligemmaTokenizer.tokenize` for pi0.5) -> tokenize (BOS first, right padding to
 `tokenizer_max_length`) -> device. Postprocessor: unnormalize the action -> CPU.
+
+Building the pipelines refuses a `tokenizer_max_length` that the prompt of the state alone can
+exceed, counted with the configured tokenizer itself (`Pi05StatePromptTokenizerStep.state_tokens`).
 """
 
 from __future__ import annotations
@@ -67,16 +70,47 @@ class Pi05StatePromptTokenizerStep(PromptTokensStep):
             self._tokenizer = load_tokenizer(self.tokenizer_path)
         return self._tokenizer
 
+    def encode(self, prompt: str) -> list[int]:
+        """Token ids of one prompt, BOS first (added when the tokenizer does not add it)."""
+        bos = self.tokenizer.bos_token_id
+        row = self.tokenizer(prompt, add_special_tokens=True)["input_ids"]
+        if bos is not None and (not row or row[0] != bos):
+            row = [bos, *row]
+        return row
+
+    def state_tokens(self, state_dim: int) -> int:
+        """Tokens (BOS included) of the longest prompt a `state_dim`-D state gives with an empty
+        task: what the state alone takes of `max_length`. Each dimension is written as its own
+        whitespace-separated bin number (-1 .. state_bins - 1), which tokenizers that split at
+        whitespace (the byte-level BPE of builtin:tiny, PaliGemma's SentencePiece) encode
+        independently, so the longest prompt puts every dimension in the bin whose number takes
+        the most tokens; every bin is tried."""
+        return max(
+            len(self.encode(make_prompt("", torch.full((state_dim,), b))))
+            for b in range(-1, self.state_bins)
+        )
+
+    def check_state_fits(self, state_dim: int) -> int:
+        """Refuse a `max_length` the state alone can exceed (pi0.5 sees the state only through
+        the prompt, and truncation cuts its end); returns the tokens left for the task."""
+        needed = self.state_tokens(state_dim)
+        if needed > self.max_length:
+            raise ValueError(
+                f"DexroamPi05Config.tokenizer_max_length={self.max_length} cannot hold the pi0.5 "
+                f"prompt of a {state_dim}-D state: with tokenizer {self.tokenizer_path!r} the "
+                f"state alone takes up to {needed} tokens ('Task: , State: <{state_dim} bins>;"
+                f"\\nAction: ' and BOS), before any task text; set tokenizer_max_length >= "
+                f"{needed} plus room for the task"
+            )
+        return self.max_length - needed
+
     def tokenize(self, prompts: list[str]) -> tuple[Tensor, Tensor]:
         tok = self.tokenizer
-        bos = tok.bos_token_id
         pad = tok.pad_token_id if tok.pad_token_id is not None else 0
         ids = torch.full((len(prompts), self.max_length), pad, dtype=torch.long)
         mask = torch.zeros((len(prompts), self.max_length), dtype=torch.bool)
         for i, prompt in enumerate(prompts):
-            row = tok(prompt, add_special_tokens=True)["input_ids"]
-            if bos is not None and (not row or row[0] != bos):
-                row = [bos, *row]
+            row = self.encode(prompt)
             if len(row) > self.max_length:
                 logger.warning(
                     "pi05 prompt of %d tokens truncated to tokenizer_max_length=%d",
@@ -115,6 +149,12 @@ class Pi05StatePromptTokenizerStep(PromptTokensStep):
         }
 
 
+def state_dim_of(config: DexroamPi05Config) -> int:
+    """The state width the prompt carries: the config's state feature, else the layout's."""
+    feature = (config.input_features or {}).get(layout.STATE_KEY)
+    return int(feature.shape[-1]) if feature is not None else layout.STATE_DIM
+
+
 def make_dexroam_pi05_pre_post_processors(
     config: DexroamPi05Config,
     dataset_stats: dict[str, Any] | None = None,
@@ -126,15 +166,18 @@ def make_dexroam_pi05_pre_post_processors(
             "(real size) or 'builtin:tiny' (tiny configs)"
         )
     normalize, unnormalize = normalizer_steps_for(config, dataset_stats)
+    prompt = Pi05StatePromptTokenizerStep(
+        tokenizer_path=config.tokenizer_path,
+        max_length=config.tokenizer_max_length,
+        state_bins=config.state_bins,
+    )
+    room = prompt.check_state_fits(state_dim_of(config))
+    logger.info("pi05 prompt: %d of tokenizer_max_length tokens left for the task", room)
     input_steps: list[ProcessorStep] = [
         AddBatchDimensionProcessorStep(),
         # normalization first: the state tokens discretize the *normalized* state
         normalize,
-        Pi05StatePromptTokenizerStep(
-            tokenizer_path=config.tokenizer_path,
-            max_length=config.tokenizer_max_length,
-            state_bins=config.state_bins,
-        ),
+        prompt,
         DeviceProcessorStep(device=config.device or "cpu"),
     ]
     output_steps: list[ProcessorStep] = [unnormalize, DeviceProcessorStep(device="cpu")]
