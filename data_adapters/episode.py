@@ -15,7 +15,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from dexroam_train.core.layout import HEAD_LIMITS, IMAGE_KEYS, STATE, XHAND_LIMITS
+from dexroam_train.core.layout import DEXROAM, IMAGE_KEYS
 
 JOINT_UNIT_MARGIN = 0.35  # rad (20 deg) beyond the joint limits that recorded values may reach
 
@@ -115,10 +115,8 @@ class Episode:
         (switchable there); retargeted human hands come out of an optimizer within the limits.
         `fields`: which of hand_left, hand_right, head to check."""
         where = where or self.name or "<episode>"
-        ranges = {"hand_left": XHAND_LIMITS, "hand_right": XHAND_LIMITS, "head": HEAD_LIMITS}
-        for key, limits in ranges.items():
-            if key not in fields:
-                continue
+        for key in fields:
+            limits = DEXROAM.state_component(key).limit_array
             value = np.asarray(getattr(self, key), dtype=np.float64)
             lo, hi = limits[:, 0] - margin, limits[:, 1] + margin
             bad = (value < lo) | (value > hi)
@@ -139,18 +137,12 @@ class Episode:
         """Check shapes and finiteness; raise ValueError naming the episode, field and frame."""
         T = len(self)
         where = self.name or "<episode>"
-        shapes = {
-            "arm_left": (T, 4, 4),
-            "arm_right": (T, 4, 4),
-            "torso": (T, 4, 4),
-            "hand_left": (T, STATE["hand_left"].dim),
-            "hand_right": (T, STATE["hand_right"].dim),
-            "head": (T, STATE["head"].dim),
-        }
-        if self.base_pose is not None:
-            shapes["base_pose"] = (T, 3)
-        if self.base_delta is not None:
-            shapes["base_delta"] = (T, 3)
+        # the layout's table: poses as (T, 4, 4), joints as (T, d), planar motion as (T, 3)
+        shapes = {c.name: (T, 4, 4) if c.kind == "pose9" else (T, c.dim) for c in DEXROAM.state}
+        for name in DEXROAM.planar_components:
+            for key in (f"{name}_pose", f"{name}_delta"):
+                if getattr(self, key) is not None:
+                    shapes[key] = (T, 3)
         for key, shape in shapes.items():
             value = np.asarray(getattr(self, key))
             if value.shape != shape:

@@ -168,52 +168,6 @@ def dataset_features(image_hw: tuple[int, int]) -> dict[str, dict]:
     return feats
 
 
-def modality_json(action_mode: str = "relative") -> dict:
-    """GR00T-style meta/modality.json: [start, end) slices of state and action, the video keys
-    and the language annotation, all derived from `layout`.
-
-    The fields are those of Isaac-GR00T's `LeRobotStateActionMetadata` (start, end, original_key,
-    absolute, rotation_type, dtype). As in GR00T's own datasets, a rotation is a field of its own
-    marked with its `rotation_type`: each 9-D pose component (xyz + rot6d) is written as two
-    fields, `<component>_pos` (3, `rotation_type` null) and `<component>_rot6d` (6,
-    `rotation_6d`); joints and the planar base are one field each. (Our rot6d is the first two
-    ROWS of the rotation matrix, recorded in meta/dexroam.json.)"""
-
-    def entry(
-        start: int, stop: int, key: str, absolute: bool, rotation_type: str | None = None
-    ) -> dict:
-        return {
-            "start": start,
-            "end": stop,
-            "original_key": key,
-            "absolute": absolute,
-            "rotation_type": rotation_type,
-            "dtype": "float32",
-        }
-
-    def fields(c: layout.Component, key: str, absolute: bool) -> dict[str, dict]:
-        if c.kind != "pose9":
-            return {c.name: entry(c.start, c.stop, key, absolute)}
-        return {
-            f"{c.name}_pos": entry(c.start, c.start + 3, key, absolute),
-            f"{c.name}_rot6d": entry(c.start + 3, c.stop, key, absolute, "rotation_6d"),
-        }
-
-    space = ActionSpace.parse(action_mode, where="modality_json(action_mode)")
-    action: dict[str, dict] = {}
-    for c in layout.ACTION_COMPONENTS:
-        action.update(fields(c, layout.ACTION_KEY, not space.is_relative(c.name)))
-    state: dict[str, dict] = {}
-    for c in layout.STATE_COMPONENTS:
-        state.update(fields(c, layout.STATE_KEY, True))
-    return {
-        "state": state,
-        "action": action,
-        "video": {k.rsplit(".", 1)[-1]: {"original_key": k} for k in layout.IMAGE_KEYS},
-        "annotation": {"human.task_description": {"original_key": "task_index"}},
-    }
-
-
 # ---------------------------------------------------------------------------------- video
 # Frame fitting and the per-view encoder live in data_adapters.frames (the one owner of frame
 # handling and video I/O); the builder below calls them.
@@ -432,22 +386,22 @@ class _DatasetBuilder:
         meta.save_episode(ep_index, T, [task], ep_stats, ep_metadata)
         self.records.append(record)
 
-    def finish(self, action_mode: str, extra_info: dict) -> None:
+    def finish(self, space: ActionSpace, extra_info: dict) -> None:
         self.close()
         self.ds.finalize()
         meta_dir = self.root / "meta"
-        (meta_dir / "modality.json").write_text(json.dumps(modality_json(action_mode), indent=2))
+        (meta_dir / "modality.json").write_text(json.dumps(space.modality_json(), indent=2))
         with (self.root / EPISODES_SIDECAR).open("w") as f:
             for record in self.records:
                 f.write(json.dumps(record, sort_keys=True) + "\n")
         info = {
             "converter": "dexroam_train.convert",
             "converter_version": __version__,
-            "action_mode": action_mode,
+            "action_mode": space.mode,
             "fps": self.fps,
             "image_size": list(self.image_hw),
             "video": asdict(self.video),
-            "layout": ActionSpace.parse(action_mode).describe(),
+            "layout": space.describe(),
             **extra_info,
         }
         (self.root / DEXROAM_INFO).write_text(json.dumps(to_jsonable(info), indent=2))
@@ -504,7 +458,7 @@ def write_lerobot_dataset(
     repo_id: str = "local/dexroam",
     fps: int = 30,
     task: str = "",
-    action_mode: str = "relative",
+    action_mode: ActionSpace | str = "relative",
     image_size: Sequence[int] | None = None,
     on_error: OnError = "raise",
     overwrite: bool = False,
@@ -596,7 +550,7 @@ def write_lerobot_dataset(
             detail = "; ".join(f"{f}: {r}" for f, r in skipped)
             raise ConversionError(f"no episode could be converted ({detail or 'no input'})")
         builder.finish(
-            space.mode, {"task": task, "repo_id": repo_id, "skipped": skipped, "sources": sources}
+            space, {"task": task, "repo_id": repo_id, "skipped": skipped, "sources": sources}
         )
         _move_into_place(tmp, output_dir)
     except BaseException:

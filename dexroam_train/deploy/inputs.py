@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from dexroam_train.core import layout
-from dexroam_train.core.action_space import DEFAULT_ACTION_MODE, ActionSpace
+from dexroam_train.core.action_space import ActionSpace
 from dexroam_train.client import keys as wire_keys
 from dexroam_train.policies.runtime import TASK_KEY
 
@@ -183,17 +183,8 @@ def _key_tuple(value: Any, what: str) -> tuple[str, ...]:
 
 
 # ---------------------------------------------------------------------------- Isaac-GR00T layout
-# GR00T modality key -> layout component (the DexRoam modality config and the 53/56-D layout
-# name the same body parts; `layout` owns the slices)
-GR00T_COMPONENTS = {
-    "left_arm": "arm_left",
-    "right_arm": "arm_right",
-    "torso": "torso",
-    "left_dex_hand": "hand_left",
-    "right_dex_hand": "hand_right",
-    "head_joint": "head",
-    "mobile_relative": "base",
-}
+# GR00T modality keys are the layout table's `gr00t_key` (the client's keys module spells the
+# same keys for robots without this package; a test keeps them equal)
 _GR00T_VIDEO_TO_POLICY = dict(zip(wire_keys.GR00T_VIDEO_KEYS, layout.IMAGE_KEYS, strict=True))
 
 
@@ -272,7 +263,7 @@ def gr00t_observations(obs: Any) -> tuple[list[dict], bool, bool]:
         batched_keys.append(batched)
         images[policy_key] = [to_hwc_uint8(f, prefix[0] + vkey) for f in frames]
     parts = []
-    for skey, dim in zip(wire_keys.GR00T_STATE_KEYS, wire_keys.GR00T_STATE_DIMS, strict=True):
+    for skey, dim in ((c.gr00t_key, c.dim) for c in layout.DEXROAM.state):
         if skey not in state:
             raise InputError(
                 f"observation is missing state key {prefix[1] + skey!r} ({dim} values)"
@@ -309,8 +300,7 @@ def gr00t_actions(actions: np.ndarray, flat: bool, batched: bool = True) -> dict
     """(B, H, 56) chunks -> {action key: (B, H, D) float32} ("action.<key>" for flat requests;
     (H, D) for an unbatched request)."""
     out = {}
-    for akey in wire_keys.GR00T_ACTION_KEYS:
-        sl = layout.action_slice(GR00T_COMPONENTS[akey])
+    for akey, sl in ((c.gr00t_key, c.slice) for c in layout.DEXROAM.action):
         part = actions[..., sl] if batched else actions[0, ..., sl]
         out[f"action.{akey}" if flat else akey] = np.ascontiguousarray(part, dtype=np.float32)
     return out
@@ -342,21 +332,19 @@ def gr00t_modality_config_n15(horizon: int) -> dict:
 
     return {
         "video": config([0], [f"video.{k}" for k in wire_keys.GR00T_VIDEO_KEYS]),
-        "state": config([0], [f"state.{k}" for k in wire_keys.GR00T_STATE_KEYS]),
+        "state": config([0], [f"state.{c.gr00t_key}" for c in layout.DEXROAM.state]),
         "action": config(
-            list(range(horizon)), [f"action.{k}" for k in wire_keys.GR00T_ACTION_KEYS]
+            list(range(horizon)), [f"action.{c.gr00t_key}" for c in layout.DEXROAM.action]
         ),
         "language": config([0], [wire_keys.GR00T_LANGUAGE_KEY]),
     }
 
 
-def gr00t_modality_config(horizon: int, action_mode: str | None) -> dict:
+def gr00t_modality_config(horizon: int, space: ActionSpace) -> dict:
     """The DexRoam modality config as Isaac-GR00T's `get_modality_config` endpoint returns it."""
     action_configs = []
-    for akey in wire_keys.GR00T_ACTION_KEYS:
-        comp = layout.ACTION[GR00T_COMPONENTS[akey]]
-        # a plain checkpoint without a recorded mode is described as the default, relative
-        relative = ActionSpace.parse(action_mode or DEFAULT_ACTION_MODE).is_relative(comp.name)
+    for comp in space.layout.action:
+        relative = space.is_relative(comp.name)
         action_configs.append(
             {
                 "rep": "DELTA"
@@ -369,9 +357,9 @@ def gr00t_modality_config(horizon: int, action_mode: str | None) -> dict:
         )
     return {
         "video": _modality([0], list(wire_keys.GR00T_VIDEO_KEYS)),
-        "state": _modality([0], list(wire_keys.GR00T_STATE_KEYS)),
+        "state": _modality([0], [c.gr00t_key for c in space.layout.state]),
         "action": _modality(
-            list(range(horizon)), list(wire_keys.GR00T_ACTION_KEYS), action_configs
+            list(range(horizon)), [c.gr00t_key for c in space.layout.action], action_configs
         ),
         "language": _modality([0], [wire_keys.GR00T_LANGUAGE_KEY]),
     }

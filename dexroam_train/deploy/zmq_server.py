@@ -128,7 +128,7 @@ class ZmqPolicyServer(BackgroundServer):
             horizon = int(self.policy.horizon or 1)
             if n15:
                 return gr00t_modality_config_n15(horizon)
-            return gr00t_modality_config(horizon, self.policy.action_mode)
+            return gr00t_modality_config(horizon, self.policy.space)
         if not isinstance(data, dict):
             raise InputError(f"'data' must be a map, got {type(data).__name__}")
         if endpoint == "get_action" and "observation" not in data:
