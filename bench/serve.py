@@ -82,7 +82,7 @@ def build_bundle(policy_type: str, out: Path, height: int, width: int) -> Path:
     )
     run = out / "run"
     save_checkpoint(run, 1, 1, policy, pre, post, None, None, None)
-    return export_bundle(run, out / "bundle", action_mode="relative").bundle
+    return export_bundle(run, out / "bundle").bundle
 
 
 def timed(fn, n: int) -> list[float]:

@@ -7,7 +7,6 @@ that cannot be exported is one line on stderr and exit status 2.
 from __future__ import annotations
 
 from dexroam_train.cli import OneLineParser, fail
-from dexroam_train.core.action_space import ACTION_MODES
 from dexroam_train.deploy.export import export_bundle
 from dexroam_train.policies.bundle import BundleError
 
@@ -21,23 +20,19 @@ def main(argv: list[str] | None = None) -> None:
         "checkpoint", help="pretrained_model/ dir, checkpoints/<step>/, or a run directory"
     )
     parser.add_argument("out", help="bundle directory to write (must not exist unless --overwrite)")
-    parser.add_argument(
-        "--action-mode",
-        choices=ACTION_MODES,
-        default=None,
-        help="override the action mode (default: the policy config's action_mode field)",
-    )
     parser.add_argument("--overwrite", action="store_true")
     parser.add_argument("--no-check", action="store_true", help="skip the load-and-infer check")
     parser.add_argument(
         "--check-device", default=None, help="device of the check (default: cuda if available)"
     )
     args = parser.parse_args(argv)
+    from dexroam_train.training.console import quiet_known_warnings
+
+    quiet_known_warnings()  # before torch / LeRobot are imported (training/console.py: which, why)
     try:
         s = export_bundle(
             args.checkpoint,
             args.out,
-            args.action_mode,
             args.overwrite,
             check=not args.no_check,
             check_device=args.check_device,
@@ -47,7 +42,7 @@ def main(argv: list[str] | None = None) -> None:
     total = sum(f["bytes"] for f in s.files.values())
     print(
         f"wrote bundle {s.bundle}: {s.policy_type}, horizon {s.horizon}, "
-        f"{s.n_parameters:,} parameters, action_mode {s.action_mode} ({s.action_mode_source}), "
+        f"{s.n_parameters:,} parameters, action_mode {s.action_mode}, "
         f"{len(s.files)} files, {total / 2**20:.1f} MiB"
     )
 

@@ -261,12 +261,27 @@ def policy_directory(path: str | Path) -> Path:
     )
 
 
+# Policy-config fields of earlier dexroam-train versions: refused by name (LeRobot's parser would
+# only say "unknown field"), not read.
+REMOVED_CONFIG_FIELDS = {"horizon": "GR00T's alias of chunk_size was removed; chunk_size owns it"}
+
+
+def refuse_removed_fields(cfg: dict, where: Path) -> None:
+    for name, why in REMOVED_CONFIG_FIELDS.items():
+        if name in cfg:
+            raise BundleError(
+                f"{where}: field {name!r} of an earlier dexroam-train ({why}); "
+                "re-export or retrain with this version"
+            )
+
+
 def _checkpoint_meta(directory: Path) -> dict:
     """bundle.json-like fields of a plain checkpoint, from its config.json."""
     try:
         cfg = json.loads((directory / CONFIG).read_text())
     except json.JSONDecodeError as e:
         raise BundleError(f"{directory / CONFIG}: not valid JSON ({e})") from e
+    refuse_removed_fields(cfg, directory / CONFIG)
     if not cfg.get("type"):
         raise BundleError(
             f"{directory / CONFIG}: field 'type' missing (not a LeRobot PreTrainedConfig)"
@@ -277,8 +292,33 @@ def _checkpoint_meta(directory: Path) -> dict:
         "input_features": feature_shapes(cfg, "input_features"),
         "output_features": feature_shapes(cfg, "output_features"),
         "policy_config": cfg,
-        "action_mode": cfg.get("action_mode"),  # the policy config's typed field
     }
+
+
+def _recorded_action_mode(directory: Path, expected: str | None) -> str:
+    """The policy config's `action_mode` (config.json of a checkpoint or a bundle: the one
+    record); `expected`, when given, must equal it."""
+    where = directory / CONFIG
+    try:
+        recorded = json.loads(where.read_text()).get("action_mode")
+    except json.JSONDecodeError as e:
+        raise BundleError(f"{where}: not valid JSON ({e})") from e
+    if recorded is None:
+        raise BundleError(
+            f"{where}: no field 'action_mode' (written by an earlier dexroam-train: the policy "
+            "config records it since the action space got its one owner; retrain with this "
+            "version)"
+        )
+    try:
+        recorded = ActionSpace.parse(recorded, where=str(where)).mode
+        if expected is not None:
+            expected = ActionSpace.parse(expected, where="load_policy(action_mode)").mode
+    except ValueError as exc:
+        raise BundleError(str(exc)) from None
+    if expected is not None and expected != recorded:
+        kind = "bundle" if (directory / BUNDLE_META).is_file() else "checkpoint"
+        raise BundleError(f"{where}: the {kind} records action_mode {recorded!r}, not {expected!r}")
+    return recorded
 
 
 def load_policy(
@@ -297,10 +337,10 @@ def load_policy(
     inference then pays the compile time, so warm up before serving.
     dtype: None keeps the trained dtypes; "bfloat16" casts the weights for GPU serving (pi0.5
     keeps its norms float32), "float32" for exact CPU inference.
-    action_mode: how the decoder reads the arm/torso slots. A bundle records it in bundle.json, a
-    checkpoint in its config.json (the policy config's `action_mode` field); that record is the
-    one owner: an explicit value is only checked against it, and a directory without the record
-    is refused (it was not written by this version's trainer or export)."""
+    action_mode: how the decoder reads the arm/torso slots. A checkpoint and a bundle record it
+    once, in config.json (the policy config's `action_mode` field); an explicit value is only
+    checked against it, and a directory without the record is refused (it was not written by
+    this version's trainer)."""
     import torch
     from lerobot.configs.policies import PreTrainedConfig
 
@@ -309,35 +349,15 @@ def load_policy(
 
     if dtype is not None and dtype not in INFERENCE_DTYPES:
         raise BundleError(f"dtype {dtype!r}: expected one of {list(INFERENCE_DTYPES)}")
-    if action_mode is not None:
-        try:
-            action_mode = ActionSpace.parse(action_mode, where="load_policy(action_mode)").mode
-        except ValueError as exc:
-            raise BundleError(str(exc)) from None
     directory = policy_directory(path)
     if (directory / BUNDLE_META).is_file():
-        meta, recorded_in = read_bundle_meta(directory), directory / BUNDLE_META
+        meta = read_bundle_meta(directory)
         if verify:
             verify_manifest(directory)
+        refuse_removed_fields(json.loads((directory / CONFIG).read_text()), directory / CONFIG)
     else:
-        meta, recorded_in = _checkpoint_meta(directory), directory / CONFIG
-    recorded = meta.get("action_mode")
-    if recorded is None:
-        raise BundleError(
-            f"{recorded_in}: no field 'action_mode' (written by an earlier dexroam-train: the "
-            "policy config records it since the action space got its one owner; re-export or "
-            "retrain with this version)"
-        )
-    try:
-        recorded = ActionSpace.parse(recorded, where=str(recorded_in)).mode
-    except ValueError as exc:
-        raise BundleError(str(exc)) from None
-    if action_mode is not None and action_mode != recorded:
-        raise BundleError(
-            f"{recorded_in}: the {'bundle' if recorded_in.name == BUNDLE_META else 'checkpoint'}"
-            f" records action_mode {recorded!r}, not {action_mode!r}"
-        )
-    action_mode = recorded
+        meta = _checkpoint_meta(directory)
+    action_mode = _recorded_action_mode(directory, action_mode)
     device = device or ("cuda" if torch.cuda.is_available() else "cpu")
 
     # Importing the policy's modeling and processor modules registers its config class and its

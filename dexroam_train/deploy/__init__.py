@@ -19,7 +19,7 @@ _EXPORTS = {
     "export_bundle": "export",
     "ExportSummary": "export",
     "find_pretrained_dir": "export",
-    "resolve_action_mode": "export",
+    "recorded_action_mode": "export",
     "InputMapping": "inputs",
     "WebsocketPolicyServer": "websocket_server",
     "ZmqPolicyServer": "zmq_server",

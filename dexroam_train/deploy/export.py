@@ -14,8 +14,8 @@ classes, `dexroam_train.{core, policies}`): no Hydra, no training or deployment 
                                               processor pipelines with their normalization state
       (any other file of the checkpoint's pretrained_model/, e.g. tokenizer files)
       normalization_stats.json                the normalization tensors, human-readable
-      action_layout.json                      ActionSpace().describe() + action_mode (+ where it came from:
-                                              the policy config's typed action_mode field)
+      action_layout.json                      the layout in the policy's action mode (readable;
+                                              config.json's action_mode field is the record)
       train_config.json                       the training config, when the checkpoint has one
       bundle.json                             what load_policy reads first (type, horizon, ...)
       README.md                               model card (templates/model_card.md)
@@ -106,33 +106,16 @@ def find_train_config(pretrained: Path) -> TrainingRecord | None:
         return None
 
 
-def resolve_action_mode(
-    explicit: str | None, policy_cfg: dict, training: TrainingRecord | None
-) -> tuple[str, str]:
-    """(action_mode, where it came from). The mode is the policy config's typed `action_mode`
-    field (config.json; the trainer sets it from the datasets' recorded mode). An explicit value
-    overrides it with a warning. Fallback for checkpoints saved before the policy configs had the
-    field: the training config's `data.action_mode` (train_config.yaml, recorded by the trainer).
-    Nothing recorded is an error unless the mode is given explicitly."""
-    recorded: list[tuple[Any, str]] = []
-    if "action_mode" in policy_cfg:
-        recorded.append((policy_cfg["action_mode"], f"policy config ({CONFIG})"))
-    else:
-        if training is not None and training.action_mode is not None:
-            recorded.append((training.action_mode, "training config (data.action_mode)"))
-    found = ([(explicit, "command line")] if explicit else []) + recorded
-    if not found:
+def recorded_action_mode(policy_cfg: dict, where: Path) -> str:
+    """The action mode a policy decodes with: its config.json's typed `action_mode` field, the
+    one record of a checkpoint (the trainer sets it from the datasets' recorded mode)."""
+    if "action_mode" not in policy_cfg:
         raise BundleError(
-            f"no action_mode is recorded for this checkpoint (its {CONFIG} has no action_mode "
-            "field and its training config no data.action_mode): pass --action-mode "
-            "relative|absolute; decoding absolute actions as relative would send the arms to "
-            "wrong targets"
+            f"{where}: no field 'action_mode' (a checkpoint of an earlier dexroam-train, or not "
+            "one of this project's policy types); retrain with this version"
         )
-    mode, origin = found[0]
-    if explicit and recorded and recorded[0][0] != explicit:
-        logger.warning("--action-mode %s overrides %r recorded in %s", explicit, *recorded[0])
     try:
-        return ActionSpace.parse(mode, where=origin).mode, origin
+        return ActionSpace.parse(policy_cfg["action_mode"], where=str(where)).mode
     except ValueError as exc:
         raise BundleError(str(exc)) from None
 
@@ -226,23 +209,12 @@ def make_self_contained(directory: Path) -> dict:
     return rewrites
 
 
-def _record_action_mode(directory: Path, mode: str, rewrites: dict) -> None:
-    """The bundle's config.json carries the mode the bundle decodes with (an explicit
-    --action-mode, or the one filled in for an older checkpoint), as bundle.json does."""
-    cfg = json.loads((directory / CONFIG).read_text())
-    if cfg.get("action_mode") != mode:
-        rewrites[f"{CONFIG}:action_mode"] = cfg.get("action_mode")
-        cfg["action_mode"] = mode
-        (directory / CONFIG).write_text(json.dumps(cfg, indent=4))
-
-
 @dataclass
 class ExportSummary:
     bundle: Path
     policy_type: str
     horizon: int | None
     action_mode: str
-    action_mode_source: str
     n_parameters: int
     files: dict = field(default_factory=dict)
 
@@ -250,7 +222,6 @@ class ExportSummary:
 def export_bundle(
     checkpoint: str | Path,
     out: str | Path,
-    action_mode: str | None = None,
     overwrite: bool = False,
     check: bool = True,
     check_device: str | None = None,
@@ -276,7 +247,7 @@ def export_bundle(
     except Exception as e:  # safetensors raises its own error type
         raise BundleError(f"{src / WEIGHTS}: not a readable safetensors file ({e})") from e
     training = find_train_config(src)
-    mode, mode_source = resolve_action_mode(action_mode, policy_cfg, training)
+    mode = recorded_action_mode(policy_cfg, src / CONFIG)
 
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
@@ -284,13 +255,11 @@ def export_bundle(
     try:
         shutil.copytree(src, tmp, dirs_exist_ok=True, symlinks=False)
         rewrites = make_self_contained(tmp)
-        _record_action_mode(tmp, mode, rewrites)
         if training is not None and not (tmp / LEROBOT_TRAIN_CONFIG).exists():
             config_json = json.dumps(training.config, indent=2, default=str)
             (tmp / LEROBOT_TRAIN_CONFIG).write_text(config_json)
         (tmp / "normalization_stats.json").write_text(json.dumps(_processor_stats(tmp), indent=1))
-        action_layout = ActionSpace.parse(mode).describe()
-        action_layout.update({"action_mode": mode, "action_mode_source": mode_source})
+        action_layout = ActionSpace.parse(mode).describe()  # readable; config.json is the record
         (tmp / ACTION_LAYOUT).write_text(json.dumps(action_layout, indent=2))
         meta = {
             "format": BUNDLE_FORMAT,
@@ -302,8 +271,6 @@ def export_bundle(
             "image_keys": list(layout.IMAGE_KEYS),
             "input_features": feature_shapes(policy_cfg, "input_features"),
             "output_features": feature_shapes(policy_cfg, "output_features"),
-            "action_mode": mode,
-            "action_mode_source": mode_source,
             "n_parameters": n_parameters,
             "source_checkpoint": str(src.resolve()),
             "train_config_file": str(training.path) if training else None,
@@ -341,7 +308,6 @@ def export_bundle(
         policy_type,
         meta["horizon"],
         mode,
-        mode_source,
         meta["n_parameters"],
         manifest["files"],
     )

@@ -40,8 +40,7 @@ def _policy_settings(policy_cfg: dict) -> str:
     return "; ".join(parts) or "(see config.json)"
 
 
-def _action_rows(action_mode: str) -> str:
-    space = ActionSpace.parse(action_mode, where="bundle.json action_mode")
+def _action_rows(space: ActionSpace) -> str:
     rows = []
     for c in layout.ACTION_COMPONENTS:
         sem = "relative" if space.is_relative(c.name) else "absolute"
@@ -64,7 +63,8 @@ def load_template() -> Template:
 
 def model_card(meta: dict, policy_cfg: dict, training: TrainingRecord | None) -> str:
     """README.md of a bundle from its bundle.json fields, policy config and training config."""
-    desc = ActionSpace.parse(meta["action_mode"]).describe()
+    space = ActionSpace.parse(policy_cfg["action_mode"], where="config.json action_mode")
+    desc = space.describe()
     n = int(meta["n_parameters"])
     inputs = "\n".join(f"- `{k}`: {v}" for k, v in meta["input_features"].items())
     values = {
@@ -79,8 +79,7 @@ def model_card(meta: dict, policy_cfg: dict, training: TrainingRecord | None) ->
         "state_dim": meta["state_dim"],
         "state_key": layout.STATE_KEY,
         "action_dim": meta["action_dim"],
-        "action_mode": meta["action_mode"],
-        "action_mode_source": meta.get("action_mode_source", "not recorded"),
+        "action_mode": space.mode,
         "inputs": inputs or "- (not recorded)",
         "training_lines": "\n".join(
             [*training.lines, f"- full training config: `{LEROBOT_TRAIN_CONFIG}`"]
@@ -90,7 +89,7 @@ def model_card(meta: dict, policy_cfg: dict, training: TrainingRecord | None) ->
         "rot6d": desc["rot6d"],
         "relative_pose": desc["relative_pose"],
         "planar": desc["planar"],
-        "action_rows": _action_rows(meta["action_mode"]),
+        "action_rows": _action_rows(space),
         "state_rows": _state_rows(),
     }
     return load_template().substitute(values)

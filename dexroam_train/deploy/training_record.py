@@ -27,7 +27,6 @@ class TrainingRecord:
     path: Path
     trainer: str  # "dexroam-train" | "lerobot-train"
     config: dict[str, Any]  # the whole config (the bundle's train_config.json)
-    action_mode: str | None = None  # data.action_mode, recorded by dexroam-train's trainer
     lines: list[str] = field(default_factory=list)
 
 
@@ -69,7 +68,7 @@ def _dexroam_record(path: Path) -> TrainingRecord:
     if robot.num_val_episodes:
         held_out = f"{robot.num_val_episodes} (val_seed {robot.val_seed})"
         lines.append(f"- held-out robot validation episodes: {held_out}")
-    return TrainingRecord(path, "dexroam-train", cfg.to_dict(), cfg.data.action_mode, lines)
+    return TrainingRecord(path, "dexroam-train", cfg.to_dict(), lines)
 
 
 def _lerobot_record(path: Path) -> TrainingRecord:
@@ -97,7 +96,7 @@ def _lerobot_record(path: Path) -> TrainingRecord:
             lines.append(f"- {label}: `{value}`")
     if dataset.get("repo_id") or dataset.get("root"):
         lines.append(f"- dataset: `{dataset.get('repo_id')}` at `{dataset.get('root')}`")
-    return TrainingRecord(path, "lerobot-train", cfg, None, lines)
+    return TrainingRecord(path, "lerobot-train", cfg, lines)
 
 
 def read_training_record(pretrained: Path) -> TrainingRecord | None:

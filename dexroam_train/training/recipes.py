@@ -285,8 +285,9 @@ def run(cfg: Any) -> dict[str, Any]:
         video_backend=data.video_backend,
     )
     # every dataset must carry the same action semantics; the mode goes into the policy config's
-    # typed `action_mode` field (config.json of every checkpoint), which export, serving and
-    # evaluation read; train_config.yaml records it as `data.action_mode` too
+    # typed `action_mode` field (config.json of every checkpoint: its one record), which export,
+    # serving and evaluation read; `data.action_mode` stays the user's setting (null: the
+    # datasets' mode)
     action_mode = datasets_action_mode(catalog.roots)
     if data.action_mode is not None and data.action_mode != action_mode:
         raise preflight.PreflightError(
@@ -300,7 +301,6 @@ def run(cfg: Any) -> dict[str, Any]:
                 )
             ],
         )
-    data.action_mode = action_mode
     factory = policy_config_factory(config, action_mode)
     result["action_mode"] = action_mode
     split = mixture.split_episodes(

@@ -103,8 +103,10 @@ def test_bundle_contents_and_model_card(deploy_kit):
     assert (
         act_layout["action"] == ActionSpace.parse("absolute").describe()["action"]
     )  # the fixture trained absolute actions
-    assert act_layout["action_mode"] == "absolute"
-    assert act_layout["action_mode_source"] == "policy config (config.json)"
+    # the mode is recorded once, in config.json (bundle.json and action_layout.json do not
+    # repeat it)
+    assert json.loads((out / "config.json").read_text())["action_mode"] == "absolute"
+    assert "action_mode" not in meta and "action_mode" not in act_layout
     stats = json.loads((out / "normalization_stats.json").read_text())
     assert any(stats["policy_preprocessor.json"]) and any(stats["policy_postprocessor.json"])
     manifest = json.loads((out / "manifest.json").read_text())["files"]
@@ -238,13 +240,10 @@ def test_export_errors_and_atomic_overwrite(tmp_path, capsys, deploy_kit):
         export_bundle(bad_ckpt, existing, overwrite=True)
     assert (existing / "keep.txt").exists()
     assert [p.name for p in tmp_path.iterdir() if ".tmp-" in p.name] == []
-    # --action-mode overrides what the checkpoint recorded (and the bundle's config.json says
-    # so too); --overwrite replaces atomically
-    s = export_bundle(pretrained, existing, action_mode="relative", overwrite=True, check=False)
-    assert s.action_mode == "relative" and s.action_mode_source == "command line"
-    assert json.loads((existing / "config.json").read_text())["action_mode"] == "relative"
-    rewrites = json.loads((existing / "bundle.json").read_text())["config_rewrites"]
-    assert rewrites["config.json:action_mode"] == "absolute"
+    # --overwrite replaces atomically; the mode is the checkpoint's, as trained
+    s = export_bundle(pretrained, existing, overwrite=True, check=False)
+    assert s.action_mode == "absolute"
+    assert json.loads((existing / "config.json").read_text())["action_mode"] == "absolute"
     assert not (existing / "keep.txt").exists() and (existing / "manifest.json").exists()
     with pytest.raises(SystemExit):
         main([str(tmp_path / "nope"), str(tmp_path / "b2")])
@@ -330,34 +329,20 @@ def test_training_records_are_read_typed(tmp_path, deploy_kit, caplog):
     assert "No readable training config in the checkpoint" in card
 
 
-def test_action_mode_resolution():
-    from dexroam_train.deploy.training_record import TrainingRecord
-    from dexroam_train.deploy.export import resolve_action_mode
+def test_the_action_mode_is_the_policy_configs_field(tmp_path):
+    """config.json's typed action_mode is the one record; without it (an earlier trainer) the
+    export is refused by name, never guessed (absolute actions decoded as relative send the arms
+    to wrong targets)."""
+    from dexroam_train.deploy.export import recorded_action_mode
 
-    # the policy config's typed field (config.json) is where the trainer puts the mode
-    def recorded(mode):  # a checkpoint's training record (train_config.yaml's data.action_mode)
-        return TrainingRecord(Path("train_config.yaml"), "dexroam-train", {}, mode)
-
-    policy_cfg = {"type": "dexroam_pi05", "action_mode": "absolute"}
-    assert resolve_action_mode(None, policy_cfg, recorded("relative")) == (
-        "absolute",
-        "policy config (config.json)",
+    where = tmp_path / "config.json"
+    assert recorded_action_mode({"type": "dexroam_pi05", "action_mode": "absolute"}, where) == (
+        "absolute"
     )
-    assert resolve_action_mode("relative", policy_cfg, None) == ("relative", "command line")
-    # fallback for checkpoints saved before the field existed: train_config's data.action_mode
-    assert resolve_action_mode(None, {}, recorded("absolute")) == (
-        "absolute",
-        "training config (data.action_mode)",
-    )
-    with pytest.raises(BundleError, match="no action_mode is recorded.*--action-mode"):
-        resolve_action_mode(None, {}, recorded(None))
-    with pytest.raises(BundleError, match="no action_mode is recorded"):
-        resolve_action_mode(None, {}, None)  # never guessed: absolute decoded as relative is wrong
-    assert resolve_action_mode("absolute", {}, None) == ("absolute", "command line")
-    with pytest.raises(BundleError, match=r"training config \(data.action_mode\): .*'delta'"):
-        resolve_action_mode(None, {}, recorded("delta"))
-    with pytest.raises(BundleError, match=r"policy config \(config.json\): .*'delta'"):
-        resolve_action_mode(None, {"action_mode": "delta"}, None)
+    with pytest.raises(BundleError, match=r"config.json: no field 'action_mode'.*earlier"):
+        recorded_action_mode({"type": "dexroam_pi05"}, where)
+    with pytest.raises(BundleError, match=r"config.json: action_mode must be one of .*'delta'"):
+        recorded_action_mode({"action_mode": "delta"}, where)
 
 
 def test_model_card_comes_from_the_shipped_template(deploy_kit):
@@ -422,7 +407,7 @@ def test_runtime_loads_a_plain_checkpoint_too(tmp_path, deploy_kit):
     [
         (["/no/such/checkpoint", "/tmp/x"], "does not exist"),
         (["a"], "the following arguments are required: out"),
-        (["a", "b", "--action-mode", "delta"], "invalid choice: 'delta'"),
+        (["a", "b", "--action-mode", "relative"], "unrecognized arguments: --action-mode"),
         (["a", "b", "--frobnicate"], "unrecognized arguments: --frobnicate"),
     ],
 )
