@@ -83,11 +83,6 @@ class Table:
         return self.col(TIME)
 
 
-def _line(row: int) -> int:
-    """1-based file line of data row `row` (line 1 is the header)."""
-    return row + 2
-
-
 def read_table(
     path: Path, required: list[str], string_columns: tuple[str, ...] = ()
 ) -> tuple[Table, dict[str, list[str]]]:

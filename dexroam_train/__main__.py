@@ -75,14 +75,6 @@ def main() -> None:
 
         demo_main()
         return
-    from dexroam_train.training.config import PreflightError, moved_key_problems
-
-    moved = moved_key_problems(sys.argv[1:])
-    if moved:
-        print(
-            f"[dexroam_train] error: {PreflightError('invalid settings', moved)}", file=sys.stderr
-        )
-        sys.exit(2)
     try:
         train()
     except SystemExit as exc:

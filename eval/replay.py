@@ -63,14 +63,6 @@ class Targets:
         return len(self.head)
 
 
-def targets_from_episode(episode, name: str | None = None) -> Targets:
-    """Targets of a `dexroam_train.data_adapters.episode.Episode` (its absolute trajectories)."""
-    poses = {c: np.asarray(getattr(episode, c), dtype=np.float64) for c in POSE_TARGETS}
-    return Targets(
-        poses, np.asarray(episode.head, dtype=np.float64), name or episode.name, episode.task
-    )
-
-
 def targets_from_states(state: np.ndarray, name: str = "", task: str = "") -> Targets:
     """Targets from a (T, 53) state sequence (arm/torso pose9 in the base frame, head)."""
     state = np.asarray(state, dtype=np.float64)

@@ -123,10 +123,6 @@ def pose9_to_matrix(p: np.ndarray) -> np.ndarray:
     return make_pose(rot6d_to_matrix(p[..., 3:9]), p[..., :3])
 
 
-def pose7_to_pose9(p: np.ndarray) -> np.ndarray:
-    return matrix_to_pose9(pose7_to_matrix(p))
-
-
 # --------------------------------------------------------------------------- angles
 def wrap_angle(a: np.ndarray) -> np.ndarray:
     """Wrap to [-pi, pi)."""

@@ -26,7 +26,7 @@ from pathlib import Path
 
 from dexroam_train.core import layout
 
-ASSET_DIR = Path(__file__).resolve().parent
+ASSET_DIR = Path(__file__).resolve().parent / "assets"  # the written URDFs and retargeting configs
 SIDES = ("left", "right")
 BASE_LINK = "hand_link"  # written `{side}_hand_link`
 TIP_LINKS = ("thumb_rota_tip", "index_rota_tip", "mid_tip", "ring_tip", "pinky_tip")

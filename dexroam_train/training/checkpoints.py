@@ -65,18 +65,12 @@ def set_rng_state(state: dict[str, Any]) -> None:
     np.random.set_state(state["numpy"])
     torch.set_rng_state(state["torch"])
     if "cuda" in state and torch.cuda.is_available():
-        cuda = state["cuda"]
-        if isinstance(cuda, list | tuple):  # older checkpoints: every device as seen by rank 0
-            torch.cuda.set_rng_state_all(cuda)
-        else:
-            torch.cuda.set_rng_state(cuda)
+        torch.cuda.set_rng_state(state["cuda"])
 
 
 def rng_state_of_rank(saved: dict[str, Any], rank: int, world_size: int) -> dict[str, Any] | None:
     """The generators saved for `rank`; None (with the caller warning) when the checkpoint was
-    written by another number of processes. Single-state files (older, one process) are rank 0's."""
-    if "per_rank" not in saved:
-        return saved if rank == 0 and world_size == 1 else None
+    written by another number of processes."""
     states = saved["per_rank"]
     return states[rank] if len(states) == world_size else None
 

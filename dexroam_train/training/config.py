@@ -442,74 +442,18 @@ def from_hydra(cfg: Any) -> TrainConfig:
     return typed
 
 
-# Keys of train_config.yaml files written before the typed config (moved or gone).
-MOVED_KEYS = {
-    "train.lr": "optimizer.lr",
-    "train.weight_decay": "optimizer.weight_decay",
-    "train.betas": "optimizer.betas",
-    "train.eps": "optimizer.eps",
-    "train.warmup_ratio": "scheduler.warmup_ratio",
-    "train.warmup_steps": "scheduler.warmup_steps",
-    "train.min_lr_ratio": "scheduler.min_lr_ratio",
-    "data.horizon": "policy.chunk_size",
-    "policy.horizon": "policy.chunk_size",  # GR00T's former alias
-    "data.normalization": "policy.per_source_stats",
-}
-
-
-def moved_key_problems(overrides: Sequence[str]) -> list[Problem]:
-    """Command-line overrides naming a key that moved to its owner (e.g. data.horizon)."""
-    problems = []
-    for override in overrides:
-        key = override.split("=", 1)[0].lstrip("+~")
-        if key in MOVED_KEYS:
-            problems.append(
-                Problem("", key, f"{MOVED_KEYS[key]} (the setting's one owner)", repr(override))
-            )
-    return problems
-
-
-def _migrate(raw: Any) -> Any:
-    """An older train_config.yaml: optimizer/scheduler keys of `train`, data.horizon and
-    data.normalization moved to their owners."""
-    if "optimizer" in raw:
-        return raw
-    raw.optimizer = {"_target_": AdamWConfig._target_}
-    raw.scheduler = {"_target_": WarmupCosineConfig._target_}
-    for old, new in MOVED_KEYS.items():
-        if old == "data.normalization":
-            continue  # a value change as well (below)
-        value = OmegaConf.select(raw, old, default=None)
-        parent, _, key = old.rpartition(".")
-        node = OmegaConf.select(raw, parent)
-        if node is not None and key in node:
-            del node[key]
-        if value is not None:
-            OmegaConf.update(raw, new, value, force_add=True)
-    norm = OmegaConf.select(raw, "data.normalization", default=None)
-    if norm is not None:
-        del raw.data["normalization"]
-        OmegaConf.update(raw, "policy.per_source_stats", norm == "per_source", force_add=True)
-    for key, policy_field in (
-        ("lr", "optimizer_lr"),
-        ("weight_decay", "optimizer_weight_decay"),
-        ("betas", "optimizer_betas"),
-        ("eps", "optimizer_eps"),
-    ):  # null in the old file meant the policy's preset
-        if key not in raw.optimizer and OmegaConf.select(raw, f"policy.{policy_field}") is not None:
-            raw.optimizer[key] = raw.policy[policy_field]
-    if OmegaConf.select(raw, "train.grad_clip_norm", default=None) is None:
-        raw.train.grad_clip_norm = OmegaConf.select(
-            raw, "policy.optimizer_grad_clip_norm", default=1.0
-        )
-    return raw
-
-
 def load_train_config(path: str | Path) -> TrainConfig:
     """A saved train_config.yaml, typed; errors name the file and the key."""
     path = Path(path)
+    raw = OmegaConf.load(path)
+    if "optimizer" not in raw or "scheduler" not in raw:
+        raise ValueError(
+            f"{path}: a training config of an earlier dexroam-train (no `optimizer` / `scheduler` "
+            "node: train.lr, train.warmup_* and data.horizon moved to optimizer.*, scheduler.* "
+            "and policy.chunk_size); it is not read: retrain, or rewrite it with today's keys"
+        )
     try:
-        return _to_typed(_migrate(OmegaConf.load(path)))
+        return _to_typed(raw)
     except Exception as exc:  # omegaconf's errors name the key; add the file
         raise ValueError(f"{path}: not a dexroam-train training config: {exc}") from exc
 

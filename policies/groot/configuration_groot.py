@@ -153,9 +153,6 @@ class DexroamGrootConfig(ChunkPolicyConfigMixin, PreTrainedConfig):
     # Horizon: chunk_size actions are predicted, n_action_steps of them executed per chunk.
     chunk_size: int = 32
     n_action_steps: int = 32
-    # Read-only record of a former alias of chunk_size, kept so that config.json files written
-    # before it was removed still load; chunk_size is the one owner of the chunk.
-    horizon: int | None = None
 
     normalization_mapping: dict[str, NormalizationMode] = field(
         default_factory=lambda: {
@@ -279,10 +276,6 @@ class DexroamGrootConfig(ChunkPolicyConfigMixin, PreTrainedConfig):
         for key, value in PRESETS[self.preset].items():
             if getattr(self, key) is None:
                 setattr(self, key, value)
-        if self.horizon is not None and self.horizon != self.chunk_size:
-            raise ValueError(
-                f"horizon={self.horizon} is no longer an alias: set chunk_size (and n_action_steps)"
-            )
         if self.n_action_steps > self.chunk_size:
             raise ValueError(
                 f"n_action_steps ({self.n_action_steps}) > chunk_size ({self.chunk_size})"

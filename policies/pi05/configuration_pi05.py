@@ -9,7 +9,7 @@ works inside stock ``lerobot-train``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
 import torch
 from lerobot.configs.policies import PreTrainedConfig
@@ -220,9 +220,3 @@ class DexroamPi05Config(ChunkPolicyConfigMixin, PreTrainedConfig):
             num_warmup_steps=self.scheduler_warmup_steps,
             num_decay_steps=self.scheduler_decay_steps,
         )
-
-
-def architecture_fields() -> list[str]:
-    """Names of the preset-driven architecture fields (for reports and tests)."""
-    preset_names = set(PRESETS["real"])
-    return [f.name for f in fields(DexroamPi05Config) if f.name in preset_names]

@@ -178,18 +178,17 @@ def test_the_saved_config_loads_back_typed(typed, tmp_path):
     assert isinstance(loaded.optimizer, AdamWConfig) and loaded.optimizer.lr == 3e-4
     assert loaded.recipe.stage1 == {"human": 1.0} and loaded.data.robot.roots == ["/d/r"]
 
-    # a config written before the typed one (train.lr, data.horizon, data.normalization)
+    # a config of an earlier format (optimizer settings under `train`) is refused, naming what
+    # changed, not migrated
     old = OmegaConf.to_container(OmegaConf.create(cfg.to_yaml()))
     del old["optimizer"], old["scheduler"]
-    old["train"].update(lr=2e-4, warmup_steps=5, min_lr_ratio=0.1, grad_clip_norm=None)
-    old["data"].update(horizon=8, normalization="pooled")
+    old["train"].update(lr=2e-4, warmup_steps=5)
     legacy = tmp_path / "legacy.yaml"
     legacy.write_text(OmegaConf.to_yaml(OmegaConf.create(old)))
-    migrated = load_train_config(legacy)
-    assert migrated.optimizer.lr == 2e-4 and migrated.optimizer.betas == [0.9, 0.95]
-    assert migrated.scheduler.warmup_steps == 5 and migrated.scheduler.min_lr_ratio == 0.1
-    assert migrated.policy["chunk_size"] == 8 and migrated.policy["per_source_stats"] is False
-    assert migrated.train.grad_clip_norm == 1.0  # null meant the policy's preset
+    with pytest.raises(
+        ValueError, match=r"legacy.yaml: a training config of an earlier .*optimizer"
+    ):
+        load_train_config(legacy)
 
     bad = tmp_path / "bad.yaml"
     broken = OmegaConf.create(cfg.to_yaml())

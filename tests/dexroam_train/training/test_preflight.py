@@ -156,7 +156,7 @@ def test_budget_larger_than_the_data_is_named(roots, tmp_path):
     "case, overrides, named",
     [
         ("negative steps", ["train.steps=-3"], "train.steps: expected an integer >= 1; found -3"),
-        ("moved key", ["data.horizon=4"], "data.horizon: expected policy.chunk_size"),
+        ("unknown key", ["data.horizon=4"], "data.horizon"),
         (
             "the policy's own check",
             ["policy.n_action_steps=64"],

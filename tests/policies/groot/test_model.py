@@ -57,10 +57,8 @@ def test_config_defaults_and_lerobot_registration() -> None:
     assert cfg.action_delta_indices == list(range(32))
     assert PreTrainedConfig.get_choice_class("dexroam_groot") is DexroamGrootConfig
     assert DexroamGrootConfig(chunk_size=16, n_action_steps=16).chunk_size == 16
-    with pytest.raises(ValueError, match="no longer an alias: set chunk_size"):  # one owner
+    with pytest.raises(TypeError, match="horizon"):  # chunk_size is the one owner of the chunk
         DexroamGrootConfig(horizon=16)
-    # config.json files written while `horizon` was an alias still load (it equals chunk_size)
-    assert DexroamGrootConfig(chunk_size=16, n_action_steps=16, horizon=16).chunk_size == 16
     with pytest.raises(ValueError, match="embodiment"):
         DexroamGrootConfig(embodiment_of_source=[0, 5])
 
