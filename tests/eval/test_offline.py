@@ -103,7 +103,9 @@ def test_offline_evaluation_of_a_saved_checkpoint(tmp_path, held_out, deploy_kit
     with pytest.raises(ValueError, match=r"horizon=9: expected 1\.\.\d+ .*chunk"):
         off.evaluate_checkpoint(model_dir, root, "all", horizon=9, stride=5)  # past the chunk
     # the default is the run's held-out episodes: without a split record, an explicit choice
-    with pytest.raises(FileNotFoundError, match="dexroam_split.json: no split record.*episodes=all"):
+    with pytest.raises(
+        FileNotFoundError, match="dexroam_split.json: no split record.*episodes=all"
+    ):
         off.evaluate_checkpoint(model_dir, root, stride=5)
     # the same through the CLI: table printed, json + plots written
     from dexroam_train import evaluate
