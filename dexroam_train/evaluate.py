@@ -14,6 +14,9 @@ as key=[a,b]):
       Task Completion Score and success rate per task and strategy, CSV and PNG bars.
   offline checkpoint=<pretrained_model dir> dataset=<root>
       Open-loop per-component errors per horizon step, predicted-vs-recorded plots.
+  closed_loop checkpoint=<bundle or pretrained_model dir> task=box_lift episodes=20 seed=0
+      The policy (or baseline=zero|replay) in the simulated robot: success rate with its 95%
+      Wilson interval, milestone rates, PNG, MP4 rollouts.
 
 `--cfg` prints the resolved config and exits; `--help` prints this. Every metric is a plain
 function in dexroam_train.eval.*; this module only reads data, calls them and writes results.
@@ -35,7 +38,7 @@ from omegaconf import DictConfig, OmegaConf
 from dexroam_train.core.action_space import ActionSpace
 from dexroam_train.core.jsonable import to_jsonable
 
-COMMANDS = ("distribution", "smoothness", "replay", "tcs", "offline")
+COMMANDS = ("distribution", "smoothness", "replay", "tcs", "offline", "closed_loop")
 
 
 class UsageError(ValueError):
@@ -462,12 +465,30 @@ def run_offline(cfg: DictConfig) -> dict:
     return res
 
 
+# --------------------------------------------------------------------------- closed_loop
+def run_closed_loop(cfg: DictConfig) -> dict:
+    from dexroam_train.eval import closed_loop as cl
+
+    fields = {f: cfg[f] for f in cl.ClosedLoopSettings.__dataclass_fields__ if f in cfg}
+    if fields.get("image_size") is not None:
+        fields["image_size"] = list(fields["image_size"])
+    settings = cl.check_settings(cl.ClosedLoopSettings(**fields))
+    actor = cl.make_actor(settings)  # every setting and the policy checked before out_dir exists
+    out = _out_dir(cfg)
+    summary = cl.evaluate(settings, out_dir=out, actor=actor)
+    table = cl.format_markdown(summary)
+    print(table)
+    written = cl.write_outputs(summary, out)
+    return {"summary": summary, "written": [str(w) for w in written]}
+
+
 RUNNERS: dict[str, Callable[[DictConfig], dict]] = {
     "distribution": run_distribution,
     "smoothness": run_smoothness,
     "replay": run_replay,
     "tcs": run_tcs,
     "offline": run_offline,
+    "closed_loop": run_closed_loop,
 }
 
 
