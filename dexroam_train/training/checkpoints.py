@@ -46,6 +46,25 @@ RNG_STATE = "rng_state.pt"
 logger = logging.getLogger(__name__)
 
 
+class _DropTemporaryDirRecords(logging.Filter):
+    """huggingface_hub logs "Model weights successfully saved to <dir>!" for the `.tmp-*`
+    directory a checkpoint is written to, renamed a moment later: a path that no longer exists.
+    `save_checkpoint` logs the final one instead."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return f"{os.sep}{CHECKPOINTS_DIR}{os.sep}.tmp-" not in record.getMessage()
+
+
+def _hub_save_logger() -> logging.Logger:
+    """The logger of huggingface_hub's `save_torch_state_dict` (named by its file's path)."""
+    from huggingface_hub.serialization import _torch
+
+    return getattr(_torch, "logger", None) or logging.getLogger(_torch.__file__)
+
+
+_hub_save_logger().addFilter(_DropTemporaryDirRecords())
+
+
 def rng_state() -> dict[str, Any]:
     """This process's generators: Python, numpy, torch CPU and its own (current) CUDA device.
     Under DDP every rank has its own; the checkpoint keeps one per rank (`rng_states`)."""
@@ -147,6 +166,7 @@ def save_checkpoint(
     _fsync_dir(ckpt_root)
     update_last(ckpt_root, final.name)
     _fsync_dir(ckpt_root)
+    logger.info("checkpoint of step %d saved to %s", step, final)
     return final
 
 
