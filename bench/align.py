@@ -41,7 +41,7 @@ SPEED_FACTOR = 1 / 1.75  # the human is ~1.75x faster than the teleoperated robo
 def generate(
     out: Path, captures: int, minutes: float, distinct: int, size: tuple[int, int]
 ) -> list[Path]:
-    from dexroam_train.data_adapters.synthetic import generate_human_captures
+    from dexroam_train.data_adapters.synthetic.recorder import generate_human_captures
 
     return generate_human_captures(
         out,

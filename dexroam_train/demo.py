@@ -64,8 +64,8 @@ def _convert(source: str, raw: Path, out: Path, extra: list[str]) -> Any:
 
 def make_demo_data(s: DemoSettings) -> tuple[Path, Path]:
     """Simulated robot + human demonstrations, converted to two LeRobot datasets."""
-    from dexroam_train.data_adapters.synthetic import generate_human_captures
-    from dexroam_train.data_adapters.synthetic_teleop import generate_teleop_dataset, tiny_sim
+    from dexroam_train.data_adapters.synthetic.recorder import generate_human_captures
+    from dexroam_train.data_adapters.synthetic.teleop_log import generate_teleop_dataset, tiny_sim
 
     raw_robot, raw_human = s.out / "raw" / "robot_teleop", s.out / "raw" / "human_capture"
     robot_root, human_root = s.out / "datasets" / "robot", s.out / "datasets" / "human"

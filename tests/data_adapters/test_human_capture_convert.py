@@ -134,7 +134,8 @@ def test_parallel_workers_write_the_same_dataset(tmp_path, convert, capture_dir)
 def test_lerobot_frames_are_true_rgb(tmp_path, convert):
     """Synthetic scene: red grows to the right, green downwards, blue is 0 at frame 0. Through the
     recorder's swapped-channel JPEG, the reader and the video encoder, LeRobot decodes it so."""
-    from dexroam_train.data_adapters.synthetic import simulate_task_motion, write_recorder_capture
+    from dexroam_train.data_adapters.synthetic.motion import simulate_task_motion
+    from dexroam_train.data_adapters.synthetic.recorder import write_recorder_capture
 
     m = simulate_task_motion("pick_place", duration_s=0.5, fps=10.0, rng=0)
     write_recorder_capture(tmp_path / "in" / "episode0001.h5", m, rng=0, image_size=(384, 108))

@@ -10,11 +10,9 @@ import pytest
 from dexroam_train.data_adapters.frames import ViewGeometry, crop_size
 from dexroam_train.data_adapters.human_capture import HumanCaptureReader
 from dexroam_train.data_adapters.reader import EpisodeReadError
-from dexroam_train.data_adapters.synthetic import (
-    DemonstratorParams,
-    simulate_task_motion,
-    write_recorder_capture,
-)
+from dexroam_train.data_adapters.synthetic.motion import simulate_task_motion
+from dexroam_train.data_adapters.synthetic.performer import DemonstratorParams
+from dexroam_train.data_adapters.synthetic.recorder import write_recorder_capture
 from dexroam_train.core.layout import IMAGE_KEYS
 
 LEFT, RIGHT = IMAGE_KEYS

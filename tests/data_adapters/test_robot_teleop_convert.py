@@ -13,7 +13,7 @@ import numpy as np
 from dexroam_train.core import layout
 from dexroam_train.core.action_space import ActionSpace, encode_state
 from dexroam_train.data_adapters import robot_teleop as rt
-from dexroam_train.data_adapters import synthetic_teleop as st
+from dexroam_train.data_adapters.synthetic import teleop_log as st
 from dexroam_train.data_adapters.lerobot_writer import read_episode_metadata
 
 

@@ -20,7 +20,7 @@ from scipy.spatial.transform import Rotation
 from dexroam_train.core import geometry as geo
 from dexroam_train.core import layout
 from dexroam_train.data_adapters import robot_teleop as rt
-from dexroam_train.data_adapters import synthetic_teleop as st
+from dexroam_train.data_adapters.synthetic import teleop_log as st
 from dexroam_train.data_adapters.alignment import action_semantic as sem
 from dexroam_train.data_adapters.episode import LEFT_VIEW, RIGHT_VIEW
 from dexroam_train.data_adapters.reader import EpisodeReader, EpisodeReadError
@@ -281,11 +281,13 @@ def test_xhand_logged_in_degrees_is_refused(copy_ep):
 
 
 def test_simulated_robot_is_slower_than_the_human():
-    from dexroam_train.data_adapters.synthetic import MotionParams, simulate_task_motion
+    from dexroam_train.data_adapters.synthetic.motion import simulate_task_motion
+    from dexroam_train.data_adapters.synthetic.performer import MotionParams
+    from dexroam_train.data_adapters.synthetic.robot import simulate_robot_motion
 
     for task in ("pick_place", "carry_box"):
         human = simulate_task_motion(task, fps=50.0, params=MotionParams(jitter=0.1), rng=7)
-        robot = st.simulate_robot_motion(
+        robot = simulate_robot_motion(
             task, st.TeleopSimParams(dense_hz=50.0), np.random.default_rng(7)
         )
         ratio = robot.timestamps[-1] / human.timestamps[-1]

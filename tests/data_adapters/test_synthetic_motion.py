@@ -8,18 +8,12 @@ import pytest
 import yaml
 
 from dexroam_train.core import geometry as geo
-from dexroam_train.data_adapters.synthetic import (
-    PHASES,
-    TASKS,
-    DemonstratorParams,
-    MotionParams,
-    TaskMotion,
-    generate_human_captures,
-    minimum_jerk,
-    recorder_poses,
-    simulate_task_motion,
-    webxr_hand_joints,
-)
+from dexroam_train.data_adapters.synthetic.human_hands import webxr_hand_joints
+from dexroam_train.data_adapters.synthetic.keyframes import minimum_jerk
+from dexroam_train.data_adapters.synthetic.motion import PHASES, TaskMotion, simulate_task_motion
+from dexroam_train.data_adapters.synthetic.performer import DemonstratorParams, MotionParams
+from dexroam_train.data_adapters.synthetic.recorder import generate_human_captures, recorder_poses
+from dexroam_train.data_adapters.synthetic.tasks import TASKS
 
 
 def test_minimum_jerk_profile():

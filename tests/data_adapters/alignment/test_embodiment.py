@@ -9,11 +9,9 @@ import pytest
 from dexroam_train.core import geometry as geo
 from dexroam_train.data_adapters.alignment.embodiment import EmbodimentConfig, align_body
 from dexroam_train.data_adapters.human_capture import HumanCaptureReader
-from dexroam_train.data_adapters.synthetic import (
-    DemonstratorParams,
-    simulate_task_motion,
-    write_recorder_capture,
-)
+from dexroam_train.data_adapters.synthetic.motion import simulate_task_motion
+from dexroam_train.data_adapters.synthetic.performer import DemonstratorParams
+from dexroam_train.data_adapters.synthetic.recorder import write_recorder_capture
 
 BODY_ONLY = ["embodiment", "action_semantic"]  # the parity tests need no hands
 EPISODES = ("episode0001", "episode0002", "episode0003")  # tests/fixtures/dexroam_capture
