@@ -336,9 +336,23 @@ def seed_everything(seed: int) -> None:
 
 
 # ---------------------------------------------------------------------- rollouts
+def preload_triton() -> None:
+    """Import triton (if installed) before the simulator's first EGL render.
+
+    Mesa's software EGL (llvmpipe) and triton each bring an LLVM; importing triton after an EGL
+    context exists segfaults the process (measured: Mesa 22.3, triton 3.8, mujoco 4.2), and
+    torch imports triton lazily (torch._dynamo, e.g. when a policy or the trainer loads after a
+    rollout). Loaded first, both work."""
+    import importlib.util
+
+    if importlib.util.find_spec("triton") is not None:
+        import triton  # noqa: F401
+
+
 def make_env(s: ClosedLoopSettings, actor: Actor, render: bool) -> Any:
     from dexroam_train.sim import DexRoamSimEnv
 
+    preload_triton()
     return DexRoamSimEnv(
         task=s.task,
         action_mode=actor.action_mode,
