@@ -5,6 +5,8 @@ dataset written by the project's converter."""
 from __future__ import annotations
 
 import os
+import re
+import shlex
 import shutil
 import subprocess
 import sys
@@ -189,6 +191,32 @@ def converted_dataset():
     return converted_dataset
 
 
+def _run_lerobot_train_args(
+    args: list[str], cwd: Path, timeout: int = 600
+) -> subprocess.CompletedProcess:
+    # the console script of the interpreter running the tests (its venv need not be on PATH)
+    beside = Path(sys.executable).parent / "lerobot-train"
+    exe = str(beside) if beside.is_file() else shutil.which("lerobot-train")
+    assert exe is not None, "lerobot-train console script not found (lerobot not installed?)"
+    env = {
+        **os.environ,
+        "HF_HUB_OFFLINE": "1",
+        "WANDB_MODE": "offline",
+        "OMP_NUM_THREADS": "1",
+    }
+    return subprocess.run(
+        [exe, *args], capture_output=True, text=True, timeout=timeout, env=env, cwd=cwd
+    )
+
+
+@pytest.fixture(scope="session")
+def run_lerobot_train_args():
+    """Factory `run_lerobot_train_args(args, cwd, timeout=600) -> CompletedProcess`: the stock
+    `lerobot-train` console script with exactly `args` (nothing added), in a subprocess,
+    offline, one OpenMP thread."""
+    return _run_lerobot_train_args
+
+
 @pytest.fixture(scope="session")
 def run_lerobot_train():
     """Factory `run_lerobot_train(dataset_root, output_dir, policy_args, *, steps=2,
@@ -204,12 +232,7 @@ def run_lerobot_train():
         batch_size: int = 2,
         timeout: int = 600,
     ) -> subprocess.CompletedProcess:
-        # the console script of the interpreter running the tests (its venv need not be on PATH)
-        beside = Path(sys.executable).parent / "lerobot-train"
-        exe = str(beside) if beside.is_file() else shutil.which("lerobot-train")
-        assert exe is not None, "lerobot-train console script not found (lerobot not installed?)"
-        cmd = [
-            exe,
+        args = [
             f"--dataset.repo_id={LEROBOT_REPO_ID}",
             f"--dataset.root={dataset_root}",
             "--dataset.video_backend=pyav",
@@ -226,14 +249,28 @@ def run_lerobot_train():
             "--trackio.enable=false",
             f"--output_dir={output_dir}",
         ]
-        env = {
-            **os.environ,
-            "HF_HUB_OFFLINE": "1",
-            "WANDB_MODE": "offline",
-            "OMP_NUM_THREADS": "1",
-        }
-        return subprocess.run(
-            cmd, capture_output=True, text=True, timeout=timeout, env=env, cwd=output_dir.parent
-        )
+        return _run_lerobot_train_args(args, output_dir.parent, timeout)
 
     return run_lerobot_train
+
+
+def _lerobot_train_commands(markdown: str) -> list[list[str]]:
+    """Every `lerobot-train` command of the fenced code blocks of `markdown`, continuation lines
+    joined, split as the shell splits it (comments dropped), program name first."""
+    commands = []
+    for block in re.findall(r"^```[^\n]*\n(.*?)^```", markdown, flags=re.M | re.S):
+        for line in block.replace("\\\n", " ").splitlines():
+            if line.strip().startswith("lerobot-train"):
+                commands.append(shlex.split(line, comments=True))
+    return commands
+
+
+@pytest.fixture(scope="session")
+def lerobot_train_commands(repo_root):
+    """Factory `lerobot_train_commands(relative_path) -> [argv]`: the `lerobot-train` commands
+    written in the code blocks of one markdown file of the repository (README.md, docs/...)."""
+
+    def commands_in(relative_path: str) -> list[list[str]]:
+        return _lerobot_train_commands((repo_root / relative_path).read_text())
+
+    return commands_in
