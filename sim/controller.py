@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from dexroam_train.sim import robot_model as rm
 from dexroam_train.sim.robot import JointGroup, RobotBinding
 
 
@@ -39,7 +40,7 @@ class IKConfig:
     iterations: int = 40
     damping: float = 0.02  # lambda, in m (rotation errors count 1 rad = 1 m)
     max_step: float = 0.25  # rad per iteration per joint
-    posture_gain: float = 0.1  # of the null-space pull per iteration
+    posture_gain: float = 0.3  # of the null-space pull per iteration
     limit_margin: float = 1e-3  # rad kept from each joint limit
     tolerance: float = 1e-5  # |e| at which the iteration stops
     rotation_weight: float = 0.5  # m per rad in the error that the damping weighs
@@ -149,14 +150,71 @@ class PoseIK:
                 break
             J = np.vstack([self._jacp[:, group.dof], w * self._jacr[:, group.dof]])
             e = np.concatenate([e_pos, w * e_rot])
-            JJt = J @ J.T + cfg.damping**2 * np.eye(6)
-            dq = J.T @ np.linalg.solve(JJt, e)
             q = d.qpos[group.qpos]
+            dq = self._limited_step(J, e, q, lo, hi, posture)
+            d.qpos[group.qpos] = np.clip(q + dq, lo, hi)
+        return pos_err, rot_err
+
+    def _limited_step(
+        self,
+        J: np.ndarray,
+        e: np.ndarray,
+        q: np.ndarray,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        posture: np.ndarray | None,
+    ) -> np.ndarray:
+        """One DLS step (with the null-space posture pull) in which a joint that would pass its
+        limit is held there and the step is solved again without it, so the free joints make up
+        for it (a clamped joint would otherwise leave the task short)."""
+        cfg = self.config
+        free = np.ones(len(q), dtype=bool)
+        dq = np.zeros(len(q))
+        for _ in range(len(q)):
+            Jf = J[:, free]
+            dq_free = Jf.T @ np.linalg.solve(Jf @ Jf.T + cfg.damping**2 * np.eye(6), e)
             if posture is not None:
                 # an exact projector: the damped inverse's would leak the posture pull into the
                 # task and leave a steady error
-                null = np.eye(len(dq)) - np.linalg.pinv(J, rcond=1e-4) @ J
-                dq += null @ (cfg.posture_gain * (posture - q))
-            dq = np.clip(dq, -cfg.max_step, cfg.max_step)
-            d.qpos[group.qpos] = np.clip(q + dq, lo, hi)
-        return pos_err, rot_err
+                null = np.eye(Jf.shape[1]) - np.linalg.pinv(Jf, rcond=1e-4) @ Jf
+                dq_free += null @ (cfg.posture_gain * (posture - q)[free])
+            dq = np.zeros(len(q))
+            dq[free] = np.clip(dq_free, -cfg.max_step, cfg.max_step)
+            blocked = free & (((q + dq) < lo - 1e-9) | ((q + dq) > hi + 1e-9))
+            if not blocked.any():
+                break
+            free &= ~blocked
+            e = e - J[:, blocked] @ (np.clip(q + dq, lo, hi) - q)[blocked]
+            if not free.any():
+                break
+        return np.clip(q + dq, lo, hi) - q
+
+
+def tune_servos(
+    model: mujoco.MjModel, data: mujoco.MjData, groups: list[JointGroup], damping_ratio: float = 1.0
+) -> None:
+    """Set each joint's servo kp, kv for a critically damped response (at `damping_ratio`) of
+    its servo's bandwidth, on the joint's inertia in `data`'s posture (diagonal of the mass
+    matrix, armature included): the joints settle well within one control step, which keeps
+    the arms where the targets put them and makes replaying recorded motion faithful."""
+    mujoco.mj_forward(model, data)
+    for group in groups:
+        for name, dof, actuator in zip(group.names, group.dof, group.actuator):
+            bandwidth = rm.servo_of(name).bandwidth
+            if bandwidth is None:
+                continue
+            inertia = _mass_matrix_diagonal(model, data, dof)
+            kp = bandwidth**2 * inertia
+            kv = 2.0 * damping_ratio * bandwidth * inertia
+            model.actuator_gainprm[actuator, 0] = kp
+            model.actuator_biasprm[actuator, 1] = -kp  # position actuator: bias = -kp q - kv qdot
+            model.actuator_biasprm[actuator, 2] = -kv
+
+
+def _mass_matrix_diagonal(model: mujoco.MjModel, data: mujoco.MjData, dof: int) -> float:
+    """M[dof, dof] through mj_mulM (whose signature MuJoCo 3 and 4 share)."""
+    unit = np.zeros(model.nv)
+    unit[dof] = 1.0
+    out = np.zeros(model.nv)
+    mujoco.mj_mulM(model, data, out, unit)
+    return float(out[dof])

@@ -32,7 +32,7 @@ from dexroam_train.core import layout  # noqa: E402
 from dexroam_train.core.action_space import ActionSpace  # noqa: E402
 from dexroam_train.sim import robot_model as rm  # noqa: E402
 from dexroam_train.sim.config import SimConfig, SimSettingError  # noqa: E402
-from dexroam_train.sim.controller import PoseIK  # noqa: E402
+from dexroam_train.sim.controller import PoseIK, tune_servos  # noqa: E402
 from dexroam_train.sim.robot import RobotBinding  # noqa: E402
 from dexroam_train.sim.scene import compile_scene  # noqa: E402
 from dexroam_train.sim.tasks import InitialConditions, MilestoneTracker, make_task  # noqa: E402
@@ -42,6 +42,7 @@ SETTLE_S = 0.3  # physics time at reset for objects to come to rest, the robot h
 # A base position target further than this from the measured base is pulled back to it (the
 # base was stopped by an obstacle; its target must not run away).
 BASE_TARGET_LEASH = (0.1, 0.2)  # m, rad
+RAMP_FRACTION = 0.5  # of a control step over which body joint targets move to the new ones
 OVERVIEW = {"lookat": (0.55, 0.0, 0.9), "distance": 2.4, "azimuth": 200.0, "elevation": -25.0}
 
 
@@ -88,8 +89,13 @@ class DexRoamSimEnv(gym.Env):
         self.data = mujoco.MjData(self.model)
         self.binding = RobotBinding(self.model)
         self.task.bind(self.model)
+        self._tune_servos()
         posture = {arm: np.array(rm.HOME[arm]) for arm in rm.ARMS}
         self.ik = PoseIK(self.model, self.binding, posture)
+        b = self.binding
+        self._ramped = np.concatenate(
+            [g.actuator for g in (b.base, b.torso, b.head, *b.arms.values())]
+        )
         self.tracker = MilestoneTracker(self.task.milestones)
         self.max_steps = self.config.max_steps or int(
             round(self.task.max_duration_s * self.config.control_hz)
@@ -133,8 +139,15 @@ class DexRoamSimEnv(gym.Env):
     ) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         action = _check_action(action)
         commands = self.action_space_decoder.decode(action[None], self.exact_state())
+        before = self.data.ctrl[self._ramped].copy()
         self._apply(commands)
-        for _ in range(self.config.substeps):
+        after = self.data.ctrl[self._ramped].copy()
+        ramp = max(1, int(round(RAMP_FRACTION * self.config.substeps)))
+        for k in range(self.config.substeps):
+            # body joints move to their new targets over the first part of the control step
+            # (no jerk of a step input), then settle
+            s = min(1.0, (k + 1) / ramp)
+            self.data.ctrl[self._ramped] = before + s * (after - before)
             mujoco.mj_step(self.model, self.data)
         self.steps += 1
         info = self._info()
@@ -187,6 +200,14 @@ class DexRoamSimEnv(gym.Env):
         return self.task.language
 
     # ------------------------------------------------------------------ internals
+    def _tune_servos(self) -> None:
+        scratch = mujoco.MjData(self.model)
+        self.data = scratch
+        self._place_robot(np.zeros(3))
+        b = self.binding
+        tune_servos(self.model, scratch, [b.base, b.torso, b.head, *b.arms.values()])
+        self.data = mujoco.MjData(self.model)
+
     def _place_robot(self, base: np.ndarray) -> None:
         b, d = self.binding, self.data
         d.qpos[b.base.qpos] = base

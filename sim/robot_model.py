@@ -68,24 +68,38 @@ XHAND_EFFORT = 1.1
 
 @dataclass(frozen=True)
 class Servo:
-    """Gains of one joint's position servo: kp, kv (damping through the actuator), armature."""
+    """One joint's position servo. With `bandwidth` (rad/s) set, kp and kv written here are
+    placeholders: `controller.tune_servos` sets them per joint for a critically damped response
+    of that natural frequency on the joint's inertia at the home posture."""
 
     kp: float
     kv: float
     armature: float
     force: float  # |force| limit (N or N m)
     timeconst: float = 0.0  # > 0: motor-side first-order lag (the hands' series-elastic model)
+    bandwidth: float | None = None
 
 
 SERVOS = {
-    "base_x_joint": Servo(2.0e5, 8.0e3, 5.0, 1.0e4),
-    "base_y_joint": Servo(2.0e5, 8.0e3, 5.0, 1.0e4),
-    "base_yaw_joint": Servo(6.0e4, 3.0e3, 2.0, 5.0e3),
-    "torso": Servo(4.0e4, 1.5e3, 1.0, 3.0e3),
-    "head": Servo(200.0, 12.0, 0.05, 50.0),
-    "arm": Servo(3.0e3, 120.0, 0.15, 300.0),
+    "base_x_joint": Servo(1.0e5, 5.0e3, 5.0, 5.0e4, bandwidth=100.0),
+    "base_y_joint": Servo(1.0e5, 5.0e3, 5.0, 5.0e4, bandwidth=100.0),
+    "base_yaw_joint": Servo(5.0e4, 2.0e3, 2.0, 2.0e4, bandwidth=100.0),
+    "torso": Servo(4.0e4, 1.5e3, 1.0, 2.0e4, bandwidth=150.0),
+    "head": Servo(200.0, 12.0, 0.05, 50.0, bandwidth=60.0),
+    "arm": Servo(3.0e3, 120.0, 0.15, 500.0, bandwidth=250.0),
     "hand": Servo(3.0, 0.06, 0.002, XHAND_EFFORT, timeconst=0.015),
 }
+
+
+def servo_of(joint_name: str) -> Servo:
+    """The servo settings of a robot joint, by name."""
+    if joint_name in SERVOS:
+        return SERVOS[joint_name]
+    for key in ("torso", "head", "arm", "hand"):
+        if joint_name.startswith(key) or f"_{key}_" in joint_name:
+            return SERVOS[key]
+    raise KeyError(f"no servo for joint {joint_name!r}")
+
 
 # The nominal posture: torso slightly flexed (off its joint limits), head looking down at the
 # workspace, hands open, palms down in front of the chest. The arms' values are also the IK's
@@ -93,8 +107,8 @@ SERVOS = {
 HOME = {
     "torso": (0.1, -0.2, 0.1, 0.0),
     "head": (0.0, 0.95),
-    "arm_left": (0.34, 0.07, 0.01, -1.85, 0.07, 0.14, 0.0),
-    "arm_right": (0.34, -0.07, -0.01, -1.85, -0.07, 0.14, 0.0),
+    "arm_left": (0.55, 0.08, 0.05, -2.25, 0.09, 0.33, 0.01),
+    "arm_right": (0.55, -0.08, -0.05, -2.25, -0.09, 0.33, -0.01),
 }
 
 LINK_MASS = {"upper": 1.6, "fore": 1.1, "wrist": 0.5, "joint": 0.25, "palm": 0.35, "finger": 0.02}
@@ -197,15 +211,6 @@ def _joint(body: ET.Element, name: str, kind: str, axis, limit, servo: Servo) ->
         attrs["range"] = _fmt(limit)
         attrs["limited"] = "true"
     ET.SubElement(body, "joint", **attrs)
-
-
-def _servo_of(joint_name: str) -> Servo:
-    if joint_name in SERVOS:
-        return SERVOS[joint_name]
-    for key in ("torso", "head", "arm", "hand"):
-        if joint_name.startswith(key) or f"_{key}_" in joint_name:
-            return SERVOS[key]
-    raise KeyError(f"no servo for joint {joint_name!r}")
 
 
 # ---------------------------------------------------------------------- geometry per link
@@ -399,7 +404,7 @@ def add_robot(worldbody: ET.Element, actuators: ET.Element) -> None:
         body = _body(bodies[j.parent], j.child, xyz=j.xyz, rpy=j.rpy, **gravcomp)
         bodies[j.child] = body
         if j.kind != "fixed":
-            servo = _servo_of(j.name)
+            servo = servo_of(j.name)
             _joint(body, j.name, j.kind, j.axis, j.limit, servo)
             _position_actuator(actuators, j.name, j.limit, servo)
         _link_geometry(body, j.child, children.get(j.child, []))

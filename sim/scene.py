@@ -36,7 +36,8 @@ def scene_xml(
     ET.SubElement(
         visual, "global", offwidth=str(max(image_width, 64)), offheight=str(max(image_height, 64))
     )
-    ET.SubElement(visual, "quality", shadowsize="0")  # no shadow maps: software rendering
+    # software rendering (llvmpipe): no shadow maps, no multisampling, coarser tessellation
+    ET.SubElement(visual, "quality", shadowsize="0", offsamples="0", numslices="16", numstacks="8")
     _assets(root)
     worldbody = ET.SubElement(root, "worldbody")
     ET.SubElement(

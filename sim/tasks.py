@@ -1,10 +1,10 @@
 """The simulated tasks, registered by name: scene objects, seeded initial conditions, ordered
 progress milestones and a success predicate.
 
-- `box_lift` (bimanual, the easier task): a box with a bar handle on each side stands on a table
-  in front of the robot; grasp both handles and lift the box by 10 cm, level.
+- `box_lift` (bimanual, the easier task): a box with a U-shaped vertical bar handle on each side
+  stands on a table in front of the robot; grasp both handles and lift the box by 8 cm, level.
   Milestones: reached (both palms at their handles), grasped (both hands touch the box), lifted
-  (box 3 cm up, both hands on it), held (10 cm up, tilted < 20 deg, both hands on it).
+  (box 3 cm up, both hands on it), held (8 cm up, tilted < 20 deg, both hands on it).
 - `pick_place` (mobile): a block lies on a counter 0.7-0.9 m ahead of the robot, a bin beside
   it; drive to the counter, grasp the block with the right hand, lift it, place it in the bin.
   Milestones: reached (right palm at the block), grasped (right fingers and thumb touch it),
@@ -201,57 +201,62 @@ class BoxLift(Task):
     milestones = ("reached", "grasped", "lifted", "held")
     max_duration_s = 20.0
 
-    table_height = 0.8
-    table_centre = (0.62, 0.0)
-    box_half = (0.1, 0.13, 0.09)  # x (depth), y (width), z (height)
-    handle_half = (0.012, 0.014)  # x (depth), z (height) half sizes of a handle's section
-    handle_span = (0.135, 0.275)  # |y| from the box centre, along which a handle runs
-    handle_below_top = 0.025
-    box_x = 0.48
-    lift_goal = 0.10
+    table_height = 0.85
+    table_centre = (0.59, 0.0)
+    box_half = (0.1, 0.19, 0.1)  # x (depth), y (width), z (height)
+    # Each handle is a vertical bar standing off the side face, held by two stubs (a U): a hand
+    # wrapped around it (palm outside, fingers between bar and box) holds the box level.
+    handle_radius = 0.011
+    handle_offset = 0.034  # bar axis from the side face (room for the fingers)
+    handle_z = (-0.05, 0.085)  # bar ends, from the box centre
+    handle_grip_z = 0.02  # where a hand holds it
+    box_x = 0.42
+    lift_goal = 0.08
 
     def add_objects(self, worldbody: ET.Element) -> None:
         add_table(worldbody, "table", self.table_centre, (0.6, 1.1), self.table_height)
         body = ET.SubElement(worldbody, "body", name="box", pos="0.5 0 1")
         ET.SubElement(body, "freejoint", name="box_joint")
-        hx, hy, hz = self.box_half
-        _collision(
-            ET.SubElement(
-                body,
-                "geom",
-                name="box_body",
-                type="box",
-                size=_fmt(self.box_half),
-                mass="0.8",
-                rgba="0.75 0.55 0.3 1",
-                friction=rm.FRICTION,
-                condim="4",
-            ),
-            "object",
+        box = ET.SubElement(
+            body,
+            "geom",
+            name="box_body",
+            type="box",
+            size=_fmt(self.box_half),
+            mass="0.8",
+            rgba="0.75 0.55 0.3 1",
+            friction=rm.FRICTION,
+            condim="4",
         )
-        z = hz - self.handle_below_top
+        _collision(box, "object")
+        hy = self.box_half[1]
         for side, sign in zip(rm.SIDES, (1, -1)):
-            # a bar of rectangular section: a palm and fingers wrapped around it hold the box
-            # level (a round bar would let the box swing about it)
-            y0, y1 = hy - 0.005, self.handle_span[1]
-            handle = ET.SubElement(
-                body,
-                "geom",
-                name=f"box_handle_{side}",
-                type="box",
-                pos=_fmt([0, sign * (y0 + y1) / 2, z]),
-                size=_fmt([self.handle_half[0], (y1 - y0) / 2, self.handle_half[1]]),
-                mass="0.05",
-                rgba="0.25 0.3 0.6 1",
-                friction=rm.FRICTION,
-                condim="4",
-            )
-            _collision(handle, "object")
+            y = sign * (hy + self.handle_offset)
+            z0, z1 = self.handle_z
+            segments = [
+                (f"box_handle_{side}", (0, y, z0, 0, y, z1)),
+                (f"box_stub_{side}_low", (0, sign * (hy - 0.005), z0, 0, y, z0)),
+                (f"box_stub_{side}_high", (0, sign * (hy - 0.005), z1, 0, y, z1)),
+            ]
+            for name, fromto in segments:
+                geom = ET.SubElement(
+                    body,
+                    "geom",
+                    name=name,
+                    type="capsule",
+                    fromto=_fmt(fromto),
+                    size=_fmt([self.handle_radius]),
+                    mass="0.03",
+                    rgba="0.25 0.3 0.6 1",
+                    friction=rm.FRICTION,
+                    condim="4",
+                )
+                _collision(geom, "object")
             ET.SubElement(
                 body,
                 "site",
                 name=f"box_handle_{side}",
-                pos=_fmt([0, sign * np.mean(self.handle_span), z]),
+                pos=_fmt([0, y, self.handle_grip_z]),
                 size="0.005",
                 group="4",
             )
@@ -265,9 +270,9 @@ class BoxLift(Task):
     def sample(self, rng: np.random.Generator) -> InitialConditions:
         box = (
             self.box_x + rng.uniform(-0.03, 0.03),
-            rng.uniform(-0.03, 0.03),
+            rng.uniform(-0.02, 0.02),
             self.table_height + self.box_half[2] + 1e-3,
-            rng.uniform(-0.15, 0.15),
+            rng.uniform(-0.1, 0.1),
         )
         base = np.array(
             [rng.uniform(-0.03, 0.03), rng.uniform(-0.03, 0.03), rng.uniform(-0.05, 0.05)]
