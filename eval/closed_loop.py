@@ -364,6 +364,11 @@ def make_env(s: ClosedLoopSettings, actor: Actor, render: bool) -> Any:
     )
 
 
+def wants_overview(s: ClosedLoopSettings, out_dir: Path | None) -> bool:
+    """Whether the env must render the overview camera (videos of that view are written)."""
+    return out_dir is not None and s.videos > 0 and s.video_view == "overview"
+
+
 def _video_frame(env: Any, observation: dict, view: str) -> np.ndarray:
     return env.render() if view == "overview" else observation[layout.IMAGE_KEYS[0]]
 
@@ -430,8 +435,10 @@ def evaluate(
     out_dir: Path | None = None,
     actor: Actor | None = None,
     on_episode: Callable[[EpisodeRecord], None] | None = None,
+    env: Any | None = None,
 ) -> ClosedLoopSummary:
-    """Run the evaluation (writing videos of the first `videos` episodes to out_dir/videos)."""
+    """Run the evaluation (writing videos of the first `videos` episodes to out_dir/videos).
+    `actor` / `env`: prebuilt ones (`make_actor`, `make_env`), e.g. instrumented; closed here."""
     from tqdm.auto import tqdm
 
     from dexroam_train.sim.tasks import TASKS
@@ -440,7 +447,7 @@ def evaluate(
     task = TASKS[s.task]
     actor = actor or make_actor(s)
     videos = s.videos if out_dir is not None else 0
-    env = make_env(s, actor, render=videos > 0 and s.video_view == "overview")
+    env = env or make_env(s, actor, render=wants_overview(s, out_dir))
     times, records = TimeBreakdown(), []
     bar = tqdm(
         s.seeds,
