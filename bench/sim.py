@@ -71,6 +71,7 @@ def control_rates(task: str, image_size: tuple[int, int], steps: int) -> dict[st
     env = DexRoamSimEnv(task=task, image_size=image_size, max_steps=steps + 1)
     obs, _ = env.reset(seed=0)
     render = env._render_views = Timed(env._render_views)  # instrumentation, same object
+    ik = env.ik.solve = Timed(env.ik.solve)
     actor = cl.ZeroActor("relative")
     start = time.perf_counter()
     for _ in range(steps):
@@ -80,7 +81,8 @@ def control_rates(task: str, image_size: tuple[int, int], steps: int) -> dict[st
     return {
         "control_steps_per_s": steps / total,
         "render_ms": 1e3 * render.seconds / render.calls,
-        "control_ms": 1e3 * (total - render.seconds) / steps,
+        "ik_ms": 1e3 * ik.seconds / ik.calls,
+        "physics_ms": 1e3 * (total - render.seconds - ik.seconds) / steps,
         "substeps": env.config.substeps,
     }
 
@@ -129,12 +131,14 @@ def tiny_policy(out: Path, image_size: tuple[int, int]) -> Path:
     return out / "run" / "checkpoints" / "last"
 
 
-def rollout(settings: cl.ClosedLoopSettings, out: Path) -> tuple[ClosedLoopSummary, float, float]:
-    """An evaluation with the env's head cameras timed during steps: (summary, head-camera
-    seconds of env.step, wall s). Resets render too; their share stays in env_reset."""
+def rollout(settings: cl.ClosedLoopSettings, out: Path) -> tuple[ClosedLoopSummary, dict, float]:
+    """An evaluation with the env's head cameras and IK timed during steps: (summary,
+    {"render", "ik"} seconds inside env.step, wall s). Resets render too; that stays in
+    env_reset."""
     actor = cl.make_actor(settings)
     env = cl.make_env(settings, actor, render=cl.wants_overview(settings, out))
-    render = env._render_views = Timed(env._render_views)  # instrumentation, same method
+    render = env._render_views = Timed(env._render_views)  # instrumentation, same methods
+    ik = env.ik.solve = Timed(env.ik.solve)
     reset, in_resets = env.reset, [0.0]
 
     def timed_reset(**kwargs):
@@ -147,14 +151,16 @@ def rollout(settings: cl.ClosedLoopSettings, out: Path) -> tuple[ClosedLoopSumma
     env.reset = timed_reset
     start = time.perf_counter()
     summary = cl.evaluate(settings, out_dir=out, actor=actor, env=env)
-    return summary, render.seconds - in_resets[0], time.perf_counter() - start
+    inside_steps = {"render": render.seconds - in_resets[0], "ik": ik.seconds}
+    return summary, inside_steps, time.perf_counter() - start
 
 
-def breakdown(summary: ClosedLoopSummary, head_render: float, wall: float) -> list[str]:
+def breakdown(summary: ClosedLoopSummary, inside_steps: dict, wall: float) -> list[str]:
     t = summary.time_s
     parts = {
-        "physics + IK + decode (env.step minus cameras)": t["env_step"] - head_render,
-        "head cameras (2 views per step)": head_render,
+        "physics (+ action decoding)": t["env_step"] - inside_steps["render"] - inside_steps["ik"],
+        "IK (arms + torso, per control step)": inside_steps["ik"],
+        "head cameras (2 views per step)": inside_steps["render"],
         "env reset (0.3 s settling physics, first render)": t["env_reset"],
         "policy inference": t["policy"],
         "video: overview render": t["video_render"],
@@ -164,14 +170,14 @@ def breakdown(summary: ClosedLoopSummary, head_render: float, wall: float) -> li
     return [f"    {name:48s} {sec:7.2f} s  {100 * sec / wall:5.1f}%" for name, sec in parts.items()]
 
 
-def report_rollout(name: str, summary: ClosedLoopSummary, head_render: float, wall: float) -> float:
+def report_rollout(name: str, summary: ClosedLoopSummary, inside_steps: dict, wall: float) -> float:
     steps = sum(e["steps"] for e in summary.per_episode)
     per_min = 60.0 * summary.episodes / wall
     print(
         f"  {name}: {summary.episodes} episodes, {steps} control steps in {wall:.1f} s = "
         f"{per_min:.2f} episodes/min, {steps / wall:.1f} control steps/s"
     )
-    print("\n".join(breakdown(summary, head_render, wall)))
+    print("\n".join(breakdown(summary, inside_steps, wall)))
     return per_min
 
 
@@ -208,8 +214,8 @@ def main() -> None:
     print(
         f"  rendered control steps: {control['control_steps_per_s']:.1f}/s = "
         f"{control['control_steps_per_s'] / hz:.1f}x real time (baseline: {hz:g} Hz); per step "
-        f"{control['control_ms']:.1f} ms decode + IK + {control['substeps']} physics steps, "
-        f"{control['render_ms']:.1f} ms both head views"
+        f"{control['physics_ms']:.1f} ms {control['substeps']} physics steps (+ decode), "
+        f"{control['ik_ms']:.1f} ms IK, {control['render_ms']:.1f} ms both head views"
     )
 
     with tempfile.TemporaryDirectory() as tmp:

@@ -179,7 +179,8 @@ def plot_summary(s: ClosedLoopSummary, path: Path) -> Path:
     lo, hi = s.success_ci95
     fig, ax = plt.subplots(figsize=(1.2 + 1.1 * len(names), 3.4))
     colors = ["tab:green"] + ["tab:blue"] * len(s.milestone_rates)
-    ax.bar(range(len(names)), [100 * r for r in rates], color=colors)
+    bars = ax.bar(range(len(names)), [100 * r for r in rates], color=colors)
+    ax.bar_label(bars, labels=[f"{100 * r:.0f}%" for r in rates], fontsize=8, padding=2)
     ax.errorbar(
         [0],
         [100 * s.success_rate],
@@ -189,7 +190,7 @@ def plot_summary(s: ClosedLoopSummary, path: Path) -> Path:
         capsize=6,
     )
     ax.set_xticks(range(len(names)), names)
-    ax.set_ylim(0, 105)
+    ax.set_ylim(0, 112)
     ax.set_ylabel("% of episodes")
     ax.set_title(
         f"{s.task}, {s.actor}: {s.successes}/{s.episodes} (95% CI {100 * lo:.0f}-{100 * hi:.0f}%)",
