@@ -13,7 +13,7 @@ repo_id: local/dexroam    # LeRobotDataset(repo_id, root=output)
 fps: 30                   # nominal frame rate of the written dataset
 action_mode: relative     # relative | absolute (the paper's ablation)
 stage: aligned            # human captures: aligned | retargeted_absolute (the stage list)
-workers: 1                # human captures: episodes read, aligned and encoded in parallel processes
+workers: 1                # episodes read (human captures: and aligned) and encoded in parallel processes
 resize: null              # [H, W] to resize both views (true = [480, 640]); null keeps the source size
 on_error: raise           # raise | skip (skip converts the good files and lists the bad ones)
 overwrite: false

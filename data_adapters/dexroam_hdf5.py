@@ -25,6 +25,7 @@ action-semantic stage uses them as the actions instead of recomputing them.
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +42,7 @@ from dexroam_train.data_adapters.episode import (
     JointUnitError,
 )
 from dexroam_train.data_adapters.frames import StoredFrames
+from dexroam_train.data_adapters.pool import ReadAhead, ReadsAhead
 from dexroam_train.data_adapters.reader import EpisodeReadError, discover_files
 from dexroam_train.core.layout import ACTION, SOURCES, STATE, XHAND_LIMITS
 
@@ -105,7 +107,7 @@ def _attr(f: h5py.File, names: tuple[str, ...]) -> str | None:
     return None
 
 
-class DexRoamHDF5Reader:
+class DexRoamHDF5Reader(ReadsAhead):
     """`EpisodeReader` for DexRoam HDF5 files.
 
     source_tag: "auto" (default) tags files of the robot release schema `robot` and the public
@@ -114,7 +116,12 @@ class DexRoamHDF5Reader:
     demonstrator_id: recorded in the per-episode metadata (else the file attribute, else "").
     joint_range_check: refuse recorded hand/head values beyond the joint limits by more than
         joint_range_margin (rad).
+    workers: > 1 reads and encodes that many episodes in parallel processes, start_method: how
+        they start (data_adapters.pool).
     """
+
+    worker_preload = ["dexroam_train.data_adapters.dexroam_hdf5", "lerobot.datasets.compute_stats"]
+    """Modules the fork server imports before forking the workers."""
 
     def __init__(
         self,
@@ -124,7 +131,13 @@ class DexRoamHDF5Reader:
         bgr: bool = True,
         joint_range_check: bool = True,
         joint_range_margin: float = JOINT_UNIT_MARGIN,
+        workers: int = 1,
+        start_method: str = "forkserver",
     ):
+        # a worker's copy reads in-process: everything but the worker settings
+        settings = {
+            k: v for k, v in locals().items() if k not in ("self", "workers", "start_method")
+        }
         if source_tag not in (*SOURCES, "auto"):
             raise ValueError(f"source_tag must be one of {(*SOURCES, 'auto')}, got {source_tag!r}")
         self.source_tag = source_tag
@@ -133,12 +146,24 @@ class DexRoamHDF5Reader:
         self.task = task
         self.demonstrator_id = demonstrator_id
         self.bgr = bgr
+        # the views are written at their stored size unless the converter resizes
+        self.ahead = ReadAhead(
+            functools.partial(DexRoamHDF5Reader, **settings),
+            workers,
+            start_method,
+            self.worker_preload,
+        )
 
     def discover(self, inputs: list[Path]) -> list[Path]:
-        return discover_files(inputs, SUFFIXES)
+        found = discover_files(inputs, SUFFIXES)
+        self.ahead.expect(found)
+        return found
 
     def read(self, path: Path) -> list[Episode]:
+        """One episode per file; with `workers > 1` read and encoded ahead in workers."""
         path = Path(path)
+        if self.ahead.active:
+            return self.ahead.read(path)
         name = str(path)
         try:
             # A roomy chunk cache: recorders often chunk several frames together, and reading
@@ -155,9 +180,45 @@ class DexRoamHDF5Reader:
 
     # ------------------------------------------------------------------ internals
     def _read_open(self, f: h5py.File, name: str) -> Episode:
-        time = self._numeric(f, name, TIME_KEY, ndim=1)
+        """The episode of an open file; the datasets are checked in the schema's order, so the
+        first problem reported is the same whatever else is wrong."""
+        time = self._time(f, name)
         T = len(time)
-        if T < 1:
+        schema = detect_schema(f)
+        source = self._source(schema)
+        poses, relative = self._poses(f, name, schema, T)
+        hands = {  # XHand joints are recorded in degrees; only they are converted
+            field_name: np.deg2rad(self._numeric(f, name, key, width=HAND_DIM, length=T))
+            for field_name, key in HAND_KEYS.items()
+        }
+        commands = self._numeric(f, name, JOINT_COMMAND_KEY, min_width=HEAD_DIM, length=T)
+        base_delta, base_pose = self._base(f, name, schema, T)
+        images = self._images(f, name, T)
+        task = self.task if self.task is not None else (_attr(f, TASK_ATTRS) or "")
+        episode = Episode(
+            timestamps=time - time[0],
+            arm_left=poses["arm_left"],
+            arm_right=poses["arm_right"],
+            torso=poses["torso"],
+            hand_left=hands["hand_left"],
+            hand_right=hands["hand_right"],
+            head=commands[:, -HEAD_DIM:].copy(),  # already rad
+            images=images,
+            task=task,
+            source=source,
+            base_delta=base_delta,
+            base_pose=base_pose,
+            recorded_relative=relative or None,
+            metadata=self._metadata(f, name, time, schema, source, task, poses, relative),
+            name=name,
+        )
+        self._check_joint_units(episode, schema, name)
+        return episode
+
+    def _time(self, f: h5py.File, name: str) -> np.ndarray:
+        """/time: at least one frame, strictly increasing."""
+        time = self._numeric(f, name, TIME_KEY, ndim=1)
+        if len(time) < 1:
             raise EpisodeReadError(name, "episode has no frames", TIME_KEY)
         dt = np.diff(time)
         if (dt <= 0).any():
@@ -168,13 +229,17 @@ class DexRoamHDF5Reader:
                 TIME_KEY,
                 i,
             )
+        return time
 
-        schema = detect_schema(f)
-        source = (
-            self.source_tag
-            if self.source_tag != "auto"
-            else ("human" if schema == "aligned" else "robot")
-        )
+    def _source(self, schema: str) -> str:
+        if self.source_tag != "auto":
+            return self.source_tag
+        return "human" if schema == "aligned" else "robot"
+
+    def _poses(
+        self, f: h5py.File, name: str, schema: str, T: int
+    ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+        """State poses and (release schema) recorded relative poses, (T, 4, 4) per component."""
         poses, relative = {}, {}
         for field_name, ds_name in POSE_NAMES.items():
             poses[field_name] = geo.pose7_to_matrix(
@@ -184,19 +249,30 @@ class DexRoamHDF5Reader:
                 relative[field_name] = geo.pose7_to_matrix(
                     self._numeric(f, name, f"{RELATIVE_GROUP}/{ds_name}", width=7, length=T)
                 )
-        hands = {  # XHand joints are recorded in degrees; only they are converted
-            field_name: np.deg2rad(self._numeric(f, name, key, width=HAND_DIM, length=T))
-            for field_name, key in HAND_KEYS.items()
-        }
-        commands = self._numeric(f, name, JOINT_COMMAND_KEY, min_width=HEAD_DIM, length=T)
-        base_delta = base_pose = None
-        if schema == "release":
-            base_delta = self._numeric(f, name, BASE_KEY, width=BASE_DIM, length=T)
-        else:
-            base_pose = self._numeric(f, name, ABSOLUTE_BASE_KEY, width=BASE_DIM, length=T)
-        images = self._images(f, name, T)
+        return poses, relative
 
-        task = self.task if self.task is not None else (_attr(f, TASK_ATTRS) or "")
+    def _base(
+        self, f: h5py.File, name: str, schema: str, T: int
+    ) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """(recorded base motion, chassis pose): the release records the motion, the public
+        alignment's output the pose."""
+        if schema == "release":
+            return self._numeric(f, name, BASE_KEY, width=BASE_DIM, length=T), None
+        return None, self._numeric(f, name, ABSOLUTE_BASE_KEY, width=BASE_DIM, length=T)
+
+    def _metadata(
+        self,
+        f: h5py.File,
+        name: str,
+        time: np.ndarray,
+        schema: str,
+        source: str,
+        task: str,
+        poses: dict[str, np.ndarray],
+        relative: dict[str, np.ndarray],
+    ) -> dict[str, Any]:
+        """The per-episode metadata (reader.EPISODE_METADATA_KEYS and the file's time span)."""
+        T = len(time)
         demonstrator = (
             self.demonstrator_id
             if self.demonstrator_id is not None
@@ -204,6 +280,27 @@ class DexRoamHDF5Reader:
         )
         resample = {k: _scalar(f.attrs[k]) for k in RESAMPLE_ATTRS if k in f.attrs}
         original = int(resample.get("resample_source_episode_length", T))
+        return {
+            "source": source,
+            "task": task,
+            "source_file": name,
+            "demonstrator_id": demonstrator,
+            "original_length": original,
+            "resample_factor": T / original if original else 1.0,
+            "alignment": self._alignment(schema, source, resample, poses, relative),
+            "time_start": float(time[0]),
+            "time_end": float(time[-1]),
+        }
+
+    def _alignment(
+        self,
+        schema: str,
+        source: str,
+        resample: dict[str, Any],
+        poses: dict[str, np.ndarray],
+        relative: dict[str, np.ndarray],
+    ) -> dict[str, Any]:
+        """What was done to the episode before and in this reader (metadata `alignment`)."""
         alignment: dict[str, Any] = {
             "input_format": "dexroam_hdf5",
             "schema": schema,
@@ -225,48 +322,25 @@ class DexRoamHDF5Reader:
                 base_actions="derived from mobile_dict/absolute_position",
                 upstream_resampling=resample,
             )
-        metadata: dict[str, Any] = {
-            "source": source,
-            "task": task,
-            "source_file": name,
-            "demonstrator_id": demonstrator,
-            "original_length": original,
-            "resample_factor": T / original if original else 1.0,
-            "alignment": alignment,
-            "time_start": float(time[0]),
-            "time_end": float(time[-1]),
-        }
-        episode = Episode(
-            timestamps=time - time[0],
-            arm_left=poses["arm_left"],
-            arm_right=poses["arm_right"],
-            torso=poses["torso"],
-            hand_left=hands["hand_left"],
-            hand_right=hands["hand_right"],
-            head=commands[:, -HEAD_DIM:].copy(),  # already rad
-            images=images,
-            task=task,
-            source=source,
-            base_delta=base_delta,
-            base_pose=base_pose,
-            recorded_relative=relative or None,
-            metadata=metadata,
-            name=name,
+        return alignment
+
+    def _check_joint_units(self, episode: Episode, schema: str, name: str) -> None:
+        """Refuse recorded joints beyond the limits (e.g. head commands logged in degrees),
+        naming the dataset and frame."""
+        if not self.joint_range_check:
+            return
+        # a human head command (public alignment output) is not clipped to the robot's head
+        # limits: only its hands are recorded joint values there
+        fields = (
+            ("hand_left", "hand_right")
+            if schema == "aligned"
+            else ("hand_left", "hand_right", "head")
         )
         try:
-            if self.joint_range_check:  # e.g. head commands logged in degrees
-                # a human head command (public alignment output) is not clipped to the robot's
-                # head limits: only its hands are recorded joint values there
-                fields = (
-                    ("hand_left", "hand_right")
-                    if schema == "aligned"
-                    else ("hand_left", "hand_right", "head")
-                )
-                episode.check_joint_units(margin=self.joint_range_margin, fields=fields)
+            episode.check_joint_units(margin=self.joint_range_margin, fields=fields)
         except JointUnitError as exc:
             key = JOINT_COMMAND_KEY if exc.field == "head" else HAND_KEYS[exc.field]
             raise EpisodeReadError(name, str(exc), key, exc.frame) from exc
-        return episode
 
     def _dataset(self, f: h5py.File, name: str, key: str) -> h5py.Dataset:
         try:

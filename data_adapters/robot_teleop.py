@@ -9,6 +9,7 @@ shared action-semantic stage turns into 53-D states and 56-D actions.
 
 from __future__ import annotations
 
+import functools
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,6 +27,7 @@ from dexroam_train.data_adapters.frames import (
     jpeg_size,
     stereo_views,
 )
+from dexroam_train.data_adapters.pool import ReadAhead, ReadsAhead
 from dexroam_train.data_adapters.reader import EpisodeReadError, discover_dirs
 
 FORMAT_NAME = "dexroam_robot_teleop"
@@ -248,7 +250,7 @@ class SyncedStreams:
     meta: dict[str, Any] = field(default_factory=dict)
 
 
-class RobotTeleopReader:
+class RobotTeleopReader(ReadsAhead):
     """`EpisodeReader` for raw robot teleop log directories (docs/robot_teleop_format.md).
 
     sbs_width/sbs_height: expected side-by-side JPEG size (1280x480); view_width/view_height: the
@@ -257,7 +259,12 @@ class RobotTeleopReader:
     gap tolerated inside the camera interval. trim_to_coverage: drop uncovered camera frames at
     the ends instead of raising. task/demonstrator_id override meta.json. joint_range_check:
     refuse XHand/head values beyond the joint limits by more than joint_range_margin (rad).
+    workers: > 1 reads and encodes that many episodes in parallel processes, start_method: how
+    they start (data_adapters.pool).
     """
+
+    worker_preload = ["dexroam_train.data_adapters.robot_teleop", "lerobot.datasets.compute_stats"]
+    """Modules the fork server imports before forking the workers."""
 
     def __init__(
         self,
@@ -273,7 +280,13 @@ class RobotTeleopReader:
         demonstrator_id: str | None = None,
         joint_range_check: bool = True,
         joint_range_margin: float = JOINT_UNIT_MARGIN,
+        workers: int = 1,
+        start_method: str = "forkserver",
     ):
+        # a worker's copy reads in-process: everything but the worker settings
+        settings = {
+            k: v for k, v in locals().items() if k not in ("self", "workers", "start_method")
+        }
         self.joint_range_check = bool(joint_range_check)
         self.joint_range_margin = float(joint_range_margin)
         self.sbs_size = (int(sbs_width), int(sbs_height))
@@ -288,20 +301,32 @@ class RobotTeleopReader:
         self.check_image_sizes = bool(check_image_sizes)
         self.task = task
         self.demonstrator_id = demonstrator_id
+        self.default_image_hw = None if self.view_size is None else self.view_size[::-1]
+        self.ahead = ReadAhead(
+            functools.partial(RobotTeleopReader, **settings),
+            workers,
+            start_method,
+            self.worker_preload,
+        )
 
     # ------------------------------------------------------------------ protocol
     def discover(self, inputs: list[Path]) -> list[Path]:
         """Episode directories (meta.json + camera/) among `inputs` (folders searched
         recursively; an episode directory or its meta.json may be named directly)."""
-        return discover_dirs(
+        found = discover_dirs(
             inputs,
             META_FILE,
             accept=lambda d: (d / CAMERA_DIR).is_dir(),
             what=f"teleop episode directories ({META_FILE} + {CAMERA_DIR}/)",
         )
+        self.ahead.expect(found)
+        return found
 
     def read(self, path: Path) -> list[Episode]:
+        """One episode per directory; with `workers > 1` read and encoded ahead in workers."""
         path = Path(path)
+        if self.ahead.active:
+            return self.ahead.read(path)
         streams = self.read_streams(path)
         return [self._episode(path, streams)]
 

@@ -10,3 +10,5 @@ reader:
   task: null               # task for all files of this source (else file attr `task`, else cfg.task)
   demonstrator_id: null
   bgr: true                # images are stored BGR despite the `rgb` name
+  workers: ${workers}      # >1: read and encode that many episodes in parallel processes
+  start_method: forkserver # how workers start: forkserver (libraries imported once) | spawn | fork

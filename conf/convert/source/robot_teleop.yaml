@@ -16,3 +16,5 @@ reader:
   demonstrator_id: null      # override meta.json's operator
   joint_range_check: true    # refuse XHand/head values outside the range (limits + margin)
   joint_range_margin: 0.35   # rad beyond the joint limits that recorded values may reach
+  workers: ${workers}        # >1: read and encode that many episodes in parallel processes
+  start_method: forkserver   # how workers start: forkserver (libraries imported once) | spawn | fork
