@@ -63,7 +63,7 @@ def stage_rates(path: Path, frames: int) -> dict[str, float]:
     """frames/s of each stage on (the first `frames` frames of) one capture."""
     from dexroam_train.data_adapters.frames import encode_view
     from dexroam_train.data_adapters.human_capture import HumanCaptureReader
-    from dexroam_train.data_adapters.lerobot_writer import VideoSettings
+    from dexroam_train.data_adapters.lerobot_builder import VideoSettings
 
     import lerobot.datasets.compute_stats  # noqa: F401  (imported once by the writer, not counted)
 
@@ -175,7 +175,7 @@ def _cpu_seconds() -> float:
 
 
 def _rows(root: Path) -> list[dict]:
-    from dexroam_train.data_adapters.lerobot_writer import read_episode_metadata
+    from dexroam_train.data_adapters.lerobot_records import read_episode_metadata
 
     return read_episode_metadata(root)
 

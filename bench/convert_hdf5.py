@@ -35,11 +35,9 @@ from dexroam_train.data_adapters.dexroam_hdf5 import (
     synthetic_dexroam_arrays,
     write_dexroam_hdf5,
 )
-from dexroam_train.data_adapters.lerobot_writer import (
-    VideoSettings,
-    dataset_features,
-    write_lerobot_dataset,
-)
+from dexroam_train.data_adapters.lerobot_builder import VideoSettings
+from dexroam_train.data_adapters.lerobot_records import dataset_features
+from dexroam_train.data_adapters.lerobot_writer import write_lerobot_dataset
 from dexroam_train.core.layout import ACTION_DIM, ACTION_KEY, IMAGE_KEYS, STATE_KEY
 
 TASK = "pick up the cup and place it on the tray"

@@ -1,22 +1,15 @@
-"""Episodes -> LeRobot v3.0 dataset (lerobot 0.4.4). The only module touching LeRobot's write API.
+"""Episodes -> LeRobot v3.0 dataset: the atomic conversion entry, `write_lerobot_dataset`.
 
 What is written (indistinguishable to stock `LeRobotDataset`):
 - `observation.state` (53, float32) and `action` (56, float32) from
   `alignment.action_semantic.episode_to_arrays`, feature names from `layout`;
 - video features `observation.images.head_stereo_left|right` (mp4, yuv420p), the task;
-- LeRobot's own episodes table, info.json and stats.json (mean/std/min/max/count and the
-  quantiles q01/q10/q50/q90/q99 that lerobot 0.4.4 computes), extended with `dexroam/*` columns;
-- `meta/modality.json` (GR00T-style component map), `meta/dexroam.json` (layout, action mode,
-  converter version) and `meta/dexroam_episodes.jsonl` (per-episode source, task, source file,
-  demonstrator, original length, resample factor, alignment settings).
-
-Why not `add_frame` + `save_episode`: that path writes every frame as a PNG and then re-reads and
-encodes them. Here frames stream straight from the episode's (lazy) frame source into one PyAV
-encoder per view, the two views in parallel threads (PyAV releases the GIL while encoding), with
-a fast codec preset and short GOP. Everything else goes through LeRobot's own code: dataset and
-metadata creation, `compute_episode_stats`, the parquet writer, the video file chunking and
-per-episode from/to timestamps, tasks, info and stats (pinned to lerobot==0.4.4, whose
-`_save_episode_data` / `_save_episode_video` we call with the already-encoded episode video).
+- LeRobot's own episodes table, info.json and stats.json, extended with `dexroam/*` columns
+  (`lerobot_builder`: the only code touching LeRobot's write API);
+- `meta/modality.json` (GR00T-style component map) and `meta/dexroam_episodes.jsonl`
+  (per-episode source, task, source file, demonstrator, original length, resample factor,
+  alignment settings; `lerobot_records`), `meta/dexroam.json` (the conversion: layout, action
+  mode, converter version, settings, skipped files) and exact frame stats (`core.stats`).
 
 Atomicity: the dataset is built in a temporary sibling directory `<output>.tmp-<pid>` and renamed
 into place only when complete; on failure the temporary directory is removed and an existing
@@ -25,15 +18,12 @@ output is left untouched.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import logging
 import os
 import shutil
-import tempfile
 import time
-from collections.abc import Iterable, Iterator, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -44,78 +34,29 @@ import numpy as np
 from dexroam_train import __version__
 from dexroam_train.core import layout
 from dexroam_train.core.action_space import ActionSpace
-from dexroam_train.core.dataset_meta import SOURCE_FEATURE
-from dexroam_train.data_adapters.alignment.action_semantic import episode_to_arrays
-from dexroam_train.data_adapters.episode import Episode
-from dexroam_train.data_adapters.frames import EncodedView, encode_view, quiet_ffmpeg
-from dexroam_train.data_adapters.reader import EpisodeReader, EpisodeReadError
+from dexroam_train.core.dataset_meta import DEXROAM_INFO
 from dexroam_train.core.jsonable import to_jsonable
 from dexroam_train.core.stats import dataset_frame_stats, write_dataset_stats
+from dexroam_train.data_adapters.alignment.action_semantic import episode_to_arrays
+from dexroam_train.data_adapters.episode import Episode
+from dexroam_train.data_adapters.lerobot_builder import (
+    ConversionError,
+    DatasetBuilder,
+    VideoSettings,
+)
+from dexroam_train.data_adapters.lerobot_records import write_episode_records, write_modality
+from dexroam_train.data_adapters.reader import EpisodeReader, EpisodeReadError
 
 logger = logging.getLogger(__name__)
 
 OnError = Literal["raise", "skip"]
-EPISODES_SIDECAR = "meta/dexroam_episodes.jsonl"
-DEXROAM_INFO = "meta/dexroam.json"
-MODALITY = "meta/modality.json"
-METADATA_PREFIX = "dexroam/"  # extra columns in LeRobot's meta/episodes parquet
 DEFAULT_ROBOT_TYPE = "astribot_s1_xhand"
-
-
-class ConversionError(RuntimeError):
-    """The conversion as a whole cannot proceed (bad output dir, no episodes, bad settings)."""
+# errors of one input that on_error=skip may skip (ConversionError never: it is the whole run's)
+_SKIPPABLE = (EpisodeReadError, ValueError, OSError, av.error.FFmpegError)
 
 
 class OutputExistsError(ConversionError, FileExistsError):
     pass
-
-
-@dataclass
-class VideoSettings:
-    """Encoder settings. `vcodec` uses LeRobot's names (h264, hevc, libsvtav1). The defaults
-    favour conversion speed (x264 `ultrafast`) and random access (GOP 2, like LeRobot's g=2);
-    no B-frames, so decode order = presentation order and pts are exactly k / fps."""
-
-    vcodec: str = "h264"
-    crf: int = 23
-    preset: str | int | None = "ultrafast"
-    gop: int = 2
-    pix_fmt: str = "yuv420p"
-    # Threads per encoder. None: half the cores each, since the two views encode in parallel
-    # (on 2 cores, 1 thread per encoder: x264's own threading only adds overhead there).
-    threads: int | None = None
-
-    def lerobot_encoder(self):
-        """The same settings as LeRobot's `RGBEncoderConfig`, so that `info.json` records the
-        encoder that really wrote the videos."""
-        from lerobot.configs.video import RGBEncoderConfig
-
-        return RGBEncoderConfig(
-            vcodec=self.vcodec,
-            pix_fmt=self.pix_fmt,
-            g=self.gop,
-            crf=self.crf,
-            preset=self.preset
-            if self.vcodec != "libsvtav1" or isinstance(self.preset, int)
-            else None,
-        )
-
-    def encoder_threads(self) -> int:
-        return self.threads if self.threads is not None else max(1, (os.cpu_count() or 2) // 2)
-
-    def codec_options(self) -> dict[str, str]:
-        opts = {"g": str(self.gop), "crf": str(self.crf)}
-        if self.vcodec in ("h264", "hevc"):
-            opts["bf"] = "0"
-            if self.preset is not None:
-                opts["preset"] = str(self.preset)
-            opts["threads"] = str(self.encoder_threads())
-        elif self.vcodec == "libsvtav1":
-            opts["preset"] = str(self.preset if isinstance(self.preset, int) else 12)
-            opts["svtav1-params"] = f"lp={self.encoder_threads()}"
-        else:
-            raise ConversionError(f"unsupported vcodec {self.vcodec!r} (h264, hevc, libsvtav1)")
-        return opts
 
 
 @dataclass
@@ -133,10 +74,11 @@ class ConversionSummary:
         return self.frames / self.seconds if self.seconds > 0 else float("nan")
 
     def __str__(self) -> str:
+        by_source = ", ".join(f"{k}: {v}" for k, v in sorted(self.sources.items()))
         lines = [
             f"wrote {self.episodes} episodes, {self.frames} frames "
-            f"({', '.join(f'{k}: {v}' for k, v in sorted(self.sources.items())) or 'no episodes'}) "
-            f"in {self.seconds:.1f} s ({self.stereo_frames_per_s:.1f} stereo frames/s) -> {self.output_dir}"
+            f"({by_source or 'no episodes'}) in {self.seconds:.1f} s "
+            f"({self.stereo_frames_per_s:.1f} stereo frames/s) -> {self.output_dir}"
         ]
         if self.skipped:
             lines.append(f"skipped {len(self.skipped)} file(s):")
@@ -144,312 +86,7 @@ class ConversionSummary:
         return "\n".join(lines)
 
 
-# ---------------------------------------------------------------------------------- features
-def dataset_features(image_hw: tuple[int, int]) -> dict[str, dict]:
-    """LeRobot feature spec: two stereo video views, 53-D state, 56-D action (names: layout)."""
-    h, w = int(image_hw[0]), int(image_hw[1])
-    feats: dict[str, dict] = {
-        key: {"dtype": "video", "shape": (h, w, 3), "names": ["height", "width", "channels"]}
-        for key in layout.IMAGE_KEYS
-    }
-    feats[layout.STATE_KEY] = {
-        "dtype": "float32",
-        "shape": (layout.STATE_DIM,),
-        "names": layout.state_names(),
-    }
-    feats[layout.ACTION_KEY] = {
-        "dtype": "float32",
-        "shape": (layout.ACTION_DIM,),
-        "names": layout.action_names(),
-    }
-    # the episode's source on every frame: unlike per-episode columns, data columns survive all
-    # of LeRobot's dataset tools (delete and split rebuild meta/episodes); dataset_meta reads it
-    feats[SOURCE_FEATURE] = {"dtype": "int64", "shape": (1,), "names": None}
-    return feats
-
-
-# ---------------------------------------------------------------------------------- video
-# Frame fitting and the per-view encoder live in data_adapters.frames (the one owner of frame
-# handling and video I/O); the builder below calls them.
-_quiet_ffmpeg = quiet_ffmpeg
-
-
-# ---------------------------------------------------------------------------------- metadata
-def episode_record(episode: Episode, episode_index: int, task: str) -> dict:
-    """One line of meta/dexroam_episodes.jsonl."""
-    md = episode.metadata
-    record = {
-        "episode_index": episode_index,
-        "source": episode.source,
-        "task": task,
-        "source_file": str(md.get("source_file", episode.name)),
-        "demonstrator_id": str(md.get("demonstrator_id", "") or ""),
-        "original_length": int(md.get("original_length", len(episode))),
-        "resample_factor": float(md.get("resample_factor", 1.0)),
-        "length": len(episode),
-        "alignment": to_jsonable(md.get("alignment", {})),
-    }
-    extra = {k: to_jsonable(v) for k, v in md.items() if k not in record and k != "task"}
-    if extra:
-        record["extra"] = extra
-    return record
-
-
-def _lerobot_columns(record: dict) -> dict:
-    """The sidecar record as flat, fixed-type columns for LeRobot's episodes parquet."""
-    return {
-        METADATA_PREFIX + "source": record["source"],
-        METADATA_PREFIX + "source_file": record["source_file"],
-        METADATA_PREFIX + "demonstrator_id": record["demonstrator_id"],
-        METADATA_PREFIX + "original_length": int(record["original_length"]),
-        METADATA_PREFIX + "resample_factor": float(record["resample_factor"]),
-        METADATA_PREFIX + "alignment": json.dumps(record["alignment"], sort_keys=True),
-    }
-
-
-def read_episode_metadata(root: str | Path) -> list[dict]:
-    """The converter's record of each episode (meta/dexroam_episodes.jsonl: source file,
-    demonstrator, alignment details), ordered by episode_index. A human-readable record of the
-    conversion; what training and evaluation read is `dexroam_train.core.dataset_meta` (LeRobot's own
-    columns, which survive LeRobot's dataset tools, unlike this file)."""
-    path = Path(root) / EPISODES_SIDECAR
-    if not path.exists():
-        raise FileNotFoundError(
-            f"{path}: no DexRoam episode metadata (not converted by dexroam-train?)"
-        )
-    rows = []
-    with path.open() as f:
-        for line_no, line in enumerate(f, 1):
-            if line.strip():
-                try:
-                    rows.append(json.loads(line))
-                except json.JSONDecodeError as exc:
-                    raise ValueError(f"{path}: line {line_no}: {exc}") from exc
-    return sorted(rows, key=lambda r: r["episode_index"])
-
-
-# ---------------------------------------------------------------------------------- builder
-@contextlib.contextmanager
-def _fast_embed_images():
-    """LeRobot's `DatasetWriter._save_episode_data` runs `embed_images` (a per-row
-    `datasets.map`, ~6 ms a frame) to inline image bytes. Our datasets have no `image` features
-    (views are videos), so that pass changes nothing; skip it while we save (the original runs
-    when images exist)."""
-    import datasets
-    import lerobot.datasets.dataset_writer as lrd
-
-    original = lrd.embed_images
-
-    def embed_if_images(dataset):
-        if any(isinstance(f, datasets.Image) for f in dataset.features.values()):
-            return original(dataset)
-        return dataset
-
-    lrd.embed_images = embed_if_images
-    try:
-        yield
-    finally:
-        lrd.embed_images = original
-
-
-class _DatasetBuilder:
-    """Owns the LeRobotDataset under construction in the temporary directory."""
-
-    def __init__(
-        self,
-        root: Path,
-        repo_id: str,
-        fps: int,
-        image_hw: tuple[int, int],
-        robot_type: str,
-        video: VideoSettings,
-        encode_workers: int = 2,
-    ):
-        import datasets
-        from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
-        datasets.disable_progress_bars()  # the per-episode "Map" bars drown our own progress
-
-        self.root = root
-        self.fps = int(fps)
-        self.image_hw = (int(image_hw[0]), int(image_hw[1]))
-        self.video = video
-        if video.pix_fmt == "yuv420p" and (self.image_hw[0] % 2 or self.image_hw[1] % 2):
-            raise ConversionError(
-                f"image size {self.image_hw} must be even for yuv420p video; set resize=[H,W]"
-            )
-        self.features = dataset_features(self.image_hw)
-        self.ds = LeRobotDataset.create(
-            repo_id=repo_id,
-            fps=self.fps,
-            features=self.features,
-            root=root,
-            robot_type=robot_type,
-            use_videos=True,
-            rgb_encoder=video.lerobot_encoder(),
-        )
-        self.records: list[dict] = []
-        self.pool = ThreadPoolExecutor(max_workers=max(1, encode_workers))
-
-    def close(self) -> None:
-        self.pool.shutdown(wait=True)
-
-    def encode(self, episode: Episode, resize: bool, progress: Any) -> dict[str, tuple[Path, dict]]:
-        """Encode both views into temporary mp4s in parallel; nothing is committed yet. Views a
-        reader already encoded (`frames.EncodedView`, e.g. in a worker process) are taken as
-        they are."""
-        views = [episode.images[k] for k in layout.IMAGE_KEYS]
-        if all(isinstance(v, EncodedView) for v in views):
-            for key, v in zip(layout.IMAGE_KEYS, views):
-                if tuple(v.hw) != self.image_hw:
-                    raise EpisodeReadError(
-                        episode.name,
-                        f"encoded view is {tuple(v.hw)}, the dataset's frames are {self.image_hw}",
-                        key,
-                    )
-            if progress is not None:
-                progress.update(len(episode))
-            return {k: (v.path, v.stats) for k, v in zip(layout.IMAGE_KEYS, views)}
-        tmp_dirs = {
-            k: Path(tempfile.mkdtemp(dir=self.root, prefix="encode-")) for k in layout.IMAGE_KEYS
-        }
-        futures = {}
-        try:
-            for i, key in enumerate(layout.IMAGE_KEYS):
-                path = tmp_dirs[key] / f"{key}.mp4"
-                futures[key] = (
-                    path,
-                    self.pool.submit(
-                        encode_view,
-                        episode.images[key],
-                        path,
-                        self.fps,
-                        self.image_hw,
-                        self.video,
-                        resize,
-                        episode.name,
-                        key,
-                        progress if i == 0 else None,
-                    ),
-                )
-            return {key: (path, fut.result()) for key, (path, fut) in futures.items()}
-        except BaseException:
-            for _, fut in futures.values():
-                fut.cancel()
-            for _, fut in futures.values():
-                try:
-                    fut.result()
-                except BaseException:  # the first error is re-raised below
-                    pass
-            for d in tmp_dirs.values():
-                shutil.rmtree(d, ignore_errors=True)
-            raise
-
-    def commit(
-        self,
-        episode: Episode,
-        state: np.ndarray,
-        action: np.ndarray,
-        task: str,
-        videos: dict[str, tuple[Path, dict]],
-    ) -> None:
-        """Write the episode through LeRobot: frame parquet, video files + from/to timestamps,
-        episodes table (with dexroam/* columns), tasks, info and stats."""
-        from lerobot.datasets.compute_stats import compute_episode_stats
-
-        ds, meta = self.ds, self.ds.meta
-        T = len(episode)
-        ep_index = meta.total_episodes
-        meta.save_episode_tasks([task])
-        task_index = meta.get_task_index(task)
-        buffer = {
-            layout.STATE_KEY: state.astype(np.float32),
-            layout.ACTION_KEY: action.astype(np.float32),
-            # LeRobot resolves frames by timestamp = frame_index / fps (the nominal rate)
-            "timestamp": (np.arange(T) / self.fps).astype(np.float32),
-            "frame_index": np.arange(T, dtype=np.int64),
-            "episode_index": np.full(T, ep_index, dtype=np.int64),
-            "index": np.arange(meta.total_frames, meta.total_frames + T, dtype=np.int64),
-            "task_index": np.full(T, task_index, dtype=np.int64),
-            SOURCE_FEATURE: np.full(T, layout.source_id(episode.source), dtype=np.int64),
-        }
-        ep_stats = compute_episode_stats(buffer, ds.features)
-        for key, (_, image_stats) in videos.items():
-            ep_stats[key] = image_stats
-        with _fast_embed_images():
-            ep_metadata = ds.writer._save_episode_data(buffer)
-        for key, (path, _) in videos.items():
-            _quiet_ffmpeg()
-            ep_metadata.update(ds.writer._save_episode_video(key, ep_index, temp_path=path))
-        record = episode_record(episode, ep_index, task)
-        ep_metadata.update(_lerobot_columns(record))
-        meta.save_episode(ep_index, T, [task], ep_stats, ep_metadata)
-        self.records.append(record)
-
-    def finish(self, space: ActionSpace, extra_info: dict) -> None:
-        self.close()
-        self.ds.finalize()
-        meta_dir = self.root / "meta"
-        (meta_dir / "modality.json").write_text(json.dumps(space.modality_json(), indent=2))
-        with (self.root / EPISODES_SIDECAR).open("w") as f:
-            for record in self.records:
-                f.write(json.dumps(record, sort_keys=True) + "\n")
-        info = {
-            "converter": "dexroam_train.convert",
-            "converter_version": __version__,
-            "action_mode": space.mode,
-            "fps": self.fps,
-            "image_size": list(self.image_hw),
-            "video": asdict(self.video),
-            "layout": space.describe(),
-            **extra_info,
-        }
-        (self.root / DEXROAM_INFO).write_text(json.dumps(to_jsonable(info), indent=2))
-        # LeRobot's stats.json averages per-episode quantiles; replace state/action with stats of
-        # the frames themselves (exact quantiles), and record that in dexroam.json.
-        write_dataset_stats(self.root, dataset_frame_stats(self.root))
-        for leftover in self.root.glob("encode-*"):
-            shutil.rmtree(leftover, ignore_errors=True)
-
-
 # ---------------------------------------------------------------------------------- entry point
-def _episode_units(
-    source: EpisodeReader | Iterable[Episode], inputs: Sequence[str | Path] | None
-) -> Iterator[tuple[str, Any]]:
-    """Yield (name, thunk) units; calling thunk() gives that unit's episodes or raises, so that
-    `on_error=skip` can skip a whole file."""
-    if isinstance(source, EpisodeReader):
-        if inputs is None:
-            raise ConversionError("a reader needs `inputs` (files or directories)")
-        for path in source.discover([Path(p) for p in inputs]):
-            yield str(path), (lambda p=path: source.read(p))
-    else:
-        for i, ep in enumerate(source):
-            yield ep.name or f"<episode {i}>", (lambda e=ep: [e])
-
-
-def _prepare_output(output_dir: Path, overwrite: bool) -> Path:
-    if output_dir.exists() and not overwrite:
-        raise OutputExistsError(
-            f"{output_dir}: output directory already exists (pass overwrite=true to replace it)"
-        )
-    output_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = output_dir.parent / f"{output_dir.name}.tmp-{os.getpid()}"
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    return tmp
-
-
-def _move_into_place(tmp: Path, output_dir: Path) -> None:
-    old = None
-    if output_dir.exists():  # overwrite=true: swap, then delete the old one
-        old = output_dir.parent / f"{output_dir.name}.old-{os.getpid()}"
-        os.replace(output_dir, old)
-    os.replace(tmp, output_dir)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
-
-
 def write_lerobot_dataset(
     source: EpisodeReader | Iterable[Episode],
     output_dir: str | Path,
@@ -478,8 +115,39 @@ def write_lerobot_dataset(
         episodes and lists the skipped files with reasons in the summary (for a reader that
         splits a file into several episodes, those before the bad one are kept).
     """
-    from tqdm.auto import tqdm
+    space = _checked_settings(on_error, action_mode, fps)
+    video = video or VideoSettings()
+    video.codec_options()  # validates the codec name early
+    output_dir = Path(output_dir).expanduser().absolute()
+    tmp = _prepare_output(output_dir, overwrite)
+    run = _Conversion(
+        tmp,
+        repo_id=repo_id,
+        fps=int(fps),
+        task=task,
+        space=space,
+        target_hw=_target_hw(image_size),
+        video=video,
+        robot_type=robot_type,
+        encode_workers=encode_workers,
+        on_error=on_error,
+    )
+    start = time.perf_counter()
+    units = list(_episode_units(source, inputs))
+    with _ProgressBars(len(units), show_progress) as bars:
+        try:
+            for name, read in units:
+                run.convert_unit(name, read, bars)
+            run.finish()
+            _move_into_place(tmp, output_dir)
+        except BaseException:
+            run.abort()
+            raise
+    return run.summary(output_dir, time.perf_counter() - start)
 
+
+def _checked_settings(on_error: str, action_mode: ActionSpace | str, fps: Any) -> ActionSpace:
+    """The action space of the conversion; bad settings refused before anything is read."""
     if on_error not in ("raise", "skip"):
         raise ConversionError(f"on_error must be 'raise' or 'skip', got {on_error!r}")
     try:
@@ -488,95 +156,210 @@ def write_lerobot_dataset(
         raise ConversionError(str(exc)) from None
     if int(fps) != fps or fps <= 0:
         raise ConversionError(f"fps must be a positive integer, got {fps!r}")
-    video = video or VideoSettings()
-    video.codec_options()  # validates the codec name early
-    output_dir = Path(output_dir).expanduser().absolute()
-    tmp = _prepare_output(output_dir, overwrite)
-    resize = image_size is not None
-    target_hw = tuple(int(x) for x in image_size) if resize else None
-    if target_hw is not None and len(target_hw) != 2:
-        raise ConversionError(f"resize/image_size must be [H, W], got {image_size!r}")
+    return space
 
-    start = time.perf_counter()
-    builder: _DatasetBuilder | None = None
-    skipped: list[tuple[str, str]] = []
-    frames_total, sources = 0, {}
-    units = list(_episode_units(source, inputs))
-    ep_bar = tqdm(
-        total=len(units), desc="episodes", unit="file", disable=not show_progress, position=0
-    )
-    frame_bar = tqdm(
-        desc="frames", unit="frame", disable=not show_progress, position=1, leave=False
-    )
-    try:
-        for name, read in units:
-            episodes: list[Episode] = []
-            try:
-                episodes = read()
-                for episode in episodes:
-                    episode.validate()
-                    missing = [k for k in layout.IMAGE_KEYS if k not in episode.images]
-                    if missing:
-                        raise ValueError(f"{episode.name or name}: image streams {missing} missing")
-                    ep_task = episode.task or task
-                    if not ep_task:
-                        raise ConversionError(
-                            f'{episode.name or name}: no task text; pass task="..."'
-                        )
-                    state, action = episode_to_arrays(episode, space)
-                    _warn_if_rate_differs(episode, int(fps))
-                    if builder is None:
-                        hw = target_hw or _first_frame_hw(episode)
-                        builder = _DatasetBuilder(
-                            tmp, repo_id, int(fps), hw, robot_type, video, encode_workers
-                        )
-                    frame_bar.reset(total=len(episode))
-                    videos = builder.encode(episode, resize, frame_bar)
-                    _commit(builder, episode, state, action, ep_task, videos, name)
-                    frames_total += len(episode)
-                    sources[episode.source] = sources.get(episode.source, 0) + 1
-            except (EpisodeReadError, ValueError, OSError, av.error.FFmpegError) as exc:
-                if isinstance(exc, ConversionError) or on_error == "raise":
-                    raise
-                reason = getattr(exc, "reason", None) or str(exc)
-                where = _error_location(exc)
-                skipped.append((name, f"{where}{reason}"))
-                logger.warning("skipping %s: %s", name, exc)
-            finally:
-                for episode in episodes:
-                    _close_frames(episode)
-                ep_bar.update(1)
-        if builder is None or not sources:  # also when the first episode failed mid-encode
-            detail = "; ".join(f"{f}: {r}" for f, r in skipped)
+
+def _target_hw(image_size: Sequence[int] | None) -> tuple[int, int] | None:
+    if image_size is None:
+        return None
+    target_hw = tuple(int(x) for x in image_size)
+    if len(target_hw) != 2:
+        raise ConversionError(f"resize/image_size must be [H, W], got {image_size!r}")
+    return target_hw
+
+
+def _episode_units(
+    source: EpisodeReader | Iterable[Episode], inputs: Sequence[str | Path] | None
+) -> Iterator[tuple[str, Callable[[], list[Episode]]]]:
+    """Yield (name, thunk) units; calling thunk() gives that unit's episodes or raises, so that
+    `on_error=skip` can skip a whole file."""
+    if isinstance(source, EpisodeReader):
+        if inputs is None:
+            raise ConversionError("a reader needs `inputs` (files or directories)")
+        for path in source.discover([Path(p) for p in inputs]):
+            yield str(path), (lambda p=path: source.read(p))
+    else:
+        for i, ep in enumerate(source):
+            yield ep.name or f"<episode {i}>", (lambda e=ep: [e])
+
+
+# ---------------------------------------------------------------------------------- one run
+class _Conversion:
+    """One conversion in progress: the builder (made with the first episode), the episodes
+    written, the units skipped."""
+
+    def __init__(
+        self,
+        tmp: Path,
+        *,
+        repo_id: str,
+        fps: int,
+        task: str,
+        space: ActionSpace,
+        target_hw: tuple[int, int] | None,
+        video: VideoSettings,
+        robot_type: str,
+        encode_workers: int,
+        on_error: OnError,
+    ):
+        self.tmp, self.repo_id, self.fps, self.task, self.space = tmp, repo_id, fps, task, space
+        self.target_hw, self.video, self.robot_type = target_hw, video, robot_type
+        self.encode_workers, self.on_error = encode_workers, on_error
+        self.builder: DatasetBuilder | None = None
+        self.skipped: list[tuple[str, str]] = []
+        self.frames = 0
+        self.sources: dict[str, int] = {}
+
+    def convert_unit(self, name: str, read: Callable[[], list[Episode]], bars: Any) -> None:
+        """Read one unit (a file) and write its episodes; a bad input raises or, with
+        on_error=skip, is listed and skipped."""
+        episodes: list[Episode] = []
+        try:
+            episodes = read()
+            for episode in episodes:
+                self._write_episode(episode, name, bars.frames)
+        except _SKIPPABLE as exc:
+            if isinstance(exc, ConversionError) or self.on_error == "raise":
+                raise
+            self._skip(name, exc)
+        finally:
+            for episode in episodes:
+                _close_frames(episode)
+            bars.episodes.update(1)
+
+    def _write_episode(self, episode: Episode, name: str, frame_bar: Any) -> None:
+        episode.validate()
+        missing = [k for k in layout.IMAGE_KEYS if k not in episode.images]
+        if missing:
+            raise ValueError(f"{episode.name or name}: image streams {missing} missing")
+        task = episode.task or self.task
+        if not task:
+            raise ConversionError(f'{episode.name or name}: no task text; pass task="..."')
+        state, action = episode_to_arrays(episode, self.space)
+        _warn_if_rate_differs(episode, self.fps)
+        builder = self._builder(episode)
+        frame_bar.reset(total=len(episode))
+        videos = builder.encode(episode, self.target_hw is not None, frame_bar)
+        _commit(builder, episode, state, action, task, videos, name)
+        self.frames += len(episode)
+        self.sources[episode.source] = self.sources.get(episode.source, 0) + 1
+
+    def _builder(self, first: Episode) -> DatasetBuilder:
+        """The dataset builder, made at the first episode's size unless a size was given."""
+        if self.builder is None:
+            hw = self.target_hw or _first_frame_hw(first)
+            self.builder = DatasetBuilder(
+                self.tmp,
+                self.repo_id,
+                self.fps,
+                hw,
+                self.robot_type,
+                self.video,
+                self.encode_workers,
+            )
+        return self.builder
+
+    def _skip(self, name: str, exc: BaseException) -> None:
+        reason = getattr(exc, "reason", None) or str(exc)
+        self.skipped.append((name, f"{_error_location(exc)}{reason}"))
+        logger.warning("skipping %s: %s", name, exc)
+
+    def finish(self) -> None:
+        """LeRobot's files, then the project's records of the dataset, in the temporary dir."""
+        if self.builder is None or not self.sources:  # also when the first episode failed
+            detail = "; ".join(f"{f}: {r}" for f, r in self.skipped)
             raise ConversionError(f"no episode could be converted ({detail or 'no input'})")
-        builder.finish(
-            space, {"task": task, "repo_id": repo_id, "skipped": skipped, "sources": sources}
+        self.builder.finalize()
+        write_modality(self.tmp, self.space)
+        write_episode_records(self.tmp, self.builder.records)
+        self._write_info()
+        # LeRobot's stats.json averages per-episode quantiles; replace state/action with stats of
+        # the frames themselves (exact quantiles), and record that in dexroam.json.
+        write_dataset_stats(self.tmp, dataset_frame_stats(self.tmp))
+        for leftover in self.tmp.glob("encode-*"):
+            shutil.rmtree(leftover, ignore_errors=True)
+
+    def _write_info(self) -> None:
+        """meta/dexroam.json: what converted the dataset, with which settings, what was skipped."""
+        assert self.builder is not None
+        info = {
+            "converter": "dexroam_train.convert",
+            "converter_version": __version__,
+            "action_mode": self.space.mode,
+            "fps": self.fps,
+            "image_size": list(self.builder.image_hw),
+            "video": asdict(self.video),
+            "layout": self.space.describe(),
+            "task": self.task,
+            "repo_id": self.repo_id,
+            "skipped": self.skipped,
+            "sources": self.sources,
+        }
+        (self.tmp / DEXROAM_INFO).write_text(json.dumps(to_jsonable(info), indent=2))
+
+    def abort(self) -> None:
+        """After a failure: nothing is left behind."""
+        if self.builder is not None:
+            self.builder.discard()
+        shutil.rmtree(self.tmp, ignore_errors=True)
+
+    def summary(self, output_dir: Path, seconds: float) -> ConversionSummary:
+        assert self.builder is not None
+        return ConversionSummary(
+            output_dir=str(output_dir),
+            repo_id=self.repo_id,
+            episodes=len(self.builder.records),
+            frames=self.frames,
+            seconds=seconds,
+            skipped=self.skipped,
+            sources=self.sources,
         )
-        _move_into_place(tmp, output_dir)
-    except BaseException:
-        if builder is not None:
-            builder.close()
-            # LeRobot flushes buffered episode metadata when the dataset is garbage-collected,
-            # which would re-create `tmp` (meta/episodes/...) after the rmtree below
-            builder.ds.meta._metadata_buffer.clear()
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    finally:
-        frame_bar.close()
-        ep_bar.close()
-    return ConversionSummary(
-        output_dir=str(output_dir),
-        repo_id=repo_id,
-        episodes=len(builder.records),
-        frames=frames_total,
-        seconds=time.perf_counter() - start,
-        skipped=skipped,
-        sources=sources,
-    )
+
+
+class _ProgressBars:
+    """The episode bar and the frame bar of the current episode (tqdm, off when not shown)."""
+
+    def __init__(self, units: int, show: bool):
+        from tqdm.auto import tqdm
+
+        self.episodes = tqdm(
+            total=units, desc="episodes", unit="file", disable=not show, position=0
+        )
+        self.frames = tqdm(desc="frames", unit="frame", disable=not show, position=1, leave=False)
+
+    def __enter__(self) -> _ProgressBars:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.frames.close()
+        self.episodes.close()
+
+
+# ---------------------------------------------------------------------------------- steps
+def _prepare_output(output_dir: Path, overwrite: bool) -> Path:
+    if output_dir.exists() and not overwrite:
+        raise OutputExistsError(
+            f"{output_dir}: output directory already exists (pass overwrite=true to replace it)"
+        )
+    output_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = output_dir.parent / f"{output_dir.name}.tmp-{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    return tmp
+
+
+def _move_into_place(tmp: Path, output_dir: Path) -> None:
+    old = None
+    if output_dir.exists():  # overwrite=true: swap, then delete the old one
+        old = output_dir.parent / f"{output_dir.name}.old-{os.getpid()}"
+        os.replace(output_dir, old)
+    os.replace(tmp, output_dir)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
 
 
 def _commit(
-    builder: _DatasetBuilder,
+    builder: DatasetBuilder,
     episode: Episode,
     state: np.ndarray,
     action: np.ndarray,

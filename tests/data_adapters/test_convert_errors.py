@@ -13,12 +13,9 @@ import numpy as np
 import pytest
 
 from dexroam_train.data_adapters.dexroam_hdf5 import DexRoamHDF5Reader
-from dexroam_train.data_adapters.lerobot_writer import (
-    ConversionError,
-    OutputExistsError,
-    read_episode_metadata,
-    write_lerobot_dataset,
-)
+from dexroam_train.data_adapters.lerobot_builder import ConversionError
+from dexroam_train.data_adapters.lerobot_records import read_episode_metadata
+from dexroam_train.data_adapters.lerobot_writer import OutputExistsError, write_lerobot_dataset
 from dexroam_train.data_adapters.reader import EpisodeReadError
 
 LEFT_IMG = "/images_dict/stereo_left/rgb"
@@ -272,7 +269,7 @@ def test_failure_while_committing_is_not_skipped(
 ):
     """An error after LeRobot started writing an episode (e.g. a full disk) stops the conversion
     even with on_error=skip: the dataset would otherwise be inconsistent. Nothing is left."""
-    import dexroam_train.data_adapters.lerobot_writer as writer
+    import dexroam_train.data_adapters.lerobot_builder as builder
 
     for i in range(2):
         write_h5(tmp_path / "in" / f"ep{i}.hdf5", raw_arrays(T=T, seed=i))
@@ -284,10 +281,10 @@ def test_failure_while_committing_is_not_skipped(
             raise OSError(28, "No space left on device")
         return original(record)
 
-    original = writer._lerobot_columns
-    monkeypatch.setattr(writer, "_lerobot_columns", columns_then_disk_full)
+    original = builder.lerobot_columns
+    monkeypatch.setattr(builder, "lerobot_columns", columns_then_disk_full)
     out = tmp_path / "out"
-    with pytest.raises(writer.ConversionError, match="No space left") as info:
+    with pytest.raises(ConversionError, match="No space left") as info:
         write_lerobot_dataset(
             DexRoamHDF5Reader(),
             out,

@@ -16,10 +16,8 @@ from dexroam_train.core.action_space import ActionSpace
 from dexroam_train.core import layout
 from dexroam_train.core.dataset_meta import DexroamDatasetMetadata
 from dexroam_train.data_adapters.dexroam_hdf5 import DexRoamHDF5Reader
-from dexroam_train.data_adapters.lerobot_writer import (
-    read_episode_metadata,
-    write_lerobot_dataset,
-)
+from dexroam_train.data_adapters.lerobot_records import read_episode_metadata
+from dexroam_train.data_adapters.lerobot_writer import write_lerobot_dataset
 
 LEFT_IMG = "/images_dict/stereo_left/rgb"
 RIGHT_IMG = "/images_dict/stereo_right/rgb"

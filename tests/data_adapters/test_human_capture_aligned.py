@@ -100,7 +100,7 @@ def test_public_output_converts_like_the_raw_capture(direct, tmp_path, name, pub
 
 def test_cli_tags_public_outputs_human(direct, tmp_path, public_alignment, compose_convert):
     from dexroam_train.convert import run
-    from dexroam_train.data_adapters.lerobot_writer import read_episode_metadata
+    from dexroam_train.data_adapters.lerobot_records import read_episode_metadata
 
     ep = direct["episode0003"]
     write_dexroam_hdf5(

@@ -11,7 +11,7 @@ import pytest
 from dexroam_train.convert import run
 from dexroam_train.data_adapters.alignment.action_semantic import episode_to_arrays
 from dexroam_train.data_adapters.human_capture import HumanCaptureReader
-from dexroam_train.data_adapters.lerobot_writer import read_episode_metadata
+from dexroam_train.data_adapters.lerobot_records import read_episode_metadata
 from dexroam_train.data_adapters.reader import EpisodeReadError
 from dexroam_train.core.layout import ACTION_KEY, IMAGE_KEYS, STATE_KEY
 

@@ -14,7 +14,7 @@ from dexroam_train.core import layout
 from dexroam_train.core.action_space import ActionSpace, encode_state
 from dexroam_train.data_adapters import robot_teleop as rt
 from dexroam_train.data_adapters.synthetic import teleop_log as st
-from dexroam_train.data_adapters.lerobot_writer import read_episode_metadata
+from dexroam_train.data_adapters.lerobot_records import read_episode_metadata
 
 
 def test_convert_robot_teleop_and_read_back(tmp_path: Path):
