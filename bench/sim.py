@@ -4,7 +4,7 @@ evaluation goes (physics + IK, head-camera rendering, policy inference, video).
 
     python bench/sim.py                          # box_lift, 96x128 views, 2 episodes x 100 steps
     python bench/sim.py --task pick_place --image-size 240 320 --episodes 3 --steps 200
-    python bench/sim.py --smoke                  # the same code paths, a few steps each
+    python bench/sim.py --smoke     # seconds (plus imports): CI runs it so that it cannot rot
 
 Baselines measured in the same run: real time (the physics and control rates the simulator must
 sustain: 1 / physics_dt and control_hz), and the zero-policy rollout (the simulator alone) under
@@ -31,6 +31,10 @@ import numpy as np
 from dexroam_train.core import layout
 from dexroam_train.eval import closed_loop as cl
 from dexroam_train.eval.closed_loop_report import ClosedLoopSummary
+
+
+# --smoke: every measurement at a size that runs in seconds (its figures mean nothing there)
+SMOKE = {"image_size": (48, 64), "episodes": 1, "steps": 4, "physics_steps": 200}
 
 
 class Timed:
@@ -189,10 +193,10 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=100, help="control steps per episode")
     p.add_argument("--physics-steps", type=int, default=5000)
     p.add_argument("--videos", type=int, default=1, help="episodes recorded as MP4 (overview)")
-    p.add_argument("--smoke", action="store_true", help="a few steps of every measurement")
+    p.add_argument("--smoke", action="store_true", help=f"a seconds-long run: {SMOKE}")
     args = p.parse_args()
     if args.smoke:
-        args.image_size, args.episodes, args.steps, args.physics_steps = (48, 64), 1, 4, 200
+        vars(args).update(SMOKE)
     import torch
 
     torch.set_num_threads(1)
