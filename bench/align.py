@@ -2,6 +2,7 @@
 
     python bench/align.py                      # 2 captures of 2 minutes at 30 fps, HD1080 JPEG
     python bench/align.py --minutes 0.5 --captures 2 --stage-frames 300   # quick
+    python bench/align.py --smoke              # seconds: CI runs it so that it cannot rot
 
 Measured in one run on synthetic recorder files (data_adapters.synthetic: 3840x1080 side-by-side
 JPEGs with the recorder's colour quirk, 30 Hz poses; `--distinct-frames` different images are
@@ -36,6 +37,8 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import numpy as np  # noqa: E402  (after the thread settings above)
 
 SPEED_FACTOR = 1 / 1.75  # the human is ~1.75x faster than the teleoperated robot (paper)
+# --smoke: the whole benchmark at a size that runs in seconds (its figures mean nothing there)
+SMOKE = {"captures": 2, "minutes": 0.01, "distinct_frames": 2, "stage_frames": 6}
 
 
 def generate(
@@ -204,7 +207,10 @@ def main() -> None:
         help="a folder of recorder captures to measure instead of synthetic ones",
     )
     ap.add_argument("--dir", type=Path, default=None, help="work folder (default: a temp dir)")
+    ap.add_argument("--smoke", action="store_true", help=f"a seconds-long run: {SMOKE}")
     args = ap.parse_args()
+    if args.smoke:
+        vars(args).update(SMOKE)
     import cv2
 
     cv2.setNumThreads(1)

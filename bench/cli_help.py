@@ -1,6 +1,7 @@
 """`--help` time of every entry point, against the bare interpreter measured in the same run.
 
     python bench/cli_help.py [--repeat 5]
+    python bench/cli_help.py --smoke     # one repeat: seconds, CI runs it so that it cannot rot
 
 For each entry point: the median wall time of `python -m <module> --help` over the repeats, the
 ratio to `python -c pass` (interpreter start-up, the floor), and whether torch or lerobot was
@@ -48,7 +49,10 @@ def heavy_imports(module: str) -> list[str]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--smoke", action="store_true", help="--repeat 1 (its figures: one sample)")
     args = ap.parse_args()
+    if args.smoke:
+        args.repeat = 1
     floor = wall([sys.executable, "-c", "pass"], args.repeat)
     torch_ref = wall([sys.executable, "-c", "import torch"], max(1, args.repeat // 2))
     print(

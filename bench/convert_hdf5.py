@@ -2,6 +2,7 @@
 
     python bench/convert_hdf5.py                       # 10 episodes x 300 frames, stereo 640x480
     python bench/convert_hdf5.py --episodes 2 --frames 60 --height 240 --width 320   # quick
+    python bench/convert_hdf5.py --smoke               # seconds: CI runs it so that it cannot rot
 
 Both paths read the same synthetic HDF5 files through the same `DexRoamHDF5Reader` and the same
 action-semantic stage, in the same run; only the writing differs:
@@ -35,12 +36,15 @@ from dexroam_train.data_adapters.dexroam_hdf5 import (
     synthetic_dexroam_arrays,
     write_dexroam_hdf5,
 )
+from dexroam_train.core.dataset_meta import SOURCE_FEATURE
 from dexroam_train.data_adapters.lerobot_builder import VideoSettings
 from dexroam_train.data_adapters.lerobot_records import dataset_features
 from dexroam_train.data_adapters.lerobot_writer import write_lerobot_dataset
-from dexroam_train.core.layout import ACTION_DIM, ACTION_KEY, IMAGE_KEYS, STATE_KEY
+from dexroam_train.core.layout import ACTION_DIM, ACTION_KEY, IMAGE_KEYS, STATE_KEY, source_id
 
 TASK = "pick up the cup and place it on the tray"
+# --smoke: the whole benchmark at a size that runs in seconds (its figures mean nothing there)
+SMOKE = {"episodes": 1, "frames": 8, "height": 48, "width": 64}
 
 
 def cpu_seconds() -> float:
@@ -117,8 +121,10 @@ def run_lerobot_default(inputs: list[Path], out: Path, fps: int) -> tuple[float,
                 robot_type="astribot_s1_xhand",
                 use_videos=True,
             )
+        source = np.array([source_id(episode.source)], dtype=np.int64)  # as our writer tags it
         for i in range(len(episode)):
-            frame = {STATE_KEY: state[i], ACTION_KEY: action[i], "task": TASK}
+            frame = {STATE_KEY: state[i], ACTION_KEY: action[i], SOURCE_FEATURE: source}
+            frame["task"] = TASK
             for key in IMAGE_KEYS:
                 frame[key] = episode.images[key][i]
             ds.add_frame(frame)
@@ -168,7 +174,10 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--preset", default=None, help="our encoder preset (default: h264 ultrafast)")
     p.add_argument("--skip-baseline", action="store_true")
     p.add_argument("--workdir", type=Path, default=None, help="default: a temporary directory")
+    p.add_argument("--smoke", action="store_true", help=f"a seconds-long run: {SMOKE}")
     args = p.parse_args(argv)
+    if args.smoke:
+        vars(args).update(SMOKE)
 
     work = Path(tempfile.mkdtemp(prefix="dexroam-bench-", dir=args.workdir))
     try:

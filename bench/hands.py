@@ -2,6 +2,7 @@
 
     python bench/hands.py                  # the recorder fixtures, 3 repeats
     python bench/hands.py --repeats 1 --synthetic-frames 300
+    python bench/hands.py --smoke          # seconds: CI runs it so that it cannot rot
 
 Per side, on the recorder fixtures shipped with the tests (wrist-local key points of every frame,
 one warm-started SLSQP solve per frame, reset per episode): frames/s with the default numpy
@@ -26,6 +27,8 @@ import numpy as np
 from dexroam_train.data_adapters.alignment import hands as H
 
 FIXTURES = Path(__file__).resolve().parents[1] / "tests" / "fixtures" / "dexroam_capture"
+# --smoke: every path of the benchmark in seconds (its figures mean nothing there)
+SMOKE = {"repeats": 1, "synthetic_frames": 10}
 
 
 def fixture_keypoints(side: str) -> list[np.ndarray]:
@@ -49,7 +52,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3, help="best of N")
     ap.add_argument("--synthetic-frames", type=int, default=0, help="also a known-answer run")
+    ap.add_argument("--smoke", action="store_true", help=f"a seconds-long run: {SMOKE}")
     args = ap.parse_args()
+    if args.smoke:
+        vars(args).update(SMOKE)
     for side in H.SIDES:
         episodes = fixture_keypoints(side)
         n = sum(len(kp) for kp in episodes)

@@ -1,6 +1,7 @@
 """Mixture loader throughput against stock LeRobotDataset + torch DataLoader on the same data.
 
     python bench/loader.py [--root DIR] [--batches 30] [--batch-size 8] [--workers 0] [--horizon 32]
+    python bench/loader.py --smoke     # seconds: CI runs it so that it cannot rot
 
 Without --root it writes a small dataset (robot + human episodes, 64x48 stereo video) first.
 Both loaders decode the same stereo frames and action chunks (`delta_timestamps`); the stock
@@ -22,6 +23,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
+
+# --smoke: the whole benchmark at a size that runs in seconds (its figures mean nothing there)
+SMOKE = {"batches": 2, "batch_size": 2, "horizon": 8, "rounds": 2, "episodes": 4, "length": 20}
 
 
 def _make_data(root: Path, episodes: int, length: int) -> Path:
@@ -79,7 +83,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--rounds", type=int, default=6)
     ap.add_argument("--episodes", type=int, default=6)
     ap.add_argument("--length", type=int, default=120)
+    ap.add_argument("--smoke", action="store_true", help=f"a seconds-long run: {SMOKE}")
     a = ap.parse_args(argv)
+    if a.smoke:
+        vars(a).update(SMOKE)
 
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 

@@ -3,6 +3,7 @@
 numpy/scipy implementation of the same formulas measured in the same run.
 
     python bench/metrics.py [--repeats 3] [--n 4000] [--dim 56]
+    python bench/metrics.py --smoke     # seconds: CI runs it so that it cannot rot
 """
 
 from __future__ import annotations
@@ -17,6 +18,9 @@ from scipy.spatial.distance import cdist, pdist
 
 from dexroam_train.eval import distribution as dist
 from dexroam_train.eval import smoothness as sm
+
+# --smoke: every measurement at a size that runs in seconds (its figures mean nothing there)
+SMOKE = {"n": 200, "repeats": 1, "episodes": 4, "frames": 40}
 
 
 def baseline_mmd(x: np.ndarray, y: np.ndarray) -> float:
@@ -48,7 +52,12 @@ def main() -> None:
     p.add_argument("--n", type=int, default=4000)
     p.add_argument("--dim", type=int, default=56)
     p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--episodes", type=int, default=40, help="per source, the stage protocol")
+    p.add_argument("--frames", type=int, default=300, help="per episode")
+    p.add_argument("--smoke", action="store_true", help=f"a seconds-long run: {SMOKE}")
     args = p.parse_args()
+    if args.smoke:
+        vars(args).update(SMOKE)
     rng = np.random.default_rng(0)
     x = rng.standard_normal((args.n, args.dim))
     y = rng.standard_normal((args.n, args.dim)) * 1.1 + 0.1
@@ -84,18 +93,20 @@ def main() -> None:
     )
 
     # The whole appendix protocol for one stage: 40 episodes x 300 frames per source.
-    human = [rng.standard_normal((300, args.dim)) + 0.2 for _ in range(40)]
-    robot = [rng.standard_normal((300, args.dim)) for _ in range(40)]
+    n_ep, n_fr = args.episodes, args.frames
+    human = [rng.standard_normal((n_fr, args.dim)) + 0.2 for _ in range(n_ep)]
+    robot = [rng.standard_normal((n_fr, args.dim)) for _ in range(n_ep)]
     t_stage, res = best_of(lambda: dist.compare_sources(human, robot, seed=0), 1)
     print(
         f"compare_sources (sampling, normalization, MMD, SWD, PCA; {res.n_per_source} per source): "
         f"{t_stage:.3f} s"
     )
 
-    # Smoothness: 100 episodes x 29 channels x 300 frames at 30 Hz.
-    states = [np.cumsum(rng.standard_normal((300, 53)) * 1e-3, axis=0) for _ in range(100)]
+    # Smoothness: 100 episodes x 29 channels x 300 frames at 30 Hz (2.5x the stage's episodes).
+    n_sm = int(2.5 * n_ep)
+    states = [np.cumsum(rng.standard_normal((n_fr, 53)) * 1e-3, axis=0) for _ in range(n_sm)]
     t_sm, _ = best_of(lambda: sm.dataset_smoothness(states, 30.0), 1)
-    print(f"smoothness (100 episodes x 29 channels x 300 frames): {t_sm:.3f} s")
+    print(f"smoothness ({n_sm} episodes x 29 channels x {n_fr} frames): {t_sm:.3f} s")
 
 
 if __name__ == "__main__":

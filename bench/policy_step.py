@@ -4,6 +4,8 @@
     python bench/policy_step.py --policy pi05 --real-on-cpu-smoke   # the CUDA code path, tiny, CPU
     python bench/policy_step.py --policy groot           # GR00T-style: tiny CPU (+ real N1.7 bf16 if CUDA)
     python bench/policy_step.py --policy pi05 --real-on-cpu   # real size, bf16, on CPU: FLOPs and op counts
+    python bench/policy_step.py --smoke      # both policies, every CPU path (the counts on the tiny
+                                             # model), in seconds: CI runs it so that it cannot rot
 
 --real-on-cpu builds the REAL-size model on the CPU (pi05 needs ~14 GiB RAM, groot ~10 GiB) and
 runs one action chunk at batch 1, split into its once-per-chunk part (vision + language prefix /
@@ -36,6 +38,19 @@ from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils.flop_counter import FlopCounterMode
 
 from dexroam_train.core import layout
+
+# --smoke: every CPU path of the benchmark (the tiny bf16 path and the FLOP / op counting of
+# --real-on-cpu, on the tiny model) in seconds; its figures mean nothing there
+SMOKE = {
+    "repeats": 2,
+    "cpu_batch": 1,
+    "skip_cuda": True,
+    "real_on_cpu_smoke": True,
+    "real_train": True,
+    "cpu_threads_real": 1,
+    "gpu_batch": 1,
+    "groot_gpu_batch": 1,
+}
 
 
 def _timeit(
@@ -535,7 +550,7 @@ def _report_counts(
 ) -> None:
     total = {k: once[k] + steps * step[k] for k in ("flops", "kernels", "views", "cpu_s")}
     print(
-        f"\n== {name}: REAL size, bf16, CPU ({torch.get_num_threads()} threads), batch 1: "
+        f"\n== {name}, bf16, CPU ({torch.get_num_threads()} threads), batch 1: "
         f"{params / 1e6:.1f}M params =="
     )
     for title, r in (
@@ -561,7 +576,8 @@ def real_on_cpu_pi05(args: argparse.Namespace) -> None:
     from dexroam_train.policies.pi05.modeling_pi05 import DexroamPi05Policy
 
     torch.set_num_threads(args.cpu_threads_real)
-    cfg = DexroamPi05Config.real(dtype="bfloat16", device="cpu")
+    preset = DexroamPi05Config.tiny if args.smoke else DexroamPi05Config.real
+    cfg = preset(dtype="bfloat16", device="cpu")
     cfg.tokenizer_path = "not-needed-for-bench"  # tokens are synthesized directly
     torch.manual_seed(0)
     policy = DexroamPi05Policy(cfg).eval()
@@ -583,7 +599,7 @@ def real_on_cpu_pi05(args: argparse.Namespace) -> None:
         raise RuntimeError(f"real-size pi05 chunk is {tuple(out.shape)} / not finite")
     pwe = model.paligemma_with_expert
     _report_counts(
-        "pi05",
+        "pi05: " + ("the tiny model (smoke)" if args.smoke else "REAL size"),
         sum(p.numel() for p in policy.parameters()),
         once_r,
         step_r,
@@ -609,7 +625,10 @@ def real_on_cpu_groot(args: argparse.Namespace) -> None:
 
     torch.set_num_threads(args.cpu_threads_real)
     cfg = DexroamGrootConfig(
-        preset="n1d7", device="cpu", vlm_dtype="bfloat16", tokenizer_name="unused"
+        preset="tiny" if args.smoke else "n1d7",
+        device="cpu",
+        vlm_dtype="bfloat16",
+        tokenizer_name="unused",
     )
     torch.manual_seed(0)
     policy = DexroamGrootPolicy(cfg).to(torch.bfloat16).eval()
@@ -630,7 +649,7 @@ def real_on_cpu_groot(args: argparse.Namespace) -> None:
     if out.shape != (1, cfg.chunk_size, layout.ACTION_DIM) or not torch.isfinite(out).all():
         raise RuntimeError(f"real-size groot chunk is {tuple(out.shape)} / not finite")
     _report_counts(
-        "groot (N1.7)",
+        "groot: " + ("the tiny model (smoke)" if args.smoke else "REAL size (N1.7)"),
         sum(p.numel() for p in policy.parameters()),
         once_r,
         step_r,
@@ -658,7 +677,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--policy", choices=sorted(BENCHES), required=True)
+    parser.add_argument("--policy", choices=sorted(BENCHES), help="required unless --smoke")
     parser.add_argument("--repeats", type=int, default=10)
     parser.add_argument(
         "--threads",
@@ -699,8 +718,17 @@ def main() -> None:
         default=os.cpu_count() or 1,
         help="CPU threads for --real-on-cpu (the math is large: use them all)",
     )
+    parser.add_argument("--smoke", action="store_true", help=f"a seconds-long run: {SMOKE}")
     args = parser.parse_args()
-    (REAL_ON_CPU if args.real_on_cpu else BENCHES)[args.policy](args)
+    if not args.smoke:
+        if args.policy is None:
+            parser.error("--policy is required (or --smoke)")
+        (REAL_ON_CPU if args.real_on_cpu else BENCHES)[args.policy](args)
+        return
+    vars(args).update(SMOKE)
+    for name in [args.policy] if args.policy else sorted(BENCHES):
+        BENCHES[name](args)
+        REAL_ON_CPU[name](args)  # the counting path, on the tiny model
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@
 
     python bench/serve.py          # tiny pi0.5-style bundle, 640x480 stereo, 30 requests
     python bench/serve.py --requests 100 --height 240 --width 320
+    python bench/serve.py --smoke  # every path, a few requests: CI runs it so that it cannot rot
 
 Measured in one run, on the same bundle and a two-view observation, over loopback:
 1. direct in-process `DeployedPolicy.infer` (the baseline: preprocessing, sampling,
@@ -33,6 +34,8 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 import numpy as np
 
 TARGET_MS = 2.0
+# --smoke: every path of the benchmark with a few small requests (its figures mean nothing there)
+SMOKE = {"requests": 3, "height": 48, "width": 64}
 
 
 def build_bundle(policy_type: str, out: Path, height: int, width: int) -> Path:
@@ -268,7 +271,10 @@ def main(argv: list[str] | None = None) -> None:
         help="torch intra-op threads (default 1: on a loaded 2-core machine OpenMP "
         "spin-waits make multi-threaded timings meaningless)",
     )
+    ap.add_argument("--smoke", action="store_true", help=f"a short run: {SMOKE}")
     args = ap.parse_args(argv)
+    if args.smoke:
+        vars(args).update(SMOKE)
     # before torch loads: OpenMP's thread count is per thread, and the servers infer on their own
     # threads (torch.set_num_threads in the main thread would not reach them)
     os.environ["OMP_NUM_THREADS"] = str(args.threads)
@@ -355,7 +361,10 @@ def main(argv: list[str] | None = None) -> None:
                     zctx.term()
             print(line(f"{kind} library echo (floor)", floor))
         hw = (args.height, args.width)
-        for label, precomputed in (("no inference", True), ("real policy", False)):
+        # --smoke: one server process, the real policy over websocket (each process loads torch
+        # and the policy; the precomputed result and ZMQ are served in one process below)
+        deployed = [("no inference", True)] * (not args.smoke) + [("real policy", False)]
+        for label, precomputed in deployed:
             with ChildServer(
                 _policy_child, "websocket", str(bundle_dir), precomputed, hw, args.threads
             ) as port:
@@ -365,6 +374,8 @@ def main(argv: list[str] | None = None) -> None:
                 )
                 client.close()
             print(line(f"websocket (openpi), {label}: overhead", over, verdict(over)))
+            if args.smoke:
+                continue
             with ChildServer(
                 _policy_child, "zmq", str(bundle_dir), precomputed, hw, args.threads
             ) as port:

@@ -3,6 +3,7 @@ AdamW + backward), on synthetic batches in the training batch contract.
 
     python bench/train_step.py [--policies groot_tiny,pi05_tiny] [--steps 10] [--batch-size 4]
     python bench/train_step.py --policies groot,pi05 --batch-size 2 --bf16   # real size, CUDA
+    python bench/train_step.py --smoke     # seconds: CI runs it so that it cannot rot
 
 Tiny configs run on CPU; real-size configs are only attempted on CUDA (bf16 autocast). Data
 loading is excluded (bench/loader.py measures it); the baseline printed alongside is a pure
@@ -17,6 +18,9 @@ import time
 import torch
 
 from dexroam_train.core import layout
+
+# --smoke: every tiny policy at a size that runs in seconds (its figures mean nothing there)
+SMOKE = {"steps": 1, "batch_size": 1, "horizon": 8}
 
 
 def _compose_policy(name: str, horizon: int):
@@ -158,7 +162,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--batch-size", type=int, default=4)
     ap.add_argument("--horizon", type=int, default=32)
     ap.add_argument("--bf16", action="store_true")
+    ap.add_argument("--smoke", action="store_true", help=f"a seconds-long run: {SMOKE}")
     a = ap.parse_args(argv)
+    if a.smoke:
+        vars(a).update(SMOKE)
     cuda = torch.cuda.is_available()
     names = (
         a.policies.split(",")
@@ -166,6 +173,7 @@ def main(argv: list[str] | None = None) -> None:
         else (["groot_tiny", "pi05_tiny"] + (["groot", "pi05"] if cuda else []))
     )
     print(f"torch {torch.__version__}, threads {torch.get_num_threads()}, cuda {cuda}")
+    failed = []
     for name in names:
         device = "cuda" if cuda else "cpu"
         if not name.endswith("_tiny") and not cuda:
@@ -180,8 +188,9 @@ def main(argv: list[str] | None = None) -> None:
                 device,
                 a.bf16 or (device == "cuda" and not name.endswith("_tiny")),
             )
-        except Exception as e:  # report and continue with the next policy
+        except Exception as e:  # report and continue with the next policy; exit 1 at the end
             print(f"{name:12s} failed: {type(e).__name__}: {e}")
+            failed.append(name)
             continue
         mem = f", peak {r['peak_mem_GiB']:.1f} GiB" if "peak_mem_GiB" in r else ""
         print(
@@ -190,6 +199,8 @@ def main(argv: list[str] | None = None) -> None:
             f"train/forward ratio {r['train_steps_per_s'] / r['forward_per_s']:.2f}; "
             f"{r['params_M']:.1f}M params ({r['trainable_M']:.1f}M trainable){mem}"
         )
+    if failed:
+        raise SystemExit(f"failed: {', '.join(failed)}")
 
 
 if __name__ == "__main__":
