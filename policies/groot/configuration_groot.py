@@ -252,8 +252,9 @@ class DexroamGrootConfig(ChunkPolicyConfigMixin, PreTrainedConfig):
     pretrained_embodiment_slots: list[int] | None = None
     # Strict loading (default): the load fails, listing the groups, if a checkpoint tensor is left
     # unused or a model tensor keeps its fresh init, except model tensors matching
-    # `pretrained_reinit` (None: the documented width-dependent projections when the slots are
-    # narrower than the checkpoint's) and the regexes below (full match on source / model keys).
+    # `pretrained_reinit` (None: the width-dependent projections, each only where the checkpoint's
+    # slot width differs from the model's: at equal widths a wrong shape fails) and the regexes
+    # below (full match on source / model keys).
     pretrained_strict: bool = True
     pretrained_reinit: list[str] | None = None
     pretrained_allow_unused: list[str] = field(default_factory=list)
