@@ -18,7 +18,7 @@ defaults:
   - _self_
 
 seed: 1000
-output_dir: ${hydra:runtime.output_dir}
+output_dir: ${hydra:runtime.output_dir}  # the run's directory: checkpoints, results, Hydra's files and log
 resume: false                 # continue the run in output_dir from checkpoints/last
 device: auto                  # auto | cpu | cuda (accelerate picks the process's device)
 
@@ -46,8 +46,10 @@ pretrain:
   lr: null                    # null: optimizer.lr
   warmup_ratio: null          # null: the scheduler's (scheduler=warmup_cosine)
   warmup_steps: null
-  # Finished stage-1 checkpoints are shared across runs, keyed by a hash of their config.
-  cache_dir: ${hydra:runtime.cwd}/outputs/stage1_cache
+  # Finished stage-1 checkpoints are shared across runs and sweeps, keyed by a hash of their
+  # config: by default in the user's cache ($DEXROAM_CACHE_DIR, else ~/.cache/dexroam_train),
+  # whatever the current directory.
+  cache_dir: ${oc.env:DEXROAM_CACHE_DIR,${oc.env:HOME}/.cache/dexroam_train}/stage1
 
 validation:
   every: 500                  # steps; also run at the end. 0 disables the periodic runs

@@ -38,11 +38,24 @@ def train(cfg: DictConfig) -> dict:
     global _task_started
     _task_started = True
     from accelerate import PartialState
+    from hydra.core.hydra_config import HydraConfig
 
+    from dexroam_train.training.interrupt import INTERRUPTED_EXIT, STOP, TrainingInterrupted
     from dexroam_train.training.recipes import run
+    from dexroam_train.training.resume import resume_command
 
+    STOP.install()  # Ctrl-C / SIGTERM: stop at a step boundary (training/interrupt.py)
     try:
-        result = run(cfg)
+        result = run(cfg, overrides=list(HydraConfig.get().overrides.task))
+    except TrainingInterrupted as stop:
+        if PartialState().is_main_process:
+            print(
+                f"[dexroam_train] interrupted ({STOP.signal_name}): {stop}\n"
+                f"[dexroam_train] continue with: {resume_command(stop.output_dir)}",
+                file=sys.stderr,
+                flush=True,
+            )
+        sys.exit(INTERRUPTED_EXIT)
     except (
         ValueError,
         KeyError,
@@ -66,7 +79,18 @@ def train(cfg: DictConfig) -> dict:
     return result
 
 
+def _run_dir_is_output_dir(flags: list[str], overrides: list[str]) -> list[str]:
+    """With output_dir=<dir>, Hydra's own files (.hydra/, the log) go there too: everything of
+    a run in one place. A sweep (-m) keeps Hydra's per-job directories."""
+    given = [o.split("=", 1)[1] for o in overrides if o.startswith("output_dir=")]
+    multirun = "-m" in flags or "--multirun" in flags
+    if given and not multirun and not any(o.startswith("hydra.run.dir=") for o in overrides):
+        return [*overrides, f"hydra.run.dir={given[-1]}"]
+    return overrides
+
+
 def main() -> None:
+    from dexroam_train.cli import hydra_argv, refuse_unknown_keys, split_argv
     from dexroam_train.training.console import quiet_known_warnings
 
     quiet_known_warnings()  # before LeRobot / torchvision are imported
@@ -75,6 +99,9 @@ def main() -> None:
 
         demo_main()
         return
+    flags, overrides = split_argv(hydra_argv(sys.argv[1:]))
+    refuse_unknown_keys("train", overrides, "dexroam_train")
+    sys.argv = [sys.argv[0], *flags, *_run_dir_is_output_dir(flags, overrides)]
     try:
         train()
     except SystemExit as exc:

@@ -19,6 +19,7 @@ import hydra
 from hydra.utils import instantiate
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
+from dexroam_train.cli import USAGE_ERROR, hydra_argv, refuse_unknown_keys, split_argv
 from dexroam_train.core import layout
 from dexroam_train.data_adapters.lerobot_writer import (
     DEXROAM_INFO,
@@ -98,15 +99,38 @@ def run(cfg: DictConfig) -> ConversionSummary:
     return summary
 
 
+_task_started = False  # False while Hydra composes
+
+
 @hydra.main(config_path="pkg://dexroam_train.conf", config_name="convert", version_base="1.3")
-def main(cfg: DictConfig) -> None:
+def _convert(cfg: DictConfig) -> None:
+    global _task_started
+    _task_started = True
     try:
         summary = run(cfg)
     except (ConversionError, EpisodeReadError, ValueError, FileExistsError) as exc:
-        # bad input or settings: one clear line, no traceback
+        # bad input or settings: one clear line, no traceback, exit 2 (dexroam_train/cli.py)
         print(f"error: {exc}", file=sys.stderr)
-        sys.exit(1)
+        sys.exit(USAGE_ERROR)
     print(summary)
+
+
+def main() -> None:
+    """The command line (Hydra's flags anywhere; an unknown key refused, appended or not)."""
+    from dexroam_train.training.console import quiet_known_warnings
+
+    quiet_known_warnings()
+    flags, overrides = split_argv(hydra_argv(sys.argv[1:]))
+    refuse_unknown_keys("convert", overrides, "dexroam_train.convert")
+    sys.argv = [sys.argv[0], *flags, *overrides]
+    try:
+        _convert()
+    except SystemExit as exc:
+        # Hydra exits 1 on a bad override before the task starts: a settings error (2); once the
+        # conversion runs, 1 is a failure while running
+        if exc.code == 1 and not _task_started:
+            raise SystemExit(USAGE_ERROR) from None
+        raise
 
 
 if __name__ == "__main__":

@@ -4,12 +4,15 @@ training config, tiny real checkpoints/bundles for the deploy side, synthetic S1
 and the two-process trainer launch."""
 
 import os
+import tempfile
 
 # Offline by default: nothing in the test-suite may reach a hub.
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("HF_DATASETS_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 os.environ.setdefault("WANDB_MODE", "offline")
+# the stage-1 cache's default root (conf/train.yaml): the suite's own, never the user's cache
+os.environ.setdefault("DEXROAM_CACHE_DIR", tempfile.mkdtemp(prefix="dexroam-test-cache-"))
 
 
 import json  # noqa: E402  (after the environment above)

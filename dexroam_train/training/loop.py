@@ -1,9 +1,9 @@
 """One training stage, nanoGPT-style: build, (resume), loop, validate, checkpoint.
 
-`train_stage(spec, shared)` trains one stage of a recipe. Everything the loop needs is built in
-`_setup`; the loop itself is ~40 lines: micro-batches with gradient accumulation (no DDP sync
-until the last one), clip, AdamW step, warmup + cosine LR, logging, periodic validation and
-atomic checkpoints. The data stream is a pure function of (seed, samples consumed) and the RNG is
+`train_stage(spec, shared)` trains one stage of a recipe as a `StageRun` in named steps: setup,
+resume, the loop of `train_step`s (micro-batches with gradient accumulation, no DDP sync until
+the last one, clip, optimizer step, LR schedule) with logging, periodic validation and atomic
+checkpoints, then finish and teardown. Ctrl-C stops it at a step boundary (`interrupt.py`). The data stream is a pure function of (seed, samples consumed) and the RNG is
 checkpointed, so a killed run resumed with `resume=true` reproduces the uninterrupted run.
 """
 
@@ -26,6 +26,7 @@ from dexroam_train.core.split_record import SPLIT_FILE, SplitRecord, read_split
 from dexroam_train.training import checkpoints as ckpt_io
 from dexroam_train.training import sharding
 from dexroam_train.training import mixture
+from dexroam_train.training.interrupt import STOP, TrainingInterrupted
 from dexroam_train.training.validation import validate
 
 logger = logging.getLogger(__name__)
@@ -179,161 +180,185 @@ def checkpoint_records(spec: StageSpec, split: SplitRecord) -> dict[str, str]:
 
 
 def train_stage(spec: StageSpec, shared: Shared) -> dict[str, Any]:
-    """Train one stage; returns {"checkpoint", "val", "steps", "final_loss", "seconds"}."""
-    from accelerate.utils import set_seed
+    """Train one stage; returns {"checkpoint", "val", "steps", "final_loss", "seconds"}.
+    Raises `TrainingInterrupted` at a step boundary when a stop was requested (Ctrl-C)."""
+    run = StageRun(spec, shared)
+    run.setup()
+    run.resume()
+    try:
+        run.train()
+        return run.finish()
+    finally:
+        run.teardown()
 
-    acc = shared.accelerator
-    # seed + rank: each DDP rank draws its own noise / flow-matching times / dropout masks (rank 0
-    # is the single-process run); the data order comes from the sampler, not from these generators
-    set_seed(spec.seed, device_specific=True)
-    train_eps = {s: shared.split.train[s] for s in spec.weights}
-    stats_split = mixture.Split(train=train_eps, val=shared.split.val)
-    policy_config = shared.policy_config_factory()
-    stats = mixture.training_stats(shared.catalog, stats_split, normalization_of(policy_config))
-    model_files = checkpoint_records(spec, mixture.split_record(shared.catalog, stats_split))
-    policy, pre, post = build_policy(shared, stats, policy_config)
-    if spec.init_from is not None:
-        ckpt_io.load_policy_weights(policy, spec.init_from)
-    if acc.is_main_process:
-        stale = ckpt_io.remove_stale(spec.output_dir)
-        if stale:
-            logger.info(
-                "%s: removed unfinished checkpoint files of a killed run: %s", spec.name, stale
+
+class StageRun:
+    """One stage in named steps: `setup` (policy, optimizer, sampler, loaders, log), `resume`
+    (weights, optimizer, scheduler and data position from the last checkpoint), `train` (the
+    loop of `step`s with logging, validation and checkpoints), `finish` (final validation and
+    checkpoint), `teardown` (release the accelerator's references)."""
+
+    def __init__(self, spec: StageSpec, shared: Shared) -> None:
+        self.spec, self.shared, self.acc = spec, shared, shared.accelerator
+        self.step = 0
+        self.last: Path | None = None  # the checkpoint resumed from
+        self.loss_value, self.val_metrics = float("nan"), {}
+        self.tied: list[str] = []
+        self.t0 = time.perf_counter()
+
+    # ------------------------------------------------------------------ setup
+    def setup(self) -> None:
+        from accelerate.utils import set_seed
+
+        spec, shared, acc = self.spec, self.shared, self.acc
+        # seed + rank: each DDP rank draws its own noise / flow-matching times / dropout masks
+        # (rank 0 is the single-process run); the data order comes from the sampler
+        set_seed(spec.seed, device_specific=True)
+        self.train_eps = {s: shared.split.train[s] for s in spec.weights}
+        stats_split = mixture.Split(train=self.train_eps, val=shared.split.val)
+        policy_config = shared.policy_config_factory()
+        stats = mixture.training_stats(shared.catalog, stats_split, normalization_of(policy_config))
+        self.model_files = checkpoint_records(
+            spec, mixture.split_record(shared.catalog, stats_split)
+        )
+        self.policy, self.pre, self.post = build_policy(shared, stats, policy_config)
+        if spec.init_from is not None:
+            ckpt_io.load_policy_weights(self.policy, spec.init_from)
+        if acc.is_main_process:
+            stale = ckpt_io.remove_stale(spec.output_dir)
+            if stale:
+                logger.info(
+                    "%s: removed unfinished checkpoint files of a killed run: %s", spec.name, stale
+                )
+        acc.wait_for_everyone()
+        self.last = ckpt_io.last_checkpoint(spec.output_dir) if spec.resume else None
+        if self.last is not None:
+            ckpt_io.load_policy_weights(self.policy, self.last)
+        if shared.fsdp:  # shard the loaded weights; the optimizer is built over the shards
+            self.tied = sharding.tied_duplicates(self.policy)
+            sharding.shard(
+                self.policy, acc.device, str(acc.mixed_precision), shared.fsdp_wrap_modules
             )
-    acc.wait_for_everyone()
-    last = ckpt_io.last_checkpoint(spec.output_dir) if spec.resume else None
-    if last is not None:
-        ckpt_io.load_policy_weights(policy, last)
-    tied: list[str] = []
-    if shared.fsdp:  # shard the loaded weights; the optimizer is built over the shards
-        tied = sharding.tied_duplicates(policy)
-        sharding.shard(policy, acc.device, str(acc.mixed_precision), shared.fsdp_wrap_modules)
-
-    optimizer, scheduler = build_optimizer(spec, policy)
-
-    frames = {
-        s: shared.dataset.global_indices(eps, shared.drop_last_frames)
-        for s, eps in train_eps.items()
-    }
-    sampler = mixture.MixtureSampler(
-        frames, spec.weights, seed=spec.seed, rank=acc.process_index, world_size=acc.num_processes
-    )
-    step = 0
-    if last is not None:
-        load_optimizer = None
-        if shared.fsdp:
-
-            def load_optimizer(state):
-                sharding.load_full_optimizer_state(policy, optimizer, state)
-
-        step, sampler_state = ckpt_io.load_training_state(
-            last,
-            optimizer,
-            scheduler,
+        self.optimizer, self.scheduler = build_optimizer(spec, self.policy)
+        frames = {
+            s: shared.dataset.global_indices(eps, shared.drop_last_frames)
+            for s, eps in self.train_eps.items()
+        }
+        self.sampler = mixture.MixtureSampler(
+            frames,
+            spec.weights,
+            seed=spec.seed,
             rank=acc.process_index,
             world_size=acc.num_processes,
-            load_optimizer=load_optimizer,
         )
-        logger.info("%s: resumed from %s (step %d)", spec.name, last, step)
-    samples_per_step = spec.batch_size * spec.grad_accum_steps * acc.num_processes
-    sampler.start = step * samples_per_step
-    if last is not None and sampler_state is not None:
-        sampler.load_state_dict(
-            sampler_state
-        )  # the data position as saved (even if the batch changed)
+        self.samples_per_step = spec.batch_size * spec.grad_accum_steps * acc.num_processes
 
-    # sharded: the policy is already distributed (FSDP2); otherwise accelerate wraps it (DDP)
-    model, optimizer = (policy, optimizer) if shared.fsdp else acc.prepare(policy, optimizer)
-    loader = mixture.make_train_loader(
-        shared.dataset,
-        sampler,
-        spec.batch_size,
-        spec.num_workers,
-        pin_memory=acc.device.type == "cuda",
-    )
-    val_loader = mixture.make_val_loader(
-        shared.dataset,
-        mixture.validation_indices(
-            shared.dataset, shared.split.val, spec.val_batches * spec.val_batch_size
-        ),
-        spec.val_batch_size,
-    )
-    from omegaconf import OmegaConf
+    def resume(self) -> None:
+        """Optimizer, scheduler, generators and data position of the last checkpoint (when
+        resuming), then the model and loaders around them."""
+        spec, shared, acc = self.spec, self.shared, self.acc
+        sampler_state = None
+        if self.last is not None:
+            load_optimizer = None
+            if shared.fsdp:
 
-    run_config = (
-        OmegaConf.to_container(OmegaConf.create(spec.config_yaml)) if spec.config_yaml else None
-    )
-    log = MetricsLog(
-        spec.output_dir / "metrics.jsonl",
-        spec.wandb,
-        f"{spec.output_dir.name}-{spec.name}",
-        run_config,
-        enabled=acc.is_main_process,
-    )
-    if last is not None:
-        log.log({"step": step, "event": "resumed", "checkpoint": str(last)})
+                def load_optimizer(state):
+                    sharding.load_full_optimizer_state(self.policy, self.optimizer, state)
 
-    def run_validation() -> dict[str, float]:
-        unwrapped = acc.unwrap_model(model)
-        if not shared.split.val:
-            return {}
-        with acc.autocast():
-            metrics = validate(
-                unwrapped, pre, post, val_loader, seed=spec.val_seed, device=acc.device
+            self.step, sampler_state = ckpt_io.load_training_state(
+                self.last,
+                self.optimizer,
+                self.scheduler,
+                rank=acc.process_index,
+                world_size=acc.num_processes,
+                load_optimizer=load_optimizer,
             )
-        return metrics
+            logger.info("%s: resumed from %s (step %d)", spec.name, self.last, self.step)
+        self.sampler.start = self.step * self.samples_per_step
+        if sampler_state is not None:  # the data position as saved (even if the batch changed)
+            self.sampler.load_state_dict(sampler_state)
+        # sharded: the policy is already distributed (FSDP2); otherwise accelerate wraps it (DDP)
+        if shared.fsdp:
+            self.model = self.policy
+        else:
+            self.model, self.optimizer = acc.prepare(self.policy, self.optimizer)
+        self.loader = mixture.make_train_loader(
+            shared.dataset,
+            self.sampler,
+            spec.batch_size,
+            spec.num_workers,
+            pin_memory=acc.device.type == "cuda",
+        )
+        self.val_loader = mixture.make_val_loader(
+            shared.dataset,
+            mixture.validation_indices(
+                shared.dataset, shared.split.val, spec.val_batches * spec.val_batch_size
+            ),
+            spec.val_batch_size,
+        )
+        self.log = self._open_log()
+        if self.last is not None:
+            self.log.log({"step": self.step, "event": "resumed", "checkpoint": str(self.last)})
 
-    def save(at_step: int) -> Path:
-        consumed = sampler.start + (at_step - first_step) * samples_per_step
-        acc.wait_for_everyone()
-        rng_states = [ckpt_io.rng_state()]
-        if acc.num_processes > 1:  # every rank's generators (a collective: all ranks call it)
-            from accelerate.utils import gather_object
+    def _open_log(self) -> MetricsLog:
+        from omegaconf import OmegaConf
 
-            rng_states = gather_object(rng_states)
-        path = None
-        model_state = optimizer_state = None
-        if shared.fsdp:  # gathered to rank 0 (collectives: every rank takes this branch)
-            model_state = sharding.full_model_state(model, drop=tied)
-            optimizer_state = sharding.full_optimizer_state(model, optimizer)
-        if acc.is_main_process:
-            path = ckpt_io.save_checkpoint(
-                spec.output_dir,
-                at_step,
-                spec.steps,
-                acc.unwrap_model(model),
-                pre,
-                post,
-                optimizer.optimizer if hasattr(optimizer, "optimizer") else optimizer,
-                scheduler,
-                sampler.state_dict(consumed),
-                model_files,
-                extra={"stage": spec.name, "samples_consumed": consumed},
-                rng_states=rng_states,
-                model_state=model_state,
-                optimizer_state=optimizer_state,
-            )
-            ckpt_io.prune(spec.output_dir, spec.keep_last)
-        acc.wait_for_everyone()
-        return path or ckpt_io.last_checkpoint(spec.output_dir)
+        spec = self.spec
+        run_config = (
+            OmegaConf.to_container(OmegaConf.create(spec.config_yaml)) if spec.config_yaml else None
+        )
+        return MetricsLog(
+            spec.output_dir / "metrics.jsonl",
+            spec.wandb,
+            f"{spec.output_dir.name}-{spec.name}",
+            run_config,
+            enabled=self.acc.is_main_process,
+        )
 
     # ------------------------------------------------------------------ the loop
-    model.train()
-    first_step = step
-    data = _micro_batches(loader)
-    bar = None
-    if spec.progress and acc.is_main_process:
-        from tqdm.auto import tqdm
+    def train(self) -> None:
+        spec = self.spec
+        self.model.train()
+        self.first_step = self.step
+        self.data = _micro_batches(self.loader)
+        bar = None
+        if spec.progress and self.acc.is_main_process:
+            from tqdm.auto import tqdm
 
-        bar = tqdm(total=spec.steps, initial=step, desc=f"{spec.name}", dynamic_ncols=True)
-    t0, t_last, step_last = time.perf_counter(), time.perf_counter(), step
-    loss_value, human_frac, val_metrics = float("nan"), 0.0, {}
-    while step < spec.steps:
+            bar = tqdm(total=spec.steps, initial=self.step, desc=spec.name, dynamic_ncols=True)
+        self.t_last, self.step_last = time.perf_counter(), self.step
+        try:
+            while self.step < spec.steps:
+                grad_norm, lr_used, human_frac = self.train_step()
+                if self.step % spec.log_every == 0 or self.step == spec.steps:
+                    self.log_step(grad_norm, lr_used, human_frac, bar)
+                if bar is not None:
+                    bar.update(1)
+                if spec.val_every and self.step % spec.val_every == 0 and self.step != spec.steps:
+                    self.val_metrics = self.validate()
+                    self.log.log({"step": self.step, "stage": spec.name, **_val(self.val_metrics)})
+                if self.step % spec.save_every == 0 and self.step != spec.steps:
+                    self.save()
+                if self.step < spec.steps and self.stop_requested():
+                    raise TrainingInterrupted(
+                        spec.name,
+                        self.step,
+                        spec.output_dir,
+                        ckpt_io.last_checkpoint(spec.output_dir),
+                    )
+        finally:
+            if bar is not None:
+                bar.close()
+
+    def train_step(self) -> tuple[Any, float, float]:
+        """One optimizer step over `grad_accum_steps` micro-batches (no DDP gradient sync until
+        the last); returns (grad norm, the learning rate used, the human share of the frames)."""
+        spec, shared, acc, model = self.spec, self.shared, self.acc, self.model
         loss_sum, human = 0.0, 0
         for micro in range(spec.grad_accum_steps):
-            batch = next(data)
+            batch = next(self.data)
             human += int((batch[layout.SOURCE_ID_KEY] == layout.source_id("human")).sum())
-            batch = pre(batch)
+            batch = self.pre(batch)
             last_micro = micro == spec.grad_accum_steps - 1
             if shared.fsdp:  # FSDP2 reduce-scatters gradients only on the last micro-batch
                 model.set_requires_gradient_sync(last_micro)
@@ -349,70 +374,126 @@ def train_stage(spec: StageSpec, shared: Shared) -> dict[str, Any]:
             grad_norm = sharding.clip_grad_norm(model, spec.grad_clip_norm)
         elif spec.grad_clip_norm:
             grad_norm = acc.clip_grad_norm_(model.parameters(), spec.grad_clip_norm)
-        lr_used = scheduler.get_last_lr()[0]  # the rate this update used (logged below)
-        optimizer.step()
-        scheduler.step()
-        optimizer.zero_grad(set_to_none=True)
-        step += 1
-        loss_value, human_frac = loss_sum, human / (spec.batch_size * spec.grad_accum_steps)
+        lr_used = self.scheduler.get_last_lr()[0]  # the rate this update used (logged)
+        self.optimizer.step()
+        self.scheduler.step()
+        self.optimizer.zero_grad(set_to_none=True)
+        self.step += 1
+        self.loss_value = loss_sum
+        return grad_norm, lr_used, human / (spec.batch_size * spec.grad_accum_steps)
 
-        if step % spec.log_every == 0 or step == spec.steps:
-            if acc.num_processes > 1:  # log the mean over ranks (every rank takes this branch)
-                loss_value = float(acc.reduce(torch.tensor(loss_value, device=acc.device), "mean"))
-            now = time.perf_counter()
-            sps = (step - step_last) / max(now - t_last, 1e-9)
-            t_last, step_last = now, step
-            rec = {
-                "step": step,
-                "stage": spec.name,
-                "loss": loss_value,
+    def log_step(self, grad_norm: Any, lr_used: float, human_frac: float, bar: Any) -> None:
+        acc = self.acc
+        if acc.num_processes > 1:  # log the mean over ranks (every rank takes this branch)
+            self.loss_value = float(
+                acc.reduce(torch.tensor(self.loss_value, device=acc.device), "mean")
+            )
+        now = time.perf_counter()
+        sps = (self.step - self.step_last) / max(now - self.t_last, 1e-9)
+        self.t_last, self.step_last = now, self.step
+        self.log.log(
+            {
+                "step": self.step,
+                "stage": self.spec.name,
+                "loss": self.loss_value,
                 "lr": lr_used,
                 "grad_norm": float(grad_norm) if grad_norm is not None else None,
                 "steps_per_s": sps,
-                "samples_per_s": sps * samples_per_step,
+                "samples_per_s": sps * self.samples_per_step,
                 "human_frac": human_frac,
             }
-            log.log(rec)
-            if bar is not None:
-                bar.set_postfix(loss=f"{loss_value:.4f}", steps_s=f"{sps:.2f}")
+        )
         if bar is not None:
-            bar.update(1)
-        if spec.val_every and step % spec.val_every == 0 and step != spec.steps:
-            val_metrics = run_validation()
-            log.log(
-                {
-                    "step": step,
-                    "stage": spec.name,
-                    **{f"val/{k}": v for k, v in val_metrics.items()},
-                }
-            )
-        if step % spec.save_every == 0 and step != spec.steps:
-            save(step)
-    if bar is not None:
-        bar.close()
+            bar.set_postfix(loss=f"{self.loss_value:.4f}", steps_s=f"{sps:.2f}")
 
-    val_metrics = run_validation()
-    log.log(
-        {
-            "step": step,
-            "stage": spec.name,
-            "final": True,
-            **{f"val/{k}": v for k, v in val_metrics.items()},
+    def stop_requested(self) -> bool:
+        """A stop was asked for (Ctrl-C / SIGTERM); under DDP, on any rank (every rank asks)."""
+        asked = STOP.requested
+        if self.acc.num_processes > 1:
+            flag = torch.tensor(float(asked), device=self.acc.device)
+            asked = bool(self.acc.reduce(flag, "max") > 0)
+        return asked
+
+    def validate(self) -> dict[str, float]:
+        if not self.shared.split.val:
+            return {}
+        unwrapped = self.acc.unwrap_model(self.model)
+        with self.acc.autocast():
+            return validate(
+                unwrapped,
+                self.pre,
+                self.post,
+                self.val_loader,
+                seed=self.spec.val_seed,
+                device=self.acc.device,
+            )
+
+    def save(self) -> Path:
+        """Checkpoint the current step (collective: every rank calls it)."""
+        spec, shared, acc, model = self.spec, self.shared, self.acc, self.model
+        consumed = self.sampler.start + (self.step - self.first_step) * self.samples_per_step
+        acc.wait_for_everyone()
+        rng_states = [ckpt_io.rng_state()]
+        if acc.num_processes > 1:  # every rank's generators (a collective: all ranks call it)
+            from accelerate.utils import gather_object
+
+            rng_states = gather_object(rng_states)
+        path = None
+        model_state = optimizer_state = None
+        if shared.fsdp:  # gathered to rank 0 (collectives: every rank takes this branch)
+            model_state = sharding.full_model_state(model, drop=self.tied)
+            optimizer_state = sharding.full_optimizer_state(model, self.optimizer)
+        if acc.is_main_process:
+            optimizer = self.optimizer
+            path = ckpt_io.save_checkpoint(
+                spec.output_dir,
+                self.step,
+                spec.steps,
+                acc.unwrap_model(model),
+                self.pre,
+                self.post,
+                optimizer.optimizer if hasattr(optimizer, "optimizer") else optimizer,
+                self.scheduler,
+                self.sampler.state_dict(consumed),
+                self.model_files,
+                extra={"stage": spec.name, "samples_consumed": consumed},
+                rng_states=rng_states,
+                model_state=model_state,
+                optimizer_state=optimizer_state,
+            )
+            ckpt_io.prune(spec.output_dir, spec.keep_last)
+        acc.wait_for_everyone()
+        return path or ckpt_io.last_checkpoint(spec.output_dir)
+
+    # ------------------------------------------------------------------ the end
+    def finish(self) -> dict[str, Any]:
+        self.val_metrics = self.validate()
+        self.log.log(
+            {"step": self.step, "stage": self.spec.name, "final": True, **_val(self.val_metrics)}
+        )
+        final = self.save()
+        return {
+            "checkpoint": str(final),
+            "val": self.val_metrics,
+            "steps": self.step,
+            "final_loss": self.loss_value,
+            "seconds": time.perf_counter() - self.t0,
         }
-    )
-    final = save(step)
-    log.close()
-    # the Accelerator keeps every prepared model/optimizer: release this stage's before the next
-    # stage builds its own (a 3B-parameter stage 1 + AdamW state would otherwise stay on the GPU)
-    model, optimizer = acc.free_memory(model, optimizer)
-    policy = scheduler = loader = val_loader = data = None  # noqa: F841  (drop the last references)
-    gc.collect()
-    if torch.cuda.is_available():
-        torch.cuda.empty_cache()
-    return {
-        "checkpoint": str(final),
-        "val": val_metrics,
-        "steps": step,
-        "final_loss": loss_value,
-        "seconds": time.perf_counter() - t0,
-    }
+
+    def teardown(self) -> None:
+        """The Accelerator keeps every prepared model/optimizer: release this stage's before the
+        next stage builds its own (a 3B-parameter stage 1 + AdamW state would otherwise stay on
+        the GPU)."""
+        if getattr(self, "log", None) is not None:
+            self.log.close()
+        if getattr(self, "model", None) is not None:
+            self.acc.free_memory(self.model, self.optimizer)
+        self.model = self.optimizer = self.policy = self.scheduler = None
+        self.loader = self.val_loader = self.data = None
+        gc.collect()
+        if torch.cuda.is_available():
+            torch.cuda.empty_cache()
+
+
+def _val(metrics: dict[str, float]) -> dict[str, float]:
+    return {f"val/{k}": v for k, v in metrics.items()}

@@ -26,6 +26,7 @@ import logging
 import os
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +34,9 @@ from dexroam_train.core.action_space import DEFAULT_ACTION_MODE, ActionSpace
 from dexroam_train.core.dataset_meta import DexroamDatasetMetadata
 from dexroam_train.training import mixture, preflight
 from dexroam_train.training.config import TrainConfig, from_hydra, node_dict
+from dexroam_train.training.interrupt import TrainingInterrupted
 from dexroam_train.training.loop import Shared, StageSpec, train_stage
+from dexroam_train.training.resume import resume_config, write_run_config
 
 logger = logging.getLogger(__name__)
 
@@ -252,56 +255,81 @@ def _check_policy(factory: Any) -> Any:
         ) from None
 
 
-def run(cfg: Any) -> dict[str, Any]:
+def _train(spec: StageSpec, shared: Shared, run_dir: Path) -> dict[str, Any]:
+    """train_stage; an interruption names the run's directory (what resume=true takes), also
+    when it hit stage 1, which trains in the shared cache."""
+    try:
+        return train_stage(spec, shared)
+    except TrainingInterrupted as stop:
+        stop.output_dir = run_dir
+        raise
+
+
+@dataclass
+class RunPlan:
+    """What a run decided before training: its config, directory, data and the shared parts."""
+
+    config: TrainConfig
+    out: Path
+    shared: Shared
+    result: dict[str, Any]  # results.json, filled as the stages finish
+
+
+def run(cfg: Any, overrides: Sequence[str] | None = None) -> dict[str, Any]:
     """Run the configured recipe (the composed Hydra config, or a TrainConfig); writes
-    `<output_dir>/results.json` and returns its content."""
+    `<output_dir>/results.json` and returns its content. With `resume=true` the run's saved
+    config is the config (`training/resume.py`); `overrides` are the command line's settings,
+    checked against it (None: every setting of `cfg` is)."""
     t0 = time.perf_counter()
+    plan = prepare(settle_config(cfg, overrides))
+    stage1 = train_stage1(plan)
+    train_stage2(plan, stage1)
+    plan.result["seconds"] = time.perf_counter() - t0
+    if plan.shared.accelerator.is_main_process:
+        _write_json_atomic(plan.out / RESULTS, plan.result)
+    return plan.result
+
+
+def settle_config(cfg: Any, overrides: Sequence[str] | None) -> TrainConfig:
+    """The typed config to run: as given, or the run's own when resuming."""
     config = cfg if isinstance(cfg, TrainConfig) else from_hydra(cfg)
+    if config.resume:
+        config = resume_config(config, overrides)
     data = config.data
     if not (data.robot.roots or data.human.roots or data.mixed_roots):
         raise ValueError(
             "no datasets given: set data.robot.roots=[...], data.human.roots=[...] "
             "and/or data.mixed_roots=[...] (local LeRobot v3.0 roots)"
         )
-    # every dataset checked before anything is built: all problems in one error
-    preflight.check_run(config)
+    return config
+
+
+def prepare(config: TrainConfig) -> RunPlan:
+    """Every check before anything is built (datasets, policy, action mode), then the catalog,
+    the split and what the stages share."""
+    data = config.data
+    preflight.check_run(config)  # every dataset checked: all problems in one error
     probe_config = _check_policy(policy_config_factory(config))
     out = Path(config.output_dir)
     out.mkdir(parents=True, exist_ok=True)
-    recipe = config.recipe
+    accelerator = make_accelerator(config)
+    if accelerator.is_main_process:
+        write_run_config(config)  # what `resume=true output_dir=...` continues with
     budgets = {"robot": data.robot.num_episodes, "human": data.human.num_episodes}
     result: dict[str, Any] = {
-        "recipe": recipe.name,
+        "recipe": config.recipe.name,
         "budgets": budgets,
         "seed": config.seed,
         "status": "ok",
         "policy": str(getattr(probe_config, "type", "?")),
     }
-    accelerator = make_accelerator(config)
     catalog = mixture.build_catalog(
         {"robot": list(data.robot.roots), "human": list(data.human.roots)},
         mixed_roots=list(data.mixed_roots),
         horizon=int(probe_config.chunk_size),  # the one owner of the action chunk
         video_backend=data.video_backend,
     )
-    # every dataset must carry the same action semantics; the mode goes into the policy config's
-    # typed `action_mode` field (config.json of every checkpoint: its one record), which export,
-    # serving and evaluation read; `data.action_mode` stays the user's setting (null: the
-    # datasets' mode)
-    action_mode = datasets_action_mode(catalog.roots)
-    if data.action_mode is not None and data.action_mode != action_mode:
-        raise preflight.PreflightError(
-            "invalid settings",
-            [
-                preflight.Problem(
-                    "",
-                    "data.action_mode",
-                    f"the datasets' recorded mode {action_mode!r} (or null)",
-                    repr(data.action_mode),
-                )
-            ],
-        )
-    factory = policy_config_factory(config, action_mode)
+    action_mode = _run_action_mode(config, catalog)
     result["action_mode"] = action_mode
     split = mixture.split_episodes(
         catalog,
@@ -319,77 +347,107 @@ def run(cfg: Any) -> dict[str, Any]:
         catalog=catalog,
         split=split,
         dataset=mixture.MixtureDataset(catalog),
-        policy_config_factory=factory,
+        policy_config_factory=policy_config_factory(config, action_mode),
         drop_last_frames=data.drop_last_frames,
         fsdp=use_fsdp(config, accelerator),
         fsdp_wrap_modules=config.train.fsdp_wrap_modules or None,
     )
+    return RunPlan(config, out, shared, result)
 
-    init_from = None
-    stage1_result = None
-    if recipe.stage1 is not None:
-        w1 = _weights(recipe.stage1, split)
-        if not w1:
-            raise ValueError(
-                f"recipe {recipe.name}: stage 1 needs human episodes (data.human.roots is empty?)"
-            )
-        cache_root = Path(config.pretrain.cache_dir)
-        probe = _stage_spec(config, "stage1", cache_root, w1, None)
-        key = stage1_key(config, probe, catalog, split, accelerator.num_processes)
-        cache = cache_root / key
-        probe.output_dir = cache
-        done = cache / STAGE1_DONE
-        # Parallel sweep jobs (e.g. a joblib launcher) sharing a key: the first trains, the others
-        # wait on the lock and then reuse. DDP ranks decide together instead (no lock).
-        with _file_lock(cache_root / f"{key}.lock", enabled=accelerator.num_processes == 1):
-            reused = done.exists()
-            if reused:
-                stage1_result = json.loads(done.read_text())
-                logger.info("stage 1: reusing %s", cache)
-            else:
-                cache.mkdir(parents=True, exist_ok=True)
-                stage1_result = train_stage(probe, shared)
-                if accelerator.is_main_process:
-                    _write_json_atomic(done, stage1_result)
-        accelerator.wait_for_everyone()
-        init_from = Path(stage1_result["checkpoint"])
-        result["stage1"] = {
-            "key": key,
-            "cache": str(cache),
-            "reused": reused,
-            "checkpoint": str(init_from),
-            "val": stage1_result.get("val", {}),
-        }
 
-    w2 = _weights(recipe.stage2, split)
+def _run_action_mode(config: TrainConfig, catalog: mixture.EpisodeCatalog) -> str:
+    """The datasets' recorded action mode (they must agree); `data.action_mode`, when set, must
+    equal it. It goes into the policy config's typed `action_mode` field (config.json of every
+    checkpoint: its one record), which export, serving and evaluation read."""
+    action_mode = datasets_action_mode(catalog.roots)
+    setting = config.data.action_mode
+    if setting is not None and setting != action_mode:
+        raise preflight.PreflightError(
+            "invalid settings",
+            [
+                preflight.Problem(
+                    "",
+                    "data.action_mode",
+                    f"the datasets' recorded mode {action_mode!r} (or null)",
+                    repr(setting),
+                )
+            ],
+        )
+    return action_mode
+
+
+def train_stage1(plan: RunPlan) -> dict[str, Any] | None:
+    """Stage 1 (human pretrain) of a two-stage recipe, trained once per key in the shared cache
+    (or reused from it); None for a one-stage recipe."""
+    config, shared, result = plan.config, plan.shared, plan.result
+    recipe, accelerator, split = config.recipe, shared.accelerator, shared.split
+    if recipe.stage1 is None:
+        return None
+    w1 = _weights(recipe.stage1, split)
+    if not w1:
+        raise ValueError(
+            f"recipe {recipe.name}: stage 1 needs human episodes (data.human.roots is empty?)"
+        )
+    cache_root = Path(config.pretrain.cache_dir)
+    probe = _stage_spec(config, "stage1", cache_root, w1, None)
+    key = stage1_key(config, probe, shared.catalog, split, accelerator.num_processes)
+    cache = cache_root / key
+    probe.output_dir = cache
+    done = cache / STAGE1_DONE
+    # Parallel sweep jobs (e.g. a joblib launcher) sharing a key: the first trains, the others
+    # wait on the lock and then reuse. DDP ranks decide together instead (no lock).
+    with _file_lock(cache_root / f"{key}.lock", enabled=accelerator.num_processes == 1):
+        reused = done.exists()
+        if reused:
+            stage1 = json.loads(done.read_text())
+            logger.info("stage 1: reusing %s", cache)
+        else:
+            cache.mkdir(parents=True, exist_ok=True)
+            stage1 = _train(probe, shared, plan.out)
+            if accelerator.is_main_process:
+                _write_json_atomic(done, stage1)
+    accelerator.wait_for_everyone()
+    result["stage1"] = {
+        "key": key,
+        "cache": str(cache),
+        "reused": reused,
+        "checkpoint": stage1["checkpoint"],
+        "val": stage1.get("val", {}),
+    }
+    return stage1
+
+
+def train_stage2(plan: RunPlan, stage1: dict[str, Any] | None) -> None:
+    """The downstream stage (or the only one), from the stage-1 weights when there are; with no
+    data for it, the stage-1 model is the result (or the run does not apply)."""
+    config, result = plan.config, plan.result
+    recipe = config.recipe
+    w2 = _weights(recipe.stage2, plan.shared.split)
     if not w2:
-        if stage1_result is None:
+        if stage1 is None:
             result["status"] = "not_applicable"
             result["reason"] = (
-                f"recipe {recipe.name} has no training data with budgets {budgets} "
+                f"recipe {recipe.name} has no training data with budgets {result['budgets']} "
                 f"(robot-only with 0 robot episodes)"
             )
         else:
             result["note"] = (
                 "stage 2 has no data (0 robot episodes): the stage-1 model is the result"
             )
-            result["val"] = stage1_result.get("val", {})
-            result["checkpoint"] = stage1_result["checkpoint"]
-    else:
-        result["weights"] = w2
-        name = "stage2" if recipe.stage1 is not None else "main"
-        spec = _stage_spec(config, name, out, w2, init_from)
-        result["optimizer"] = spec.optimizer
-        result["scheduler"] = spec.scheduler
-        result["grad_clip_norm"] = spec.grad_clip_norm
-        r2 = train_stage(spec, shared)
-        result.update(
-            val=r2["val"],
-            checkpoint=r2["checkpoint"],
-            final_loss=r2["final_loss"],
-            steps=r2["steps"],
-        )
-    result["seconds"] = time.perf_counter() - t0
-    if accelerator.is_main_process:
-        _write_json_atomic(out / RESULTS, result)
-    return result
+            result["val"] = stage1.get("val", {})
+            result["checkpoint"] = stage1["checkpoint"]
+        return
+    result["weights"] = w2
+    init_from = Path(stage1["checkpoint"]) if stage1 is not None else None
+    name = "stage2" if recipe.stage1 is not None else "main"
+    spec = _stage_spec(config, name, plan.out, w2, init_from)
+    result["optimizer"] = spec.optimizer
+    result["scheduler"] = spec.scheduler
+    result["grad_clip_norm"] = spec.grad_clip_norm
+    r2 = _train(spec, plan.shared, plan.out)
+    result.update(
+        val=r2["val"],
+        checkpoint=r2["checkpoint"],
+        final_loss=r2["final_loss"],
+        steps=r2["steps"],
+    )

@@ -20,10 +20,11 @@ SOURCES = (
     "data_adapters",
     "policies",
     "eval",
+    "sim",
     "conf",
     "client",
 )
-GENERIC = ("policies", "eval", "data_adapters", "conf")
+GENERIC = ("policies", "eval", "data_adapters", "sim", "conf")
 
 
 def _build_wheel(tmp_path: Path, repo: Path) -> Path:
@@ -102,11 +103,12 @@ def test_wheel_layout_and_imports_from_installed_copy(tmp_path, repo_root):
         "import json, importlib, importlib.resources as r\n"
         "mods = ['dexroam_train', 'dexroam_train.policies', 'dexroam_train.eval',"
         " 'dexroam_train.data_adapters.alignment', 'dexroam_train.conf',"
-        " 'dexroam_train.data_adapters.dexroam_hdf5', 'dexroam_train.convert']\n"
+        " 'dexroam_train.data_adapters.dexroam_hdf5', 'dexroam_train.convert',"
+        " 'dexroam_train.core.layout', 'dexroam_train.sim']\n"
         "out = {m: importlib.import_module(m).__file__ for m in mods}\n"
         "out['yaml'] = r.files('dexroam_train.conf').joinpath('convert.yaml').is_file()\n"
         "generic = []\n"
-        "for g in ('policies', 'eval', 'data_adapters', 'conf'):\n"
+        "for g in ('policies', 'eval', 'data_adapters', 'sim', 'conf'):\n"
         "    try:\n"
         "        importlib.import_module(g)\n"
         "        generic.append(g)\n"

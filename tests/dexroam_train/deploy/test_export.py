@@ -321,7 +321,11 @@ def test_training_records_are_read_typed(tmp_path, deploy_kit, caplog):
     assert meta["trained_with"] == "lerobot-train"
 
     (src / "train_config.json").unlink()
-    (src / "train_config.yaml").write_text("train:\n  steps: many\n")
+    from omegaconf import OmegaConf
+
+    broken = OmegaConf.create(deploy_kit.train_config(src, "dexroam_pi05"))
+    broken.train.steps = "many"
+    (src / "train_config.yaml").write_text(OmegaConf.to_yaml(broken))
     with caplog.at_level("WARNING"):
         export_bundle(src, tmp_path / "unreadable", check=False)
     assert "train_config.yaml" in caplog.text and "train.steps" in caplog.text
@@ -358,7 +362,7 @@ def test_model_card_comes_from_the_shipped_template(deploy_kit):
     card = (deploy_kit.bundle("dexroam_pi05") / "README.md").read_text()
     assert "$" not in card.replace("$ ", "")  # no placeholder left
     assert card.startswith("# dexroam_pi05 deployment bundle")
-    assert "action mode: `absolute` (from policy config (config.json))" in card
+    assert "action mode: `absolute` (config.json `action_mode`" in card
     assert "| arm_left | pose9 | absolute (action_mode=absolute) |" in card
     # the static wording of the template is in the card as written there
     assert "Robot side: openpi's `WebsocketClientPolicy` or Isaac-GR00T's `PolicyClient`" in card
@@ -391,12 +395,9 @@ def test_runtime_loads_a_plain_checkpoint_too(tmp_path, deploy_kit):
     cfg = json.loads((old / "config.json").read_text())
     del cfg["action_mode"]
     (old / "config.json").write_text(json.dumps(cfg))
-    legacy = load_policy(old, device="cpu")
-    assert legacy.action_mode is None
-    with pytest.raises(BundleError, match="no action_mode recorded"):
-        legacy.infer(obs, seed=6)
-    decoded = load_policy(old, device="cpu", action_mode="absolute").infer(obs, seed=6)
-    np.testing.assert_allclose(decoded["commands"]["arm_left"], expected["commands"]["arm_left"])
+    # a config.json of an earlier trainer (no action_mode) is refused by name, never guessed
+    with pytest.raises(BundleError, match=r"old_checkpoint/config.json: no field 'action_mode'"):
+        load_policy(old, device="cpu", action_mode="absolute")
     # batched: the step offline evaluation runs on dataset batches
     batch = bundle.to_batch(obs)
     assert bundle.predict_batch(batch, seed=6).shape == (1, deploy_kit.HORIZON, layout.ACTION_DIM)

@@ -156,7 +156,6 @@ def test_budget_larger_than_the_data_is_named(roots, tmp_path):
     "case, overrides, named",
     [
         ("negative steps", ["train.steps=-3"], "train.steps: expected an integer >= 1; found -3"),
-        ("unknown key", ["data.horizon=4"], "data.horizon"),
         (
             "the policy's own check",
             ["policy.n_action_steps=64"],
@@ -193,6 +192,27 @@ def test_bad_settings_exit_2_with_the_key_named(roots, tmp_path, case, overrides
     err = assert_refused(proc, tmp_path)
     assert named in err, err
     assert not (tmp_path / "run" / "results.json").exists()  # neither trained nor "not applicable"
+
+
+@pytest.mark.parametrize(
+    "override, named, nearest",
+    [
+        ("+train.stpes=3", "train.stpes", "train.steps"),
+        ("+sed=3", "sed", "seed"),
+        ("train.stpes=3", "train.stpes", "train.steps"),
+        ("++validation.evrey=3", "validation.evrey", "validation.every"),
+    ],
+)
+def test_unknown_keys_are_refused_appended_or_not(roots, tmp_path, override, named, nearest):
+    """A typo never trains with the setting ignored: `+key=` included, exit 2, the key and the
+    nearest valid full path named, nothing written."""
+    proc = train_cli(
+        tmp_path, "recipe=robot_only", f"data.robot.roots=[{roots['robot']}]", override
+    )
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr
+    assert f"unknown key {named!r}" in proc.stderr and f"did you mean {nearest}=" in proc.stderr
+    assert not (tmp_path / "run").exists()
 
 
 def test_settings_checked_together(roots, compose_train):

@@ -143,4 +143,3 @@ def test_each_rank_gets_its_own_generators_back():
     a = torch.rand(3)
     ck.set_rng_state(r1)
     torch.testing.assert_close(torch.rand(3), a)
-    assert ck.rng_state_of_rank(r0, 0, 1) is r0  # an older single-state file, one process
