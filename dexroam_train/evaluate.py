@@ -1,7 +1,7 @@
 """`python -m dexroam_train.evaluate <command> key=value ...`: the paper's measurements.
 
-Commands (defaults in conf/eval/<command>.yaml; any key can be overridden as key=value, lists
-as key=[a,b]):
+Commands (defaults in conf/eval/<command>.yaml; any key can be overridden with Hydra's override
+grammar, key=value, lists as key=[a,b]; an unknown key is refused, docs/cli.md):
 
   distribution human=<root> robot=<root> [human_stage0=<root> robot_stage0=<root>]
       MMD and SWD (appendix protocol) of the retargeted-absolute and the fully aligned stage per
@@ -18,7 +18,8 @@ as key=[a,b]):
       The policy (or baseline=zero|replay) in the simulated robot: success rate with its 95%
       Wilson interval, milestone rates, PNG, MP4 rollouts.
 
-`--cfg` prints the resolved config and exits; `--help` prints this. Every metric is a plain
+`--cfg job` prints the composed config and exits; `--help` prints this and the command's
+defaults; both may stand anywhere on the line. Every metric is a plain
 function in dexroam_train.eval.*; this module only reads data, calls them and writes results.
 """
 
@@ -28,6 +29,7 @@ import json
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -35,6 +37,7 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
+from dexroam_train.cli import USAGE_ERROR, split_argv, unknown_key_errors
 from dexroam_train.core.action_space import ActionSpace
 from dexroam_train.core.jsonable import to_jsonable
 
@@ -46,21 +49,31 @@ class UsageError(ValueError):
 
 
 def load_config(command: str, overrides: list[str]) -> DictConfig:
+    """conf/eval/<command>.yaml with Hydra-grammar `key=value` overrides (the grammar of
+    `python -m dexroam_train` and `.convert`); an unknown key is refused, `+key=` included,
+    naming the nearest valid key."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.errors import HydraException
+
     if command not in COMMANDS:
         raise UsageError(f"unknown command {command!r}; expected one of {', '.join(COMMANDS)}")
-    text = resources.files("dexroam_train.conf").joinpath(f"eval/{command}.yaml").read_text()
-    cfg = OmegaConf.create(text)
-    bad = [o for o in overrides if "=" not in o]
+    bad = [o for o in overrides if "=" not in o and not o.startswith("~")]
     if bad:
-        raise UsageError(f"arguments must be key=value, got {bad}")
-    unknown = [
-        o.split("=", 1)[0].lstrip("+")
-        for o in overrides
-        if o.split("=", 1)[0].lstrip("+").split(".")[0] not in cfg
-    ]
-    if unknown:
-        raise UsageError(f"{command}: unknown keys {unknown}; known: {sorted(cfg.keys())}")
-    return OmegaConf.merge(cfg, OmegaConf.from_dotlist([o.lstrip("+") for o in overrides]))
+        raise UsageError(f"{command}: arguments must be key=value, got {bad}")
+    directory = resources.files("dexroam_train.conf") / "eval"
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_dir(str(directory), version_base="1.3"):
+            defaults = OmegaConf.to_container(compose(command), resolve=False)
+            errors = unknown_key_errors(overrides, defaults, groups=())
+            if errors:
+                raise UsageError(f"{command}: " + "; ".join(errors))
+            return compose(command, overrides=list(overrides))
+    except HydraException as exc:  # a bad value for its type, a grammar error
+        raise UsageError(f"{command}: {exc}") from None
+    finally:
+        GlobalHydra.instance().clear()
 
 
 def _require(cfg: DictConfig, *keys: str) -> None:
@@ -88,11 +101,55 @@ def _safe(name: str) -> str:
 
 
 # --------------------------------------------------------------------------- distribution
+@dataclass
+class DistributionInputs:
+    """The episodes a distribution run compares, and how each stage reads them."""
+
+    human: list
+    robot: list
+    column: Callable  # episode -> (T, D) of `key` (state or action)
+    stage0: tuple[list, list] | None = None  # the retargeted-absolute stage's episodes
+    stage0_column: tuple[Callable, Callable] | None = None
+    stage0_origin: str | None = None  # "given" datasets, or "derived" from the aligned states
+    raw_relative: list | None = None  # human relative actions before temporal resampling
+
+
 def run_distribution(cfg: DictConfig) -> dict:
     from tqdm.auto import tqdm
 
-    from dexroam_train.eval import distribution as dist
-    from dexroam_train.eval.dataset_io import group_by_task, load_episodes
+    inputs = _distribution_inputs(cfg)
+    kw = dict(
+        max_per_episode=cfg.max_frames_per_episode,
+        max_per_source=cfg.max_frames_per_source,
+        num_directions=cfg.num_directions,
+        max_pca_samples=cfg.max_pca_samples,
+    )
+    out = _out_dir(cfg)
+    rows, figures = [], []
+    groups = _task_groups(inputs.human, inputs.robot, cfg.per_task)
+    for task, tasks in tqdm(groups, desc="distribution (MMD, SWD, PCA)", unit="task"):
+        row, figure = _compare_task(inputs, task, tasks, cfg.seed, kw, out)
+        rows.append(row)
+        figures.append(figure)
+    figures += _distribution_figures(rows, out)
+    table = _distribution_table(rows, inputs.stage0_origin)
+    results = {
+        "rows": [
+            {k: (v.summary() if k != "task" and v is not None else v) for k, v in r.items()}
+            for r in rows
+        ],
+        "stage0_origin": inputs.stage0_origin,
+        "figures": figures,
+    }
+    print(table)
+    _write(out, "distribution.md", table)
+    _write(out, "distribution.json", json.dumps(to_jsonable(results), indent=2))
+    results["written"] = [str(out / "distribution.md"), str(out / "distribution.json")] + figures
+    return results
+
+
+def _distribution_inputs(cfg: DictConfig) -> DistributionInputs:
+    from dexroam_train.eval.dataset_io import load_episodes
 
     _require(cfg, "human", "robot")
     if cfg.robot_stage0 and not cfg.human_stage0:
@@ -105,43 +162,36 @@ def run_distribution(cfg: DictConfig) -> dict:
         raise UsageError(f"{cfg.human}: no human episodes")
     if not robot:
         raise UsageError(f"{cfg.robot}: no robot episodes")
-    key = cfg.key
-    column = (lambda e: e.action) if key == "action" else (lambda e: e.state)
+    column = (lambda e: e.action) if cfg.key == "action" else (lambda e: e.state)
+    inputs = DistributionInputs(human, robot, column)
 
-    stage0: tuple[list, list] | None = None
-    stage0_origin = None  # "given" datasets, or "derived" from the aligned datasets' states
+    def absolute(e):  # the absolute representation from an episode's own states
+        return ActionSpace().absolute_from_states(e.state, e.action)
+
     if cfg.human_stage0:
-        stage0_origin = "given"
         h0, _ = load_episodes(cfg.human_stage0, sources=["human"], default_source="human")
+        r0 = robot
         if cfg.robot_stage0:
             r0, _ = load_episodes(cfg.robot_stage0, sources=["robot"], default_source="robot")
-            stage0 = (h0, r0)
-        else:  # the robot's absolute representation from its own states
-            stage0 = (h0, robot)
-        stage0_column = (
-            column,
-            column
-            if cfg.robot_stage0
-            else (lambda e: ActionSpace().absolute_from_states(e.state, e.action)),
-        )
-    elif cfg.derive_stage0 and key == "action":
-        stage0_origin = "derived"
-        stage0 = (human, robot)
-
-        def derived(e):
-            return ActionSpace().absolute_from_states(e.state, e.action)
-
-        stage0_column = (derived, derived)
-
-    raw_relative = None
+        inputs.stage0, inputs.stage0_origin = (h0, r0), "given"
+        inputs.stage0_column = (column, column if cfg.robot_stage0 else absolute)
+    elif cfg.derive_stage0 and cfg.key == "action":
+        inputs.stage0, inputs.stage0_origin = (human, robot), "derived"
+        inputs.stage0_column = (absolute, absolute)
     if cfg.human_raw_relative:
-        raw_relative, _ = load_episodes(
+        inputs.raw_relative, _ = load_episodes(
             cfg.human_raw_relative, sources=["human"], default_source="human"
         )
+    return inputs
+
+
+def _task_groups(human: list, robot: list, per_task: bool) -> list[tuple[str, set[str] | None]]:
+    """(name, tasks) rows: each task both sources have, then all of them pooled."""
+    from dexroam_train.eval.dataset_io import group_by_task
 
     groups: list[tuple[str, set[str] | None]] = []
     all_tasks: set[str] | None = None
-    if cfg.per_task:
+    if per_task:
         common = sorted(set(group_by_task(human)) & set(group_by_task(robot)))
         groups += [(t, {t}) for t in common]
         if common:  # pool the tasks both sources have, as the per-task rows do
@@ -154,58 +204,52 @@ def run_distribution(cfg: DictConfig) -> dict:
             )
     if len(groups) != 1:
         groups.append(("all tasks", all_tasks))
+    return groups
 
-    def pick(eps, tasks, col):
+
+def _compare_task(
+    inputs: DistributionInputs, task: str, tasks: set[str] | None, seed: int, kw: dict, out: Path
+) -> tuple[dict[str, Any], str]:
+    """One row (stage0, raw_relative, aligned comparisons) and its PCA figure."""
+    from dexroam_train.eval import distribution as dist
+
+    def pick(eps, col):
         return [col(e) for e in eps if tasks is None or e.task in tasks]
 
-    kw = dict(
-        max_per_episode=cfg.max_frames_per_episode,
-        max_per_source=cfg.max_frames_per_source,
-        num_directions=cfg.num_directions,
-        max_pca_samples=cfg.max_pca_samples,
+    row: dict[str, Any] = {"task": task, "stage0": None}
+    if inputs.stage0 is not None:
+        h0 = pick(inputs.stage0[0], inputs.stage0_column[0])
+        r0 = pick(inputs.stage0[1], inputs.stage0_column[1])
+        if h0 and r0:
+            row["stage0"] = dist.compare_sources(h0, r0, "retargeted absolute", seed=seed, **kw)
+    robot = pick(inputs.robot, inputs.column)
+    row["aligned"] = dist.compare_sources(
+        pick(inputs.human, inputs.column), robot, "fully aligned", seed=seed + 1, **kw
     )
-    out = _out_dir(cfg)
-    rows, figures = [], []
-    for task, tasks in tqdm(groups, desc="distribution (MMD, SWD, PCA)", unit="task"):
-        row: dict[str, Any] = {"task": task, "stage0": None}
-        if stage0 is not None:
-            h0 = pick(stage0[0], tasks, stage0_column[0])
-            r0 = pick(stage0[1], tasks, stage0_column[1])
-            if h0 and r0:
-                row["stage0"] = dist.compare_sources(
-                    h0, r0, "retargeted absolute", seed=cfg.seed, **kw
-                )
-        row["aligned"] = dist.compare_sources(
-            pick(human, tasks, column),
-            pick(robot, tasks, column),
-            "fully aligned",
-            seed=cfg.seed + 1,
-            **kw,
-        )
-        row["raw_relative"] = None
-        if raw_relative is not None:  # relative actions before resampling: in the aligned
-            h1 = pick(raw_relative, tasks, column)  # stage's normalized space, same bandwidth
-            if h1:
-                row["raw_relative"] = dist.compare_sources(
-                    h1,
-                    pick(robot, tasks, column),
-                    "raw relative",
-                    seed=cfg.seed + 2,
-                    bandwidth=row["aligned"].bandwidth,
-                    stats=row["aligned"].stats,
-                    **kw,
-                )
-        stages = [r for r in (row["stage0"], row["raw_relative"], row["aligned"]) if r is not None]
-        figures.append(
-            str(
-                dist.plot_pca(
-                    stages,
-                    out / f"pca_{_safe(task)}.png",
-                    [f"{task}: {s.name}" for s in stages],
-                )
+    row["raw_relative"] = None
+    if inputs.raw_relative is not None:  # relative actions before resampling: in the aligned
+        h1 = pick(inputs.raw_relative, inputs.column)  # stage's normalized space, same bandwidth
+        if h1:
+            row["raw_relative"] = dist.compare_sources(
+                h1,
+                robot,
+                "raw relative",
+                seed=seed + 2,
+                bandwidth=row["aligned"].bandwidth,
+                stats=row["aligned"].stats,
+                **kw,
             )
-        )
-        rows.append(row)
+    stages = [r for r in (row["stage0"], row["raw_relative"], row["aligned"]) if r is not None]
+    figure = dist.plot_pca(
+        stages, out / f"pca_{_safe(task)}.png", [f"{task}: {s.name}" for s in stages]
+    )
+    return row, str(figure)
+
+
+def _distribution_figures(rows: list[dict], out: Path) -> list[str]:
+    """The paper's PCA grid (stages x tasks) and the MMD/SWD bars."""
+    from dexroam_train.eval import distribution as dist
+
     per_task = [r for r in rows if r["task"] != "all tasks"] or rows
     stage_keys = [
         k for k in ("stage0", "raw_relative", "aligned") if any(r[k] is not None for r in per_task)
@@ -215,17 +259,18 @@ def run_distribution(cfg: DictConfig) -> dict:
         "raw_relative": "raw relative",
         "aligned": "fully aligned",
     }
-    figures.append(
-        str(
-            dist.plot_pca_grid(
-                [[r[k] for r in per_task] for k in stage_keys],
-                out / "pca_tasks.png",
-                [titles[k] for k in stage_keys],
-                [r["task"] for r in per_task],
-            )
-        )
+    grid = dist.plot_pca_grid(
+        [[r[k] for r in per_task] for k in stage_keys],
+        out / "pca_tasks.png",
+        [titles[k] for k in stage_keys],
+        [r["task"] for r in per_task],
     )
-    figures.append(str(dist.plot_metric_bars(rows, out / "mmd_swd_bars.png")))
+    return [str(grid), str(dist.plot_metric_bars(rows, out / "mmd_swd_bars.png"))]
+
+
+def _distribution_table(rows: list[dict], stage0_origin: str | None) -> str:
+    from dexroam_train.eval import distribution as dist
+
     table = dist.format_table(rows)
     if stage0_origin == "derived":
         table += (
@@ -246,30 +291,16 @@ def run_distribution(cfg: DictConfig) -> dict:
     raw_rows = [r for r in rows if r["raw_relative"] is not None]
     if raw_rows:
         table += "\n\nRaw relative (no temporal resampling; the aligned stage's bandwidth):\n"
-        table += "| task | MMD raw relative | MMD aligned | SWD raw relative | SWD aligned |\n|---|---|---|---|---|"
+        table += (
+            "| task | MMD raw relative | MMD aligned | SWD raw relative | SWD aligned |\n"
+            "|---|---|---|---|---|"
+        )
         for r in raw_rows:
             table += (
                 f"\n| {r['task']} | {r['raw_relative'].mmd:.4f} | {r['aligned'].mmd:.4f} | "
                 f"{r['raw_relative'].swd:.4f} | {r['aligned'].swd:.4f} |"
             )
-    results = {
-        "rows": [
-            {
-                "task": r["task"],
-                "stage0": None if r["stage0"] is None else r["stage0"].summary(),
-                "aligned": r["aligned"].summary(),
-                "raw_relative": None if r["raw_relative"] is None else r["raw_relative"].summary(),
-            }
-            for r in rows
-        ],
-        "stage0_origin": stage0_origin,
-        "figures": figures,
-    }
-    print(table)
-    _write(out, "distribution.md", table)
-    _write(out, "distribution.json", json.dumps(to_jsonable(results), indent=2))
-    results["written"] = [str(out / "distribution.md"), str(out / "distribution.json")] + figures
-    return results
+    return table
 
 
 # --------------------------------------------------------------------------- smoothness
@@ -500,25 +531,28 @@ def run(command: str, overrides: list[str] | None = None) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if not argv or argv[0] in ("-h", "--help", "help"):
+    flags, rest = split_argv(argv)  # --help / --cfg job may stand anywhere on the line
+    if not rest or rest[0] == "help":
         print(__doc__)
         return 0
-    command, rest = argv[0], argv[1:]
+    command, overrides = rest[0], rest[1:]
+    from dexroam_train.training.console import quiet_known_warnings
+
+    quiet_known_warnings()
     try:
-        if "--help" in rest or "-h" in rest:
+        if "--help" in flags or "-h" in flags:
             print(__doc__)
             print(OmegaConf.to_yaml(load_config(command, [])))
             return 0
-        show_cfg = "--cfg" in rest
-        cfg = load_config(command, [a for a in rest if a != "--cfg"])
-        if show_cfg:
+        cfg = load_config(command, overrides)
+        if "--cfg" in flags or "-c" in flags:
             print(OmegaConf.to_yaml(cfg))
             return 0
         start = time.perf_counter()
         result = RUNNERS[command](cfg)
     except (UsageError, FileNotFoundError, KeyError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return USAGE_ERROR
     written = result.get("written", [])
     print(
         f"\n{command}: done in {time.perf_counter() - start:.1f} s; wrote {len(written)} file(s):"

@@ -227,37 +227,21 @@ def evaluate_checkpoint(
     """Predict a chunk every `stride` frames of the held-out episodes and compare with the
     recorded chunks. episodes: "val" (the default: the episodes the training run held out, read
     from the split record saved with the checkpoint), "all" (every episode of `sources`) or
-    indices; the result names them and which of them the weights were trained on. The policy is loaded by the
-    deployment runtime (`dexroam_train.policies.runtime.load_policy`: an export bundle or a
+    indices; the result names them and which of them the weights were trained on. The policy is
+    loaded by the runtime (`dexroam_train.policies.runtime.load_policy`: an export bundle or a
     `pretrained_model/` checkpoint), so what is evaluated is what a robot runs. action_mode: None
-    takes the policy's recorded mode (bundle.json, or the checkpoint's config.json `action_mode`
-    field); a value that contradicts it is refused. The dataset must record the same mode.
+    takes the policy's recorded mode (config.json's `action_mode` field); a value that
+    contradicts it is refused. The dataset must record the same mode.
     Returns {"per_step": {metric: (H,)}, "summary": ..., "frames": n,
     "episodes": [...], "plots": [...]}."""
-    import torch
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-    from tqdm.auto import tqdm
-
-    from dexroam_train.policies.runtime import load_policy
     from dexroam_train.core.dataset_meta import DexroamDatasetMetadata
+    from dexroam_train.policies.runtime import load_policy
 
     deployed = load_policy(pretrained_dir(checkpoint), device=device, action_mode=action_mode)
     space = ActionSpace(deployed.action_mode)
-    action_mode = space.mode
-    chunk = int(deployed.horizon)  # the policy's chunk_size (config.json)
-    if horizon is not None and not 1 <= int(horizon) <= chunk:
-        raise ValueError(
-            f"horizon={horizon}: expected 1..{chunk} (the steps of the policy's {chunk}-step chunk "
-            "to evaluate; null: all of them)"
-        )
-    horizon = int(horizon or chunk)
+    horizon = _horizon(horizon, int(deployed.horizon))  # the policy's chunk_size (config.json)
     root = Path(dataset)
-    recorded = DexroamDatasetMetadata(root).action_space
-    if recorded != space:
-        raise ValueError(
-            f"{root / 'meta/dexroam.json'}: the dataset's actions are {recorded.mode}, the "
-            f"policy's {space.mode}: its recorded chunks cannot be compared with the predictions"
-        )
+    _check_same_mode(root, space)
     # untagged datasets (not converted by this project) are robot data, as the public release
     source_of = {
         e.index: e.source for e in DexroamDatasetMetadata(root, default_source="robot").episodes
@@ -267,19 +251,81 @@ def evaluate_checkpoint(
     )
     if not episodes:
         raise ValueError(f"{root}: no episodes of sources {list(sources)} to evaluate")
-    fps = LeRobotDataset(
-        "local/" + root.name, root=root, episodes=list(episodes), video_backend="pyav"
-    ).fps
-    ds = LeRobotDataset(
-        "local/" + root.name,
+    ds = _chunk_dataset(root, episodes, horizon)
+    frame_col = np.asarray(ds.hf_dataset["frame_index"]).reshape(-1)
+    picks = np.flatnonzero(frame_col % stride == 0)
+    pred, target, pad, ep_of_pick = _predict_chunks(
+        deployed, ds, picks, source_of, horizon, batch_size, seed
+    )
+    per_step = chunk_errors(pred, target, pad, compose=compose, action_mode=space)
+    plots = []
+    if plot_dir is not None:
+        plots = _plot_episodes(ds, pred, ep_of_pick, frame_col[picks], Path(plot_dir), max_plots)
+    return {
+        "per_step": per_step,
+        "summary": summarize_errors(per_step),
+        "frames": len(pred),
+        "episodes": [int(e) for e in episodes],
+        "episodes_chosen": chosen_how,
+        "episodes_trained_on": trained_on,
+        "horizon": horizon,
+        "plots": plots,
+        "action_mode": space.mode,
+        "pred": pred,
+        "target": target,
+        "is_pad": pad,
+        "episode_of_chunk": ep_of_pick,
+    }
+
+
+def _horizon(horizon: int | None, chunk: int) -> int:
+    if horizon is not None and not 1 <= int(horizon) <= chunk:
+        raise ValueError(
+            f"horizon={horizon}: expected 1..{chunk} (the steps of the policy's {chunk}-step chunk "
+            "to evaluate; null: all of them)"
+        )
+    return int(horizon or chunk)
+
+
+def _check_same_mode(root: Path, space: ActionSpace) -> None:
+    from dexroam_train.core.dataset_meta import DexroamDatasetMetadata
+
+    recorded = DexroamDatasetMetadata(root).action_space
+    if recorded != space:
+        raise ValueError(
+            f"{root / 'meta/dexroam.json'}: the dataset's actions are {recorded.mode}, the "
+            f"policy's {space.mode}: its recorded chunks cannot be compared with the predictions"
+        )
+
+
+def _chunk_dataset(root: Path, episodes: Sequence[int], horizon: int):
+    """The episodes as a LeRobotDataset whose items carry the next `horizon` recorded actions."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    name = "local/" + root.name
+    fps = LeRobotDataset(name, root=root, episodes=list(episodes), video_backend="pyav").fps
+    return LeRobotDataset(
+        name,
         root=root,
         episodes=list(episodes),
         video_backend="pyav",
         delta_timestamps={layout.ACTION_KEY: [k / fps for k in range(horizon)]},
     )
-    ep_col = np.asarray(ds.hf_dataset["episode_index"]).reshape(-1)
-    frame_col = np.asarray(ds.hf_dataset["frame_index"]).reshape(-1)
-    picks = np.flatnonzero(frame_col % stride == 0)
+
+
+def _predict_chunks(
+    deployed,
+    ds,
+    picks: np.ndarray,
+    source_of: dict[int, str],
+    horizon: int,
+    batch_size: int,
+    seed: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(pred, target, is_pad, episode of each chunk) for the picked frames, in batches."""
+    import torch
+    from tqdm.auto import tqdm
+
     preds, targets, pads, pick_eps = [], [], [], []
     torch.manual_seed(seed)
     for start in tqdm(range(0, len(picks), batch_size), desc="offline eval", unit="batch"):
@@ -300,39 +346,28 @@ def evaluate_checkpoint(
             else is_pad.numpy()[:, : chunk.shape[1]]
         )
         pick_eps.append(batch["episode_index"].numpy().reshape(-1))
-    pred, target, pad = np.concatenate(preds), np.concatenate(targets), np.concatenate(pads)
-    ep_of_pick = np.concatenate(pick_eps)
-    per_step = chunk_errors(pred, target, pad, compose=compose, action_mode=space)
+    return (
+        np.concatenate(preds),
+        np.concatenate(targets),
+        np.concatenate(pads),
+        np.concatenate(pick_eps),
+    )
+
+
+def _plot_episodes(
+    ds, pred: np.ndarray, ep_of_pick: np.ndarray, starts: np.ndarray, plot_dir: Path, most: int
+) -> list[str]:
+    """PNGs of the first `most` episodes' predicted chunks against their recorded actions."""
+    ep_col = np.asarray(ds.hf_dataset["episode_index"]).reshape(-1)
     plots = []
-    if plot_dir is not None:
-        for e in list(dict.fromkeys(ep_of_pick.tolist()))[:max_plots]:
-            sel = ep_of_pick == e
-            recorded = np.asarray(
-                np.stack(ds.hf_dataset[np.flatnonzero(ep_col == e)][layout.ACTION_KEY])
-            )
-            plots.append(
-                str(
-                    plot_trajectories(
-                        pred[sel],
-                        recorded,
-                        Path(plot_dir) / f"offline_episode_{e}.png",
-                        title=f"{root.name} episode {e}: predicted chunks vs recorded actions",
-                        starts=frame_col[picks][sel],
-                    )
-                )
-            )
-    return {
-        "per_step": per_step,
-        "summary": summarize_errors(per_step),
-        "frames": len(pred),
-        "episodes": [int(e) for e in episodes],
-        "episodes_chosen": chosen_how,
-        "episodes_trained_on": trained_on,
-        "horizon": horizon,
-        "plots": plots,
-        "action_mode": action_mode,
-        "pred": pred,
-        "target": target,
-        "is_pad": pad,
-        "episode_of_chunk": ep_of_pick,
-    }
+    for e in list(dict.fromkeys(ep_of_pick.tolist()))[:most]:
+        sel = ep_of_pick == e
+        recorded = np.asarray(
+            np.stack(ds.hf_dataset[np.flatnonzero(ep_col == e)][layout.ACTION_KEY])
+        )
+        path = plot_dir / f"offline_episode_{e}.png"
+        title = f"{Path(ds.root).name} episode {e}: predicted chunks vs recorded actions"
+        plots.append(
+            str(plot_trajectories(pred[sel], recorded, path, title=title, starts=starts[sel]))
+        )
+    return plots

@@ -120,7 +120,13 @@ def test_tcs_command_and_usage_errors(tmp_path, capsys):
     assert evaluate.main(["distribution", "human=/nonexistent"]) == 2
     assert "missing required argument(s): robot=<...>" in capsys.readouterr().err
     assert evaluate.main(["distribution", "bogus=1"]) == 2
-    assert "unknown keys ['bogus']" in capsys.readouterr().err
+    assert "unknown key 'bogus'" in capsys.readouterr().err
+    # appended or not, a typo is refused with the nearest valid key; the grammar is Hydra's
+    assert evaluate.main(["offline", "+chekpoint=/x", "dataset=/y"]) == 2
+    assert "unknown key 'chekpoint'" in (err := capsys.readouterr().err) and "checkpoint=" in err
+    # --cfg job anywhere on the line prints the composed config
+    assert evaluate.main(["offline", "stride=3", "--cfg", "job"]) == 0
+    assert "stride: 3" in capsys.readouterr().out
     assert evaluate.main(["frobnicate"]) == 2
     assert (
         evaluate.main(
