@@ -190,3 +190,33 @@ def refuse_unknown_keys(config_name: str, overrides: Sequence[str], prog: str) -
         for line in errors:
             print(f"{prog}: error: {line}", file=sys.stderr)
         raise SystemExit(USAGE_ERROR)
+
+
+def compose_settings(config_name: str, overrides: Sequence[str], prog: str, config_dir=None):
+    """A command's settings: `config_name` of the packaged configs (or of `config_dir`) with
+    Hydra-grammar overrides; an unknown key (appended or not) or a bad override exits 2."""
+    from hydra import compose, initialize_config_dir, initialize_config_module
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.errors import HydraException
+    from omegaconf import OmegaConf
+
+    bad = [o for o in overrides if "=" not in o and not o.startswith("~")]
+    if bad:
+        fail(f"{prog}: error: arguments must be key=value, got {bad} (see --help)")
+    GlobalHydra.instance().clear()
+    init = (
+        initialize_config_dir(str(config_dir), version_base="1.3")
+        if config_dir is not None
+        else initialize_config_module("dexroam_train.conf", version_base="1.3")
+    )
+    try:
+        with init:
+            defaults = OmegaConf.to_container(compose(config_name), resolve=False)
+            errors = unknown_key_errors(overrides, defaults, groups=())
+            if errors:
+                fail(f"{prog}: error: " + "; ".join(errors))
+            return compose(config_name, overrides=list(overrides))
+    except HydraException as exc:  # a grammar error
+        fail(f"{prog}: error: {exc}")
+    finally:
+        GlobalHydra.instance().clear()

@@ -1,7 +1,8 @@
-"""`python -m dexroam_train.report <sweep dir>`: the data-budget study as CSV, markdown and PNG.
+"""`python -m dexroam_train.report sweep_dir=<dir> [out_dir=<dir>]`: the data-budget study as CSV,
+markdown and PNG.
 
 Reads every `results.json` the training app wrote under the sweep directory (one per run of a
-Hydra multirun), and writes next to them (or to `--out`):
+Hydra multirun), and writes next to them (or to `out_dir`):
 
 - `report.csv`  one row per (policy, recipe, robot budget), metrics averaged over seeds;
 - `report.md`   the same as a markdown table (units in the header), "not applicable" where a
@@ -12,7 +13,6 @@ Hydra multirun), and writes next to them (or to `--out`):
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import math
@@ -304,21 +304,31 @@ def make_report(sweep_dir: str | Path, out: str | Path | None = None) -> dict[st
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(
-        prog="python -m dexroam_train.report", description=__doc__.split("\n\n")[0]
-    )
-    ap.add_argument(
-        "sweep_dir", help="a Hydra multirun directory of python -m dexroam_train -m ..."
-    )
-    ap.add_argument("--out", default=None, help="output directory (default: the sweep directory)")
-    args = ap.parse_args(argv)
+    """The command line: Hydra-grammar settings of conf/report.yaml (docs/cli.md)."""
+    from omegaconf import OmegaConf
+
+    from dexroam_train.cli import USAGE_ERROR, compose_settings, split_argv
+
+    flags, overrides = split_argv(list(sys.argv[1:] if argv is None else argv))
+    prog = "python -m dexroam_train.report"
+    if "--help" in flags or "-h" in flags:
+        print(__doc__)
+        print(OmegaConf.to_yaml(compose_settings("report", [], prog)))
+        return 0
+    cfg = compose_settings("report", overrides, prog)
+    if "--cfg" in flags or "-c" in flags:
+        print(OmegaConf.to_yaml(cfg))
+        return 0
+    if OmegaConf.is_missing(cfg, "sweep_dir"):
+        print(f"{prog}: error: missing sweep_dir=<a sweep directory> (see --help)", file=sys.stderr)
+        return USAGE_ERROR
     try:
-        paths = make_report(args.sweep_dir, args.out)
+        paths = make_report(cfg.sweep_dir, cfg.out_dir)
     except (FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
-        return 2
-    n = len(find_results(Path(args.sweep_dir)))
-    print(f"report of {n} runs in {args.sweep_dir}:")
+        return USAGE_ERROR
+    n = len(find_results(Path(cfg.sweep_dir)))
+    print(f"report of {n} runs in {cfg.sweep_dir}:")
     for what, p in paths.items():
         print(f"  {what:9s} {p}")
     return 0

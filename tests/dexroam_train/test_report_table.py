@@ -54,7 +54,11 @@ def test_report_averages_seeds_and_marks_not_applicable(tmp_path):
 
 
 def test_report_cli_errors(tmp_path, capsys):
-    assert main([str(tmp_path / "missing")]) == 2
+    assert main([f"sweep_dir={tmp_path / 'missing'}"]) == 2
     (tmp_path / "empty").mkdir()
-    assert main([str(tmp_path / "empty")]) == 2
+    assert main([f"sweep_dir={tmp_path / 'empty'}"]) == 2
     assert "no results.json" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as info:  # a typo: refused with the nearest key, exit 2
+        main([f"sweep_dir={tmp_path}", "+out_dri=x"])
+    assert info.value.code == 2 and "did you mean out_dir=" in capsys.readouterr().err
+    assert main([]) == 2 and "missing sweep_dir=" in capsys.readouterr().err

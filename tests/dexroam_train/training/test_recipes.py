@@ -130,7 +130,7 @@ def test_sweep_two_stage_reuse_not_applicable_and_report(roots, tmp_path):
     # report: CSV + markdown + PNG, not-applicable cell for robot-only @ 0
     from dexroam_train.report import main as report_main
 
-    assert report_main([str(sweep)]) == 0
+    assert report_main([f"sweep_dir={sweep}"]) == 0
     csv_text = (sweep / "report.csv").read_text()
     md = (sweep / "report.md").read_text()
     assert "not applicable" in csv_text and "not applicable" in md
