@@ -130,11 +130,16 @@ class CaptureAlignment:
 
 # --------------------------------------------------------------------------- files
 def discover_captures(
-    inputs: list[Path], suffixes: tuple[str, ...], skip_reason: Any, what: str
-) -> tuple[list[Path], list[tuple[str, str]]]:
-    """Capture files among `inputs` (folders searched recursively) and the files found in
-    folders that are passed over, with `skip_reason(path)`; a file named explicitly is always
-    read. Raises when an input does not exist or no capture is found."""
+    inputs: list[Path],
+    suffixes: tuple[str, ...],
+    skip_reason: Any,
+    what: str,
+    skipped: list[tuple[str, str]],
+) -> list[Path]:
+    """Capture files among `inputs` (folders searched recursively); the files found in folders
+    that are passed over are appended to `skipped` with `skip_reason(path)` (also when nothing
+    is left and this raises); a file named explicitly is always read. Raises when an input does
+    not exist or no capture is found."""
     explicit = {Path(p).resolve() for p in inputs if Path(p).is_file()}
     for p in inputs:
         if not Path(p).expanduser().exists():
@@ -143,7 +148,7 @@ def discover_captures(
         candidates = discover_files(inputs, suffixes)
     except EpisodeReadError:  # nothing with a capture suffix: reported below
         candidates = []
-    found, skipped = [], []
+    found = []
     for p in candidates:
         reason = None if p.resolve() in explicit else skip_reason(p)
         if reason:
@@ -158,7 +163,7 @@ def discover_captures(
             f"no {what} files ({'/'.join(suffixes)}) found"
             + (f" (skipped: {detail})" if detail else ""),
         )
-    return found, skipped
+    return found
 
 
 # --------------------------------------------------------------------------- the base reader
@@ -246,7 +251,7 @@ class CaptureReader(ReadsAhead):
         that `skip_reason` names are listed in `self.skipped`; a file named explicitly is always
         read (and refused by `read_capture` if it is not a capture to convert)."""
         self.skipped = []
-        found, self.skipped = discover_captures(inputs, self.suffixes, self.skip_reason, self.what)
+        found = discover_captures(inputs, self.suffixes, self.skip_reason, self.what, self.skipped)
         self.ahead.expect(found)
         return found
 

@@ -153,3 +153,11 @@ def test_no_data_adapter_module_has_a_main_block(repo_root):
     for path in (repo_root / "data_adapters").rglob("*.py"):
         assert path.name != "__main__.py", path
         assert '__name__ == "__main__"' not in path.read_text(), path
+
+
+def test_help_imports_no_heavy_library(tmp_path):
+    res = _run([sys.executable, "-X", "importtime", *GENERATE[1:], "--help"], tmp_path)
+    assert res.returncode == 0 and "robot-hdf5" in res.stdout and "recorder" in res.stdout
+    imported = {ln.rsplit("|", 1)[-1].strip() for ln in res.stderr.splitlines() if "|" in ln}
+    assert "dexroam_train.cli" in imported  # -X importtime did report the imports
+    assert not imported & {"torch", "lerobot", "transformers", "scipy", "h5py"}
