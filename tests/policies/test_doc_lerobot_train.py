@@ -1,4 +1,4 @@
-"""Every stock `lerobot-train` command written in README.md and docs/ parses with LeRobot
+"""Every stock `lerobot-train` command written in README.md and docs/*.md parses with LeRobot
 0.7.1's own command-line parsing (`lerobot.configs.parser.wrap`, as `lerobot-train` runs it,
 plugin discovery included): no flag LeRobot no longer knows (e.g. `--wandb.*`), the project's
 policy type, pyav decoding, and the Trackio tracker off (it is on by default and `trackio` is
@@ -6,11 +6,23 @@ not installed with this project). The README's command is also run: groot/test_l
 
 from __future__ import annotations
 
+import re
 import sys
+from pathlib import Path
 
 import pytest
 
-DOCUMENTS = ["README.md", "docs/policy_groot.md", "docs/policy_pi05.md"]
+ROOT = Path(__file__).resolve().parents[2]
+MUST_HAVE_ONE = ["README.md", "docs/policy_groot.md", "docs/policy_pi05.md"]
+# these, and any other markdown file of the documentation with a line starting `lerobot-train`
+DOCUMENTS = sorted(
+    set(MUST_HAVE_ONE)
+    | {
+        str(doc.relative_to(ROOT))
+        for doc in (ROOT / "docs").glob("*.md")
+        if re.search(r"^\s*lerobot-train ", doc.read_text(), flags=re.M)
+    }
+)
 
 
 def _parse_like_lerobot_train(args: list[str], monkeypatch):
