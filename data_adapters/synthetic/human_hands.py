@@ -41,7 +41,8 @@ def webxr_hand_joints(closure: np.ndarray, side: str, scale: float = 1.0) -> np.
 
     WebXR convention: each joint's -Z points along the bone toward the fingertip, +Y out of the
     back of the hand, X completes a right-handed frame (toward the thumb on the left hand, away
-    from it on the right). Joint order: wrist, thumb x4, index/middle/ring/pinky x5 (the WebXR hand order).
+    from it on the right). Joint order: wrist, thumb x4, index/middle/ring/pinky x5 (the WebXR
+    hand order).
     """
     c = np.clip(np.asarray(closure, dtype=np.float64), 0.0, 1.0)
     T = len(c)

@@ -1,5 +1,6 @@
 """Who performs a simulated task: body size and speeds (`MotionParams`, a human by default, a
-robot when slowed), and a human demonstrator's tracking noise and dropouts (`DemonstratorParams`)."""
+robot when slowed), and a human demonstrator's tracking noise and dropouts
+(`DemonstratorParams`)."""
 
 from __future__ import annotations
 
