@@ -91,7 +91,7 @@ def _run_dir_is_output_dir(flags: list[str], overrides: list[str]) -> list[str]:
 
 def main() -> None:
     from dexroam_train.cli import hydra_argv, refuse_unknown_keys, split_argv
-    from dexroam_train.training.console import quiet_known_warnings
+    from dexroam_train.console import quiet_known_warnings
 
     quiet_known_warnings()  # before LeRobot / torchvision are imported
     if len(sys.argv) == 1:

@@ -117,7 +117,7 @@ def _convert(cfg: DictConfig) -> None:
 
 def main() -> None:
     """The command line (Hydra's flags anywhere; an unknown key refused, appended or not)."""
-    from dexroam_train.training.console import quiet_known_warnings
+    from dexroam_train.console import quiet_known_warnings
 
     quiet_known_warnings()
     flags, overrides = split_argv(hydra_argv(sys.argv[1:]))

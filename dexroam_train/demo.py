@@ -213,7 +213,7 @@ def print_summary(summary: dict[str, Any]) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from dexroam_train.training.console import quiet_known_warnings
+    from dexroam_train.console import quiet_known_warnings
 
     quiet_known_warnings()
     ap = argparse.ArgumentParser(

@@ -536,7 +536,7 @@ def main(argv: list[str] | None = None) -> int:
         print(__doc__)
         return 0
     command, overrides = rest[0], rest[1:]
-    from dexroam_train.training.console import quiet_known_warnings
+    from dexroam_train.console import quiet_known_warnings
 
     quiet_known_warnings()
     try:

@@ -26,9 +26,9 @@ def main(argv: list[str] | None = None) -> None:
         "--check-device", default=None, help="device of the check (default: cuda if available)"
     )
     args = parser.parse_args(argv)
-    from dexroam_train.training.console import quiet_known_warnings
+    from dexroam_train.console import quiet_known_warnings
 
-    quiet_known_warnings()  # before torch / LeRobot are imported (training/console.py: which, why)
+    quiet_known_warnings()  # before torch / LeRobot are imported (dexroam_train/console.py: which, why)
     try:
         s = export_bundle(
             args.checkpoint,

@@ -125,9 +125,9 @@ def _stop_while_loading(signum: int, _frame: object) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     args = build_parser().parse_args(argv)
-    from dexroam_train.training.console import quiet_known_warnings
+    from dexroam_train.console import quiet_known_warnings
 
-    quiet_known_warnings()  # before torch / LeRobot are imported (training/console.py: which, why)
+    quiet_known_warnings()  # before torch / LeRobot are imported (dexroam_train/console.py: which, why)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, _stop_while_loading)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")

@@ -25,7 +25,7 @@ def test_accelerate_launch_two_cpu_processes(tmp_path, launch_two_processes, mak
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert proc.stdout.count("[dexroam_train] cotrain done") == 1  # one summary, from rank 0
-    # the entry point's console filters (training/console.py) hold in every rank
+    # the entry point's console filters (dexroam_train/console.py) hold in every rank
     console = proc.stdout + proc.stderr
     assert "torchvision are deprecated" not in console and "Using video codec" not in console
     result = json.loads((out / "results.json").read_text())

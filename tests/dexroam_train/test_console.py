@@ -1,4 +1,4 @@
-"""The entry points' console filters (dexroam_train/training/console.py): LeRobot's TorchCodec /
+"""The entry points' console filters (dexroam_train/console.py): LeRobot's TorchCodec /
 FFmpeg fallback warning is dropped (the project decodes with pyav), nothing else of that logger
 is, and export and serve install the filters before their work starts."""
 
@@ -9,7 +9,7 @@ import signal
 
 import pytest
 
-from dexroam_train.training import console
+from dexroam_train import console
 
 FALLBACK = logging.getLogger(console.TORCHCODEC_FALLBACK_LOGGER)
 # LeRobot 0.7.1's two texts (lerobot/utils/import_utils.py, get_safe_default_video_backend)
