@@ -83,11 +83,13 @@ hydra:
       Entry points:
         python -m dexroam_train               train (Hydra; this help) / the demo with no arguments
         python -m dexroam_train.convert       DexRoam HDF5 / human capture / robot teleop -> LeRobot v3.0
-        python -m dexroam_train.report        sweep directory -> CSV + markdown + PNG
+        python -m dexroam_train.report        sweep_dir=<sweep> -> CSV + markdown + PNG
         python -m dexroam_train.export        checkpoint -> deployment bundle
         python -m dexroam_train.serve         serve a bundle: openpi protocol (websocket) / Isaac-GR00T (ZMQ)
-        python -m dexroam_train.evaluate      distribution / smoothness / replay / TCS / offline metrics
-        python -m dexroam_train.core.stats         recompute a dataset's meta/stats.json after it was edited
+        python -m dexroam_train.evaluate      distribution / smoothness / replay / TCS / offline / closed-loop
+        python -m dexroam_train.synthetic     simulated robot HDF5 files and recorder captures (no hardware)
+        python -m dexroam_train.sim.teleop    scripted teleoperation in the simulated robot -> DexRoam HDF5
+        python -m dexroam_train.core.stats    recompute a dataset's meta/stats.json after it was edited
         accelerate launch -m dexroam_train    multi-GPU / multi-node DDP, or FSDP with train.fsdp=true
     footer: |
       Examples:

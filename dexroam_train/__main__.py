@@ -26,6 +26,7 @@ ENTRY_MODULES = (
     "dexroam_train.export",
     "dexroam_train.serve",
     "dexroam_train.evaluate",
+    "dexroam_train.synthetic",
     "dexroam_train.core.stats",
 )
 

@@ -21,13 +21,9 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from dexroam_train.cli import USAGE_ERROR, hydra_argv, refuse_unknown_keys, split_argv
 from dexroam_train.core import layout
-from dexroam_train.data_adapters.lerobot_writer import (
-    DEXROAM_INFO,
-    ConversionError,
-    ConversionSummary,
-    VideoSettings,
-    write_lerobot_dataset,
-)
+from dexroam_train.core.dataset_meta import DEXROAM_INFO
+from dexroam_train.data_adapters.lerobot_builder import ConversionError, VideoSettings
+from dexroam_train.data_adapters.lerobot_writer import ConversionSummary, write_lerobot_dataset
 from dexroam_train.data_adapters.reader import EpisodeReader, EpisodeReadError
 
 

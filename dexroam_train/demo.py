@@ -1,7 +1,7 @@
 """The bundled demo (`python -m dexroam_train` with no arguments), fully offline:
 
 1. simulate robot teleop logs and DexRoam recorder captures (HDF5) of one task
-   (data_adapters.synthetic_teleop, data_adapters.synthetic);
+   (data_adapters.synthetic: teleop_log, recorder);
 2. convert both with the project's converters (robot teleop stream sync; human embodiment,
    temporal alignment to the robot episode length, action semantics) into LeRobot v3.0 datasets;
 3. train a tiny GR00T-style policy with Human Pretrain + Cotrain FT (the paper's best recipe),

@@ -159,7 +159,7 @@ def test_existing_output_is_refused_and_untouched(tmp_path, write_h5, raw_arrays
         timeout=300,
         env={**os.environ, "HF_HUB_OFFLINE": "1"},
     )
-    assert proc.returncode == 1 and "already exists" in proc.stderr and str(out) in proc.stderr
+    assert proc.returncode == 2 and "already exists" in proc.stderr and str(out) in proc.stderr
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
 
 

@@ -309,6 +309,6 @@ def test_cli_help_and_cfg_job(tmp_path):
         env=env,
         timeout=300,
     )
-    assert bare.returncode == 1 and "missing output=" in bare.stderr
+    assert bare.returncode == 2 and "missing output=" in bare.stderr
     assert "Traceback" not in bare.stderr
     assert list(tmp_path.iterdir()) == []
