@@ -57,21 +57,25 @@ class TemporalConfig:
     def check(self) -> None:
         given = [m for m in self.MODES if getattr(self, m) is not None]
         if self.enabled and not given:
+            key = "source.reader.temporal."  # as the converter's command line names them
             raise ValueError(
-                "temporal.enabled=true needs one of temporal.target_length=<int>, "
-                "temporal.robot_dataset=<LeRobot root>, temporal.robot_dir=<robot HDF5 folder>, "
-                "temporal.speed_factor=<float> or temporal.length_ratio=<float> "
-                "(or temporal.enabled=false for the no-resampling ablation); on the converter's "
-                "command line these are source.reader.temporal.<key>=..."
+                f"{key}enabled=true needs one of {key}target_length=<int>, "
+                f"{key}robot_dataset=<LeRobot root>, {key}robot_dir=<robot HDF5 folder>, "
+                f"{key}speed_factor=<float> or {key}length_ratio=<float> "
+                f"(or {key}enabled=false for the no-resampling ablation)"
             )
         if len(given) > 1:
-            raise ValueError(f"temporal: set only one of {given} (they choose N_r differently)")
+            raise ValueError(
+                f"source.reader.temporal: set only one of {given} (they choose N_r differently)"
+            )
         if self.target_length is not None and int(self.target_length) < 2:
-            raise ValueError(f"temporal.target_length must be >= 2, got {self.target_length}")
+            raise ValueError(
+                f"source.reader.temporal.target_length must be >= 2, got {self.target_length}"
+            )
         for key in ("speed_factor", "length_ratio"):
             value = getattr(self, key)
             if value is not None and not float(value) > 0:
-                raise ValueError(f"temporal.{key} must be > 0, got {value}")
+                raise ValueError(f"source.reader.temporal.{key} must be > 0, got {value}")
 
 
 def progress_query(original_length: int, target_length: int) -> np.ndarray:
@@ -219,12 +223,14 @@ def robot_dir_length(root: str | Path) -> tuple[int, list[int]]:
     under `root` (one target for the whole run, tasks not separated). Returns (N_r, lengths)."""
     root = Path(root).expanduser()
     if not root.is_dir():
-        raise FileNotFoundError(f"temporal.robot_dir {root}: not a directory")
+        raise FileNotFoundError(f"source.reader.temporal.robot_dir {root}: not a directory")
     files = sorted(
         p for p in root.rglob("*") if p.is_file() and p.suffix.lower() in (".hdf5", ".h5")
     )
     if not files:
-        raise FileNotFoundError(f"temporal.robot_dir {root}: no .hdf5/.h5 robot episodes")
+        raise FileNotFoundError(
+            f"source.reader.temporal.robot_dir {root}: no .hdf5/.h5 robot episodes"
+        )
     lengths = [robot_hdf5_length(p) for p in files]
     return max(2, round_half_up(float(np.mean(lengths)))), lengths
 
@@ -280,7 +286,7 @@ class TargetLength:
             if key not in self._lengths:
                 raise ValueError(
                     f"robot dataset {c.robot_dataset} has no episodes of task {key!r}; its tasks: "
-                    f"{sorted(self._lengths)} (set temporal.robot_task to pick one)"
+                    f"{sorted(self._lengths)} (set source.reader.temporal.robot_task to pick one)"
                 )
             return max(2, round_half_up(self._lengths[key]))
         if c.robot_dir is not None:
