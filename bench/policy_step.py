@@ -28,10 +28,12 @@ Each policy adds a `bench_<name>` function to BENCHES.
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass
 import os
 import statistics
 import time
 from collections.abc import Callable
+from typing import Any
 
 import torch
 from torch.utils._python_dispatch import TorchDispatchMode
@@ -243,52 +245,6 @@ def _pi05_report(title: str, r: dict, config) -> None:
     _report_inference_tail(r, r["cached"], "KV cache + compiled step", "eager cached")
 
 
-def bench_pi05(args: argparse.Namespace) -> None:
-    from dexroam_train.policies.pi05.configuration_pi05 import DexroamPi05Config
-
-    torch.set_num_threads(args.threads)
-    cpu = torch.device("cpu")
-    load = os.getloadavg()[0]
-    print(
-        f"CPU load average (1 min) at start: {load:.1f} on {os.cpu_count()} cores (times scale with the load)"
-    )
-    tiny = DexroamPi05Config.tiny(chunk_size=32, n_action_steps=32, device="cpu")
-    r = _pi05_measure(tiny, cpu, train_batch=args.cpu_batch, repeats=args.repeats, warmup=2)
-    _pi05_report(f"tiny, CPU fp32, {args.threads} thread(s)", r, tiny)
-
-    if args.real_on_cpu_smoke:  # same code path as the CUDA run (bf16), tiny, on CPU
-        smoke = DexroamPi05Config.tiny(
-            chunk_size=32, n_action_steps=32, dtype="bfloat16", device="cpu"
-        )
-        r = _pi05_measure(smoke, cpu, train_batch=2, repeats=3, warmup=1)
-        _pi05_report("tiny, CPU bf16 (smoke of the real-size path)", r, smoke)
-
-    if torch.cuda.is_available() and not args.skip_cuda:
-        gpu = torch.device("cuda")
-        real = DexroamPi05Config.real(
-            dtype="bfloat16", device="cuda", gradient_checkpointing=args.grad_ckpt
-        )
-        real.tokenizer_path = "not-needed-for-bench"  # tokens are synthesized directly
-        print(f"\nGPU: {torch.cuda.get_device_name(gpu)}")
-        r = _pi05_measure(
-            real,
-            gpu,
-            train_batch=args.gpu_batch,
-            repeats=args.repeats,
-            warmup=3,
-            image_hw=(480, 640),
-            compile_sampling=args.compile,
-        )
-        _pi05_report("REAL size, CUDA bf16", r, real)
-        lat = statistics.median(r["compiled"] or r["cached"]) * 1e3
-        print(
-            f"target: chunk latency <= 100 ms with 10 steps -> {lat:.1f} ms "
-            f"({'met' if lat <= 100 else 'NOT met'})"
-        )
-    elif not torch.cuda.is_available():
-        print("\n(no CUDA device here: real-size bf16 numbers need a GPU)")
-
-
 # ---------------------------------------------------------------------------------------- groot
 def _groot_batch(config, batch_size: int, device: torch.device, hw=(480, 640)) -> dict:
     """A preprocessed batch: stereo views at 640x480 (resized inside the policy), the prompt
@@ -419,39 +375,106 @@ def _groot_report(title: str, r: dict, config) -> None:
     _report_inference_tail(r, r["chunk"], "compiled DiT step", "eager")
 
 
-def bench_groot(args: argparse.Namespace) -> None:
+# ---------------------------------------------------------------------------------- the bench
+@dataclass(frozen=True)
+class PolicyBench:
+    """What differs between the policies' benches: their configs, measurement, report and the
+    GPU latency target; `bench_policy` is the one path that runs them."""
+
+    tiny: Callable[[], Any]  # the CPU fp32 config
+    smoke: Callable[[], Any]  # the real-size code path (bf16) at the tiny size, on CPU
+    real: Callable[[argparse.Namespace], Any]  # the published size, CUDA bf16
+    measure: Callable[..., dict]
+    report: Callable[[str, dict, Any], None]
+    gpu_batch: Callable[[argparse.Namespace], int]
+    bf16_kwargs: dict  # what `measure` needs for the bf16 runs
+    latency_key: str  # the measured chunk latency without compile
+    latency_target_ms: float
+    steps_label: str
+
+
+def _pi05_bench() -> PolicyBench:
+    from dexroam_train.policies.pi05.configuration_pi05 import DexroamPi05Config
+
+    def real(args):
+        config = DexroamPi05Config.real(
+            dtype="bfloat16", device="cuda", gradient_checkpointing=args.grad_ckpt
+        )
+        config.tokenizer_path = "not-needed-for-bench"  # tokens are synthesized directly
+        return config
+
+    return PolicyBench(
+        tiny=lambda: DexroamPi05Config.tiny(chunk_size=32, n_action_steps=32, device="cpu"),
+        smoke=lambda: DexroamPi05Config.tiny(
+            chunk_size=32, n_action_steps=32, dtype="bfloat16", device="cpu"
+        ),
+        real=real,
+        measure=_pi05_measure,
+        report=_pi05_report,
+        gpu_batch=lambda args: args.gpu_batch,
+        bf16_kwargs={"image_hw": (480, 640)},
+        latency_key="cached",
+        latency_target_ms=100.0,
+        steps_label="10 steps",
+    )
+
+
+def _groot_bench() -> PolicyBench:
     from dexroam_train.policies.groot.configuration_groot import DexroamGrootConfig
 
+    return PolicyBench(
+        tiny=lambda: DexroamGrootConfig(preset="tiny", device="cpu"),
+        smoke=lambda: DexroamGrootConfig(preset="tiny", device="cpu", vlm_dtype="bfloat16"),
+        real=lambda args: DexroamGrootConfig(
+            preset="n1d7", device="cuda", vlm_dtype="bfloat16", tokenizer_name="unused"
+        ),
+        measure=_groot_measure,
+        report=_groot_report,
+        gpu_batch=lambda args: args.groot_gpu_batch,
+        bf16_kwargs={"bf16": True},
+        latency_key="chunk",
+        latency_target_ms=50.0,
+        steps_label="4 steps",
+    )
+
+
+def bench_policy(bench: PolicyBench, args: argparse.Namespace) -> None:
+    """Tiny on CPU (fp32), optionally the bf16 path at the tiny size on CPU, and the published
+    size in bf16 on a GPU when there is one."""
     torch.set_num_threads(args.threads)
     cpu = torch.device("cpu")
-    tiny = DexroamGrootConfig(preset="tiny", device="cpu")
-    r = _groot_measure(tiny, cpu, train_batch=args.cpu_batch, repeats=args.repeats, warmup=2)
-    _groot_report(f"tiny, CPU fp32, {args.threads} thread(s)", r, tiny)
-
-    if args.real_on_cpu_smoke:  # the CUDA code path (bf16 autocast + bf16 VLM), tiny, on CPU
-        smoke = DexroamGrootConfig(preset="tiny", device="cpu", vlm_dtype="bfloat16")
-        r = _groot_measure(smoke, cpu, train_batch=2, repeats=3, warmup=1, bf16=True)
-        _groot_report("tiny, CPU bf16 (smoke of the real-size path)", r, smoke)
-
+    load = os.getloadavg()[0]
+    print(
+        f"CPU load average (1 min) at start: {load:.1f} on {os.cpu_count()} cores "
+        "(times scale with the load)"
+    )
+    tiny = bench.tiny()
+    r = bench.measure(tiny, cpu, train_batch=args.cpu_batch, repeats=args.repeats, warmup=2)
+    bench.report(f"tiny, CPU fp32, {args.threads} thread(s)", r, tiny)
+    if args.real_on_cpu_smoke:  # the CUDA code path (bf16), tiny, on CPU
+        smoke = bench.smoke()
+        bf16 = {k: v for k, v in bench.bf16_kwargs.items() if k != "image_hw"}
+        r = bench.measure(smoke, cpu, train_batch=2, repeats=3, warmup=1, **bf16)
+        bench.report("tiny, CPU bf16 (smoke of the real-size path)", r, smoke)
     if torch.cuda.is_available() and not args.skip_cuda:
         gpu = torch.device("cuda")
-        real = DexroamGrootConfig(
-            preset="n1d7", device="cuda", vlm_dtype="bfloat16", tokenizer_name="unused"
-        )
+        real = bench.real(args)
         print(f"\nGPU: {torch.cuda.get_device_name(gpu)}")
-        r = _groot_measure(
+        r = bench.measure(
             real,
             gpu,
-            train_batch=args.groot_gpu_batch,
+            train_batch=bench.gpu_batch(args),
             repeats=args.repeats,
             warmup=3,
-            bf16=True,
             compile_sampling=args.compile,
+            **bench.bf16_kwargs,
         )
-        _groot_report("REAL size (N1.7), CUDA bf16", r, real)
-        lat = statistics.median(r["compiled"] or r["chunk"]) * 1e3
+        bench.report("REAL size, CUDA bf16", r, real)
+        lat = statistics.median(r["compiled"] or r[bench.latency_key]) * 1e3
+        target = bench.latency_target_ms
         print(
-            f"target: chunk latency <= 50 ms with 4 steps -> {lat:.1f} ms ({'met' if lat <= 50 else 'NOT met'})"
+            f"target: chunk latency <= {target:.0f} ms with {bench.steps_label} -> {lat:.1f} ms "
+            f"({'met' if lat <= target else 'NOT met'})"
         )
     elif not torch.cuda.is_available():
         print("\n(no CUDA device here: real-size bf16 numbers need a GPU)")
@@ -664,8 +687,8 @@ def real_on_cpu_groot(args: argparse.Namespace) -> None:
 
 
 BENCHES: dict[str, Callable[[argparse.Namespace], None]] = {
-    "pi05": bench_pi05,
-    "groot": bench_groot,
+    "pi05": lambda args: bench_policy(_pi05_bench(), args),
+    "groot": lambda args: bench_policy(_groot_bench(), args),
 }
 REAL_ON_CPU: dict[str, Callable[[argparse.Namespace], None]] = {
     "pi05": real_on_cpu_pi05,
