@@ -26,7 +26,19 @@ _PLACEHOLDER = re.compile(r"[<>]|\.\.\.")  # <dir>, <robot HDF5 folder>, ...
 
 
 def _code_blocks(text: str) -> list[str]:
-    return re.findall(r"```(?:bash|sh|shell|console)?\n(.*?)```", text, re.S)
+    """The contents of the shell code blocks (```bash, ```sh, ```console or no language)."""
+    blocks, current, language = [], None, ""
+    for line in text.splitlines():
+        if line.lstrip().startswith("```"):
+            if current is None:
+                current, language = [], line.strip()[3:].strip()
+            else:
+                if language in ("", "bash", "sh", "shell", "console"):
+                    blocks.append("\n".join(current) + "\n")
+                current = None
+        elif current is not None:
+            current.append(line)
+    return blocks
 
 
 def _tokens(text: str) -> list[str]:
@@ -67,6 +79,19 @@ def doc_commands(repo_root: Path) -> list[tuple[str, str, list[str]]]:
     return found
 
 
+def _first_of_sweep(override: str) -> str:
+    """`key=a,b,c` (a -m sweep) as its first value, which compose() takes alone."""
+    key, _, value = override.partition("=")
+    depth, cut = 0, len(value)
+    for i, ch in enumerate(value):
+        depth += ch in "[{("
+        depth -= ch in "]})"
+        if ch == "," and depth == 0:
+            cut = i
+            break
+    return f"{key}={value[:cut]}"
+
+
 def _compose(name: str, overrides: list[str]):
     """The command's config with `overrides`; an evaluation command's file is its own root
     config (evaluate.py reads conf/eval/<command>.yaml as it is)."""
@@ -96,6 +121,7 @@ def test_the_docs_show_commands(repo_root):
 )
 def test_every_documented_key_exists_and_composes(where, name, overrides):
     groups = config_groups()
+    overrides = [_first_of_sweep(o) for o in overrides]
     base = _compose(name, group_selections(overrides, groups))
     container = OmegaConf.to_container(base, resolve=False)
     errors = unknown_key_errors(overrides, container, groups)

@@ -166,10 +166,11 @@ def test_cotrain_grad_accum_bf16_wandb_offline(roots, tmp_path, compose_train):
     )
     result = run(cfg)
     assert result["status"] == "ok" and result["weights"] == {"robot": 0.75, "human": 0.25}
-    # the datasets' action semantics travel with every checkpoint (export reads them from here)
+    # the datasets' action semantics travel with every checkpoint, recorded once: config.json
+    # (export reads them from there; train_config.yaml keeps the setting, null = the datasets')
     model_dir = out / "checkpoints" / "last" / "pretrained_model"
     saved = (model_dir / "train_config.yaml").read_text()
-    assert result["action_mode"] == "relative" and "action_mode: relative" in saved
+    assert result["action_mode"] == "relative" and "action_mode: null" in saved
     assert json.loads((model_dir / "config.json").read_text())["action_mode"] == "relative"
     lines = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
     train_lines = [x for x in lines if "loss" in x]
