@@ -18,6 +18,7 @@ from typing import Any
 
 import torch
 from lerobot.processor import (
+    RenameObservationsProcessorStep,
     AddBatchDimensionProcessorStep,
     DeviceProcessorStep,
     EnvTransition,
@@ -174,6 +175,9 @@ def make_dexroam_pi05_pre_post_processors(
     room = prompt.check_state_fits(state_dim_of(config))
     logger.info("pi05 prompt: %d of tokenizer_max_length tokens left for the task", room)
     input_steps: list[ProcessorStep] = [
+        # a no-op here; stock lerobot-eval configures its rename map by this step's registry
+        # name (`rename_observations_processor`), as GR00T's pipeline has it
+        RenameObservationsProcessorStep(rename_map={}),
         AddBatchDimensionProcessorStep(),
         # normalization first: the state tokens discretize the *normalized* state
         normalize,
