@@ -21,6 +21,7 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering unless the user chose otherwise
 
+import importlib.util  # noqa: E402
 from typing import Any  # noqa: E402
 
 import gymnasium as gym  # noqa: E402
@@ -42,8 +43,6 @@ SETTLE_S = 0.3  # physics time at reset for objects to come to rest, the robot h
 # A base position target further than this from the measured base is pulled back to it (the
 # base was stopped by an obstacle; its target must not run away).
 BASE_TARGET_LEASH = (0.1, 0.2)  # m, rad
-RAMP_FRACTION = 0.5  # of a control step over which body joint targets move to the new ones
-OVERVIEW = {"lookat": (0.55, 0.0, 0.9), "distance": 2.4, "azimuth": 200.0, "elevation": -25.0}
 
 
 class DexRoamSimEnv(gym.Env):
@@ -96,6 +95,13 @@ class DexRoamSimEnv(gym.Env):
         self._ramped = np.concatenate(
             [g.actuator for g in (b.base, b.torso, b.head, *b.arms.values())]
         )
+        # feed-forward through a position servo: kp (q_ref + kv/kp v_ref + I/kp a_ref - q) - kv qdot
+        # = kp (q_ref - q) + kv (v_ref - qdot) + I a_ref, so a joint follows its reference
+        # (tune_servos: kv = 2 w I, kp = w^2 I, hence I / kp = (kv / kp / 2)^2)
+        kp = self.model.actuator_gainprm[self._ramped, 0]
+        kv = -self.model.actuator_biasprm[self._ramped, 2]
+        self._ff_velocity = kv / kp
+        self._ff_acceleration = (self._ff_velocity / 2.0) ** 2
         self.tracker = MilestoneTracker(self.task.milestones)
         self.max_steps = self.config.max_steps or int(
             round(self.task.max_duration_s * self.config.control_hz)
@@ -127,6 +133,8 @@ class DexRoamSimEnv(gym.Env):
         mujoco.mj_forward(m, d)
         for _ in range(int(round(SETTLE_S / self.config.physics_dt))):
             mujoco.mj_step(m, d)
+        self._body_targets = d.ctrl[self._ramped].copy()
+        self._body_velocity = np.zeros_like(self._body_targets)
         self.base_target = self.binding.base_planar(d)
         self.tracker.reset()
         self.steps = 0
@@ -139,15 +147,18 @@ class DexRoamSimEnv(gym.Env):
     ) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         action = _check_action(action)
         commands = self.action_space_decoder.decode(action[None], self.exact_state())
-        before = self.data.ctrl[self._ramped].copy()
+        before, v0 = self._body_targets, self._body_velocity
         self._apply(commands)
-        after = self.data.ctrl[self._ramped].copy()
-        ramp = max(1, int(round(RAMP_FRACTION * self.config.substeps)))
-        for k in range(self.config.substeps):
-            # body joints move to their new targets over the first part of the control step
-            # (no jerk of a step input), then settle
-            s = min(1.0, (k + 1) / ramp)
-            self.data.ctrl[self._ramped] = before + s * (after - before)
+        after = self._body_targets = self.data.ctrl[self._ramped].copy()
+        period = 1.0 / self.config.control_hz
+        v1 = self._body_velocity = (after - before) / period
+        # body joints follow a cubic Hermite reference from the last target (at the speed they
+        # had) to the new one (at this step's mean speed): no step input, no stop-and-go at the
+        # control rate, and with velocity and acceleration feed-forward no lag behind it
+        n = self.config.substeps
+        for k in range(n):
+            q, v, a = _hermite(before, v0, after, v1, period, (k + 1) / n)
+            self.data.ctrl[self._ramped] = q + self._ff_velocity * v + self._ff_acceleration * a
             mujoco.mj_step(self.model, self.data)
         self.steps += 1
         info = self._info()
@@ -161,9 +172,10 @@ class DexRoamSimEnv(gym.Env):
         if self.render_mode != "rgb_array":
             return None
         if self._overview is None:
+            load_triton_before_egl()
             self._overview = mujoco.Renderer(self.model, *self.render_size)
             self._overview_camera = mujoco.MjvCamera()
-            for key, value in OVERVIEW.items():
+            for key, value in self.task.overview.items():
                 setattr(self._overview_camera, key, value)
         self._overview.update_scene(self.data, camera=self._overview_camera)
         return self._overview.render().copy()
@@ -248,6 +260,7 @@ class DexRoamSimEnv(gym.Env):
 
     def _render_views(self) -> tuple[np.ndarray, np.ndarray]:
         if self._cameras is None:
+            load_triton_before_egl()
             h, w = self.config.image_size
             self._cameras = [mujoco.Renderer(self.model, h, w) for _ in rm.CAMERAS]
         views = []
@@ -275,6 +288,30 @@ class DexRoamSimEnv(gym.Env):
             "ik_error": dict(self._last_ik_error),
             "clipped": dict(self._last_clipped),
         }
+
+
+def load_triton_before_egl() -> None:
+    """Import triton (when installed) before the first EGL context of the process.
+
+    Mesa's software EGL (llvmpipe) and triton each load an LLVM: importing triton after an EGL
+    context exists segfaults the process, and torch imports triton lazily (e.g. when a policy,
+    the trainer or the converter's LeRobot writer loads after a rollout). Loaded first, both
+    work."""
+    if os.environ.get("MUJOCO_GL") == "egl" and importlib.util.find_spec("triton") is not None:
+        import triton  # noqa: F401
+
+
+def _hermite(p0, v0, p1, v1, T: float, s: float):
+    """Position, velocity and acceleration at fraction s of the cubic Hermite segment from
+    (p0, v0) to (p1, v1) lasting T."""
+    s2, s3 = s * s, s * s * s
+    q = (2 * s3 - 3 * s2 + 1) * p0 + (s3 - 2 * s2 + s) * T * v0 + (3 * s2 - 2 * s3) * p1
+    q = q + (s3 - s2) * T * v1
+    v = (
+        (6 * s2 - 6 * s) * (p0 - p1) + (3 * s2 - 4 * s + 1) * T * v0 + (3 * s2 - 2 * s) * T * v1
+    ) / T
+    a = ((12 * s - 6) * (p0 - p1) + (6 * s - 4) * T * v0 + (6 * s - 2) * T * v1) / (T * T)
+    return q, v, a
 
 
 def _check_size(name: str, size) -> tuple[int, int]:

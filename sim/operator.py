@@ -1,5 +1,6 @@
-"""The pieces of a scripted operator: absolute targets, their interpolation, operator noise, and
-the 56-D action that asks the env for a target (the inverse of the action decoder).
+"""A scripted operator: absolute targets, their interpolation, operator noise, the 56-D action
+that asks the env for a target (the inverse of the action decoder), and `ScriptedTeleoperator`,
+which drives an env through waypoints the way a person does and records every frame.
 
 An operator thinks in absolute targets (`Target`: EE and torso poses in the base frame, hand and
 head joints, the base pose in the world); `encode_action` turns the next target into the action
@@ -10,12 +11,22 @@ its normal interface only.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from dexroam_train.core import geometry as geo
 from dexroam_train.core import layout
 from dexroam_train.core.action_space import ActionSpace
+from dexroam_train.sim import robot_model as rm
+from dexroam_train.sim.recorder import EpisodeRecorder
+
+if TYPE_CHECKING:
+    from dexroam_train.sim.env import DexRoamSimEnv
+
+_r, _p, _y = rm.HAND_MOUNT_RPY
+HAND_MOUNT = geo.rot_z(np.array(_y)) @ geo.rot_y(np.array(_p)) @ geo.rot_x(np.array(_r))
+"""Flange -> hand frame rotation (the model's mount, URDF rpy)."""
 
 ARMS = ("arm_left", "arm_right")
 HANDS = ("hand_left", "hand_right")
@@ -106,3 +117,120 @@ def encode_action(
     parts["head"] = target.head
     parts["base"] = np.asarray(base_delta, dtype=np.float64)
     return layout.join_action(parts)
+
+
+@dataclass(frozen=True)
+class OperatorStyle:
+    """How the simulated operator deviates from the plan (all seeded)."""
+
+    speed: tuple[float, float] = (0.85, 1.2)  # per-episode factor on every duration
+    segment_speed: float = 0.1  # +- per-segment factor on top
+    tremor_m: float = 0.001  # smooth hand tremor, position std (m)
+    tremor_rad: float = 0.004  # and rotation std (rad)
+    aim_error_m: float = 0.005  # first approach to a grasp misses by this std (m), then corrects
+    pause_probability: float = 0.35  # chance of a pause between phases
+    pause_s: tuple[float, float] = (0.2, 0.8)
+    head_noise_rad: float = 0.02
+
+
+class ScriptedTeleoperator:
+    """Drives an env, right after `reset`, through one task script; records every frame."""
+
+    def __init__(self, env: DexRoamSimEnv, rng: np.random.Generator, style: OperatorStyle):
+        self.env, self.rng, self.style = env, rng, style
+        self.speed = rng.uniform(*style.speed)
+        self.tremor = {
+            arm: (
+                SmoothNoise(rng, 3, style.tremor_m),
+                SmoothNoise(rng, 3, style.tremor_rad),
+            )
+            for arm in rm.ARMS
+        }
+        state = layout.split_state(env.exact_state())
+        self.current = Target(
+            arms=env.ee_poses(),
+            torso=env.torso_pose(),
+            hands={h: state[h].copy() for h in ("hand_left", "hand_right")},
+            head=state["head"].copy(),
+            base=env.base_pose(),
+        )
+        self.commanded_base = env.base_pose()  # what the operator's own base commands add up to
+        self.recorder = EpisodeRecorder(env)
+        self.info: dict = {}
+        self.phases: list[str] = []
+        self.done = False
+
+    # ------------------------------------------------------------------ motions
+    def start(self, observation: dict) -> None:
+        self.recorder.record(observation)
+
+    def go(self, goal: Target, seconds: float, phase: str) -> None:
+        """Move to `goal` along a minimum-jerk path in about `seconds`."""
+        self.phases.append(phase)
+        scale = self.speed * (1.0 + self.rng.uniform(-1, 1) * self.style.segment_speed)
+        steps = max(1, int(round(seconds * scale * self.env.control_hz)))
+        start = self.current
+        for k in range(steps):
+            if self.done:
+                return
+            self._step(interpolate(start, goal, min_jerk((k + 1) / steps)))
+        self.current = goal
+
+    def hold(self, seconds: float, phase: str = "hold") -> None:
+        self.go(self.current, seconds, phase)
+
+    def maybe_pause(self) -> None:
+        if self.rng.uniform() < self.style.pause_probability:
+            self.hold(self.rng.uniform(*self.style.pause_s), "pause")
+
+    def approach(self, goal: Target, arms: tuple[str, ...], seconds: float, phase: str) -> None:
+        """Go to `goal` the way an operator does: aim, miss by a few millimetres (and stop a
+        little high), pause, correct."""
+        missed = goal
+        for arm in arms:
+            error = self.rng.normal(0.0, self.style.aim_error_m, 3)
+            error[2] = abs(error[2]) + 0.003
+            missed = missed.with_arm(arm, jitter_pose(goal.arms[arm], np.r_[error, 0, 0, 0]))
+        self.go(missed, seconds, phase)
+        self.hold(self.rng.uniform(0.1, 0.4), "pause")
+        self.go(goal, 0.5, f"{phase}_correction")
+
+    def _step(self, target: Target) -> None:
+        arms = {}
+        for arm, (position, rotation) in self.tremor.items():
+            arms[arm] = jitter_pose(target.arms[arm], np.r_[position(), rotation()])
+        noisy = replace(target, arms=arms)
+        delta = geo.planar_delta_xyyaw(self.commanded_base, target.base)
+        self.commanded_base = target.base.copy()
+        action = encode_action(self.env.action_space_decoder, self.env.exact_state(), noisy, delta)
+        observation, _, terminated, truncated, self.info = self.env.step(action)
+        self.recorder.record(observation)
+        self.done = terminated or truncated
+
+    # ------------------------------------------------------------------ scene helpers
+    def to_base(self, world_pose: np.ndarray, base: np.ndarray | None = None) -> np.ndarray:
+        """A world pose in the base frame (of the measured base, or of planar pose `base`)."""
+        frame = (
+            self.env.binding.base_pose(self.env.data)
+            if base is None
+            else geo.planar_to_matrix(base)
+        )
+        return geo.relative(frame, world_pose)
+
+    @staticmethod
+    def flange_for(point_in_hand: np.ndarray, at: np.ndarray, R_flange: np.ndarray) -> np.ndarray:
+        """World flange pose that puts `point_in_hand` (hand frame) at world point `at`."""
+        R_hand = R_flange @ HAND_MOUNT
+        return geo.make_pose(R_flange, at - R_hand @ point_in_hand)
+
+    def look_at(self, point_world: np.ndarray) -> np.ndarray:
+        """Head (yaw, pitch) that points the head's forward axis at a world point."""
+        d = self.env.data
+        head = d.xpos[self.env.model.body("head_link").id]
+        local = geo.inverse(self.env.binding.base_pose(d))[:3, :3] @ (point_world - head)
+        yaw = np.arctan2(local[1], local[0])
+        pitch = np.arctan2(-local[2], np.hypot(local[0], local[1]))
+        noise = self.rng.normal(0.0, self.style.head_noise_rad, 2)
+        return np.clip(
+            np.array([yaw, pitch]) + noise, layout.HEAD_LIMITS[:, 0], layout.HEAD_LIMITS[:, 1]
+        )

@@ -49,7 +49,6 @@ CAMERAS = ("head_stereo_left", "head_stereo_right")
 ZED_MINI_BASELINE = 0.063  # m between the two views
 CAMERA_FOVY = 58.0  # deg, the 4:3 crop of a ZED Mini view
 FINGER_RADIUS = 0.0085
-TIP_SITES = {side: tuple(xhand.tip_links(side)) for side in SIDES}
 
 # contype / conaffinity bits
 _ENV, _BASE, _HAND = 1, 2, 4
@@ -68,26 +67,27 @@ XHAND_EFFORT = 1.1
 
 @dataclass(frozen=True)
 class Servo:
-    """One joint's position servo. With `bandwidth` (rad/s) set, kp and kv written here are
-    placeholders: `controller.tune_servos` sets them per joint for a critically damped response
-    of that natural frequency on the joint's inertia at the home posture."""
+    """One joint's position servo: armature (reflected motor inertia), force limit, and either a
+    bandwidth (rad/s; `controller.tune_servos` sets kp, kv per joint for a critically damped
+    response of that natural frequency on the joint's inertia at the home posture) or fixed
+    gains kp, kv with a motor-side time constant (the hands' series-elastic model)."""
 
-    kp: float
-    kv: float
     armature: float
     force: float  # |force| limit (N or N m)
-    timeconst: float = 0.0  # > 0: motor-side first-order lag (the hands' series-elastic model)
     bandwidth: float | None = None
+    kp: float = 1.0  # a placeholder where bandwidth is set
+    kv: float = 0.0
+    timeconst: float = 0.0  # > 0: the motor-side angle lags the command by this (s)
 
 
 SERVOS = {
-    "base_x_joint": Servo(1.0e5, 5.0e3, 5.0, 5.0e4, bandwidth=100.0),
-    "base_y_joint": Servo(1.0e5, 5.0e3, 5.0, 5.0e4, bandwidth=100.0),
-    "base_yaw_joint": Servo(5.0e4, 2.0e3, 2.0, 2.0e4, bandwidth=100.0),
-    "torso": Servo(4.0e4, 1.5e3, 1.0, 2.0e4, bandwidth=150.0),
-    "head": Servo(200.0, 12.0, 0.05, 50.0, bandwidth=60.0),
-    "arm": Servo(3.0e3, 120.0, 0.15, 500.0, bandwidth=250.0),
-    "hand": Servo(3.0, 0.06, 0.002, XHAND_EFFORT, timeconst=0.015),
+    "base_x_joint": Servo(armature=5.0, force=5.0e4, bandwidth=100.0),
+    "base_y_joint": Servo(armature=5.0, force=5.0e4, bandwidth=100.0),
+    "base_yaw_joint": Servo(armature=2.0, force=2.0e4, bandwidth=100.0),
+    "torso": Servo(armature=1.0, force=2.0e4, bandwidth=150.0),
+    "head": Servo(armature=0.05, force=50.0, bandwidth=60.0),
+    "arm": Servo(armature=0.15, force=500.0, bandwidth=250.0),
+    "hand": Servo(armature=0.002, force=XHAND_EFFORT, kp=3.0, kv=0.06, timeconst=0.015),
 }
 
 
@@ -185,19 +185,13 @@ def _geom(parent: ET.Element, collision: str, **attrs) -> ET.Element:
     return geom
 
 
-def _capsule(parent, collision, start, end, radius, mass, rgba) -> None:
+def _capsule(parent, collision, start, end, radius, mass, rgba, **extra) -> None:
+    """A capsule from `start` to `end` (a sphere at `start` when they coincide)."""
+    attrs = {"size": _fmt([radius]), "mass": _fmt([mass]), "rgba": rgba, **extra}
     if np.linalg.norm(np.subtract(end, start)) < 1e-6:
-        _geom(parent, collision, type="sphere", size=_fmt([radius]), mass=_fmt([mass]), rgba=rgba)
+        _geom(parent, collision, type="sphere", **attrs)
         return
-    _geom(
-        parent,
-        collision,
-        type="capsule",
-        fromto=_fmt(list(start) + list(end)),
-        size=_fmt([radius]),
-        mass=_fmt([mass]),
-        rgba=rgba,
-    )
+    _geom(parent, collision, type="capsule", fromto=_fmt(list(start) + list(end)), **attrs)
 
 
 def _joint(body: ET.Element, name: str, kind: str, axis, limit, servo: Servo) -> None:
@@ -369,9 +363,17 @@ def add_hand(flange: ET.Element, side: str, actuators: ET.Element) -> None:
         _joint(body, j.name, "revolute", j.axis, j.limit, servo)
         kids = children.get(j.child, [])
         end = kids[0].xyz if len(kids) == 1 else (0.0, 0.0, 0.0)
-        _capsule(body, "hand", (0, 0, 0), end, FINGER_RADIUS, LINK_MASS["finger"], HAND_RGBA)
-        body.findall("geom")[-1].set("friction", FRICTION)
-        body.findall("geom")[-1].set("condim", "4")
+        _capsule(
+            body,
+            "hand",
+            (0, 0, 0),
+            end,
+            FINGER_RADIUS,
+            LINK_MASS["finger"],
+            HAND_RGBA,
+            friction=FRICTION,
+            condim="4",
+        )
         _position_actuator(actuators, j.name, j.limit, servo)
 
 

@@ -126,6 +126,7 @@ class Task(ABC):
     language: str
     milestones: tuple[str, ...]
     max_duration_s: float
+    overview: dict  # the third-person camera of rollout videos (MjvCamera fields)
 
     def __init__(self) -> None:
         self.model: mujoco.MjModel | None = None
@@ -200,6 +201,7 @@ class BoxLift(Task):
     language = "lift the box with both hands"
     milestones = ("reached", "grasped", "lifted", "held")
     max_duration_s = 20.0
+    overview = {"lookat": (0.35, 0.0, 0.95), "distance": 2.0, "azimuth": 200.0, "elevation": -25.0}
 
     table_height = 0.85
     table_centre = (0.59, 0.0)
@@ -317,13 +319,14 @@ class PickPlace(Task):
     language = "drive to the counter, pick up the block and put it in the bin"
     milestones = ("reached", "grasped", "lifted", "placed")
     max_duration_s = 40.0
+    overview = {"lookat": (0.75, 0.1, 0.9), "distance": 2.7, "azimuth": 215.0, "elevation": -28.0}
 
     table_height = 0.9
     table_centre = (1.35, 0.0)
     table_size = (0.6, 1.4)
-    block_half = (0.025, 0.06, 0.03)
+    block_half = (0.025, 0.06, 0.045)  # tall enough that wrapped fingers stay off the counter
     block_x = 1.2
-    bin_inner_half = (0.1, 0.12)
+    bin_inner_half = (0.12, 0.13)
     bin_wall = (0.008, 0.06)  # thickness, height
 
     def add_objects(self, worldbody: ET.Element) -> None:

@@ -46,12 +46,14 @@ def test_recorded_episode_is_the_dexroam_robot_format(recorded_episode):
             np.testing.assert_allclose(
                 geo.pose7_to_matrix(relative[:-1]), geo.consecutive_relative(T_state), atol=1e-9
             )
-        for side in ("left", "right"):
-            hands = f[f"/dex_hand_dict/{side}/state"][()]
-            assert hands.shape == (T, 12)
-            limits_deg = np.rad2deg(layout.XHAND_LIMITS)
-            assert np.all(hands >= limits_deg[:, 0] - 1e-6) and np.all(hands <= limits_deg[:, 1])
-            assert hands.max() > 60  # degrees: the right hand closed on the block
+        limits_deg = np.rad2deg(layout.XHAND_LIMITS)
+        hands = {side: f[f"/dex_hand_dict/{side}/state"][()] for side in ("left", "right")}
+        for joints in hands.values():
+            assert joints.shape == (T, 12)
+            assert np.all(joints >= limits_deg[:, 0] - 1e-6)
+            assert np.all(joints <= limits_deg[:, 1] + 1e-6)
+        # degrees, not radians: the right hand closed on the block, the left one stayed open
+        assert hands["right"].max() > 60 and hands["left"].max() < 1
         joints = f["/joints_dict/joints_position_command"][()]
         assert joints.shape == (T, 20)
         base = f["/mobile_dict/relative_position"][()]
