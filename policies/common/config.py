@@ -10,6 +10,7 @@ stereo views, 53-D state, 56-D action) where a dataset did not name features.
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass, field
 from typing import Any
 
 from lerobot.configs.types import FeatureType, PolicyFeature
@@ -21,9 +22,35 @@ from dexroam_train.core.action_space import ActionSpace
 logger = logging.getLogger(__name__)
 
 
+@dataclass
 class ChunkPolicyConfigMixin:
-    """Needs the fields input_features, chunk_size, action_mode, optimizer_lr, optimizer_betas,
-    optimizer_eps, optimizer_weight_decay, optimizer_grad_clip_norm."""
+    """The fields both chunked flow-matching policies have, with the same meaning and default,
+    and the `PreTrainedConfig` hooks built on them. A policy config lists it before
+    `PreTrainedConfig` in its bases and declares only what is its own (including its
+    `optimizer_lr`, `optimizer_betas`, `optimizer_weight_decay`: the values differ)."""
+
+    # The action chunk: chunk_size actions are predicted, n_action_steps of them executed.
+    chunk_size: int = 32
+    n_action_steps: int = 32
+    per_source_stats: bool = False  # one stats set per layout.SOURCES entry (needs source_id)
+    # What the 56-D action slots mean (`dexroam_train.core.action_space`): set by the trainer
+    # from the datasets' recorded mode and saved in config.json, where export, serving and
+    # evaluation read it
+    action_mode: str = "relative"
+    # torch.compile of the repeated sampling step (CUDA graphs on a GPU); "aot_eager" checks the
+    # compiled path on CPU in seconds
+    compile_sampling: bool = False
+    compile_mode: str | None = "reduce-overhead"
+    compile_backend: str = "inductor"
+    # Strict pretrained loading (policies/common/pretrained.py): the load fails, listing the
+    # groups, when a checkpoint tensor is unused, a model tensor keeps its fresh init, or a
+    # re-initialization is undeclared
+    pretrained_strict: bool = True
+    pretrained_reinit: list[str] | None = None
+    pretrained_allow_unused: list[str] = field(default_factory=list)
+    pretrained_allow_missing: list[str] = field(default_factory=list)
+    optimizer_eps: float = 1e-8
+    optimizer_grad_clip_norm: float = 1.0
 
     @property
     def action_space(self) -> ActionSpace:

@@ -149,10 +149,8 @@ PRESETS: dict[str, dict[str, Any]] = {
 @dataclass
 class DexroamGrootConfig(ChunkPolicyConfigMixin, PreTrainedConfig):
     preset: str = "tiny"
-
-    # Horizon: chunk_size actions are predicted, n_action_steps of them executed per chunk.
-    chunk_size: int = 32
-    n_action_steps: int = 32
+    # chunk_size, n_action_steps, per_source_stats, action_mode, compile_*, pretrained_strict /
+    # _reinit / _allow_*, optimizer_eps and optimizer_grad_clip_norm: ChunkPolicyConfigMixin
 
     normalization_mapping: dict[str, NormalizationMode] = field(
         default_factory=lambda: {
@@ -161,10 +159,6 @@ class DexroamGrootConfig(ChunkPolicyConfigMixin, PreTrainedConfig):
             "ACTION": NormalizationMode.MIN_MAX,
         }
     )
-    per_source_stats: bool = False  # per-source (robot/human) stats selected by source_id
-    # What the 56-D action slots mean (`dexroam_train.core.action_space`): set by the trainer from the
-    # datasets' recorded mode and saved in config.json, where export, serving and evaluation read it
-    action_mode: str = "relative"
     # GR00T N1.7's clip_outliers: min-max / quantile-normalized state and action clamped to
     # [-1, 1] (inputs and predicted actions before unnormalizing)
     clip_normalized: bool = True
@@ -186,9 +180,6 @@ class DexroamGrootConfig(ChunkPolicyConfigMixin, PreTrainedConfig):
     image_transform: str = "n1d7"
     image_norm: str = "minus_one_one"  # Qwen-VL: mean = std = 0.5
     tokenizer_name: str | None = None  # "builtin:tiny-chat" or a local tokenizer directory
-    tokenizer_max_length: int | None = (
-        None  # unused (N1.7 prompts are not truncated); older configs
-    )
     vlm_dtype: str = "float32"  # "bfloat16" for the real-size VLM on GPU
 
     # ---- action head ----
@@ -231,9 +222,6 @@ class DexroamGrootConfig(ChunkPolicyConfigMixin, PreTrainedConfig):
     # torch.compile the DiT velocity step run 4x per chunk ("reduce-overhead" = CUDA graphs on GPU:
     # at batch 1 the per-op launch cost, not the math, bounds the small DiT steps). The backend is
     # configurable so CPU tests can check the compiled path with "aot_eager" in seconds.
-    compile_sampling: bool = False
-    compile_mode: str | None = "reduce-overhead"
-    compile_backend: str = "inductor"
 
     # ---- what trains (paper: LLM and vision frozen; projector and diffusion model trained) ----
     tune_llm: bool = False
@@ -255,17 +243,11 @@ class DexroamGrootConfig(ChunkPolicyConfigMixin, PreTrainedConfig):
     # `pretrained_reinit` (None: the width-dependent projections, each only where the checkpoint's
     # slot width differs from the model's: at equal widths a wrong shape fails) and the regexes
     # below (full match on source / model keys).
-    pretrained_strict: bool = True
-    pretrained_reinit: list[str] | None = None
-    pretrained_allow_unused: list[str] = field(default_factory=list)
-    pretrained_allow_missing: list[str] = field(default_factory=list)
 
     # ---- optimizer (paper Table: AdamW lr 1e-4, wd 1e-5, warmup ratio 0.05, 40k steps) ----
     optimizer_lr: float = 1e-4
     optimizer_betas: tuple[float, float] = (0.95, 0.999)
-    optimizer_eps: float = 1e-8
     optimizer_weight_decay: float = 1e-5
-    optimizer_grad_clip_norm: float = 1.0
     scheduler_warmup_ratio: float = 0.05
     scheduler_decay_steps: int = 40_000
 

@@ -99,19 +99,16 @@ class DexroamPi05Config(ChunkPolicyConfigMixin, PreTrainedConfig):
     # LeRobot's bit for bit in float32); "sdpa": torch's fused scaled_dot_product_attention (less
     # attention memory on GPU, equal to ~1e-6)
     attention_implementation: str = "eager"
-    # torch.compile the denoising step reused 10x per chunk ("reduce-overhead" = CUDA graphs on
-    # GPU: removes the per-op launch cost that dominates the small expert steps at batch 1)
-    compile_sampling: bool = False
-    compile_mode: str | None = "reduce-overhead"
-    compile_backend: str = "inductor"  # "aot_eager" checks the compiled path on CPU in seconds
+    # compile_sampling (ChunkPolicyConfigMixin) compiles the denoising step reused 10x per chunk
+    # ("reduce-overhead" = CUDA graphs on GPU: removes the per-op launch cost that dominates the
+    # small expert steps at batch 1)
     # Masked black image slots after the camera views (LeRobot pi05's `empty_cameras`): pi0.5 was
     # pretrained with three slots, so DexRoam's two views + 1 empty slot fill them as it did.
     empty_cameras: int = 0
 
-    # ---- horizon / flow matching (openpi `PI0Pytorch`) ----
+    # ---- horizon / flow matching (openpi `PI0Pytorch`; chunk_size, n_action_steps and the other
+    # fields both policies share: ChunkPolicyConfigMixin) ----
     n_obs_steps: int = 1
-    chunk_size: int = 32
-    n_action_steps: int = 32
     num_inference_steps: int = 10
     # t ~ Beta(1.5, 1) * 0.999 + 0.001 comes from common.flow_matching.sample_time_pi05.
     min_period: float = 4e-3
@@ -130,10 +127,6 @@ class DexroamPi05Config(ChunkPolicyConfigMixin, PreTrainedConfig):
             "ACTION": NormalizationMode.QUANTILES,
         }
     )
-    per_source_stats: bool = False  # one stats set per layout.SOURCES entry (needs source_id)
-    # What the 56-D action slots mean (`dexroam_train.core.action_space`): set by the trainer from the
-    # datasets' recorded mode and saved in config.json, where export, serving and evaluation read it
-    action_mode: str = "relative"
 
     # ---- pretrained init: local dir with a lerobot pi05 `model.safetensors` ----
     pretrained_weights_path: str | None = None
@@ -142,17 +135,11 @@ class DexroamPi05Config(ChunkPolicyConfigMixin, PreTrainedConfig):
     # tensor outside `pretrained_reinit` is re-initialized. Regexes match full key names:
     # `pretrained_reinit` model keys (None: action_in_proj / action_out_proj, the action-width
     # tensors), `pretrained_allow_unused` checkpoint keys, `pretrained_allow_missing` model keys.
-    pretrained_strict: bool = True
-    pretrained_reinit: list[str] | None = None
-    pretrained_allow_unused: list[str] = field(default_factory=list)
-    pretrained_allow_missing: list[str] = field(default_factory=list)
 
     # ---- optimizer / scheduler (paper appendix table: AdamW 2.5e-5, wd 1e-10, 1000 warmup) ----
     optimizer_lr: float = 2.5e-5
     optimizer_betas: tuple[float, float] = (0.9, 0.95)
-    optimizer_eps: float = 1e-8
     optimizer_weight_decay: float = 1e-10
-    optimizer_grad_clip_norm: float = 1.0
     scheduler_warmup_steps: int = 1_000
     scheduler_decay_steps: int = 30_000
     scheduler_decay_lr: float = 2.5e-6
