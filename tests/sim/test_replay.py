@@ -11,9 +11,12 @@ import pytest
 from dexroam_train.core import geometry as geo
 from dexroam_train.core import layout
 
-# Replay tolerance (docs/simulation.md): measured max errors are a fraction of these.
-TOLERANCE_MM = 5.0
-TOLERANCE_DEG = 2.0
+# Replay tolerance per action mode, max flange error over the episode (mm, deg). Measured
+# (docs/simulation.md), seeds 0-3: relative 1.2-6.6 mm / 0.2-1.4 deg (pick_place), 2.9-5.0 mm
+# (box_lift); absolute 0.3-0.6 mm / 0.05-0.11 deg (pick_place), 1.2-1.7 mm (box_lift). Relative
+# mode integrates what the replay does differently (contact deflections); absolute mode does not.
+# A convention bug (rot6d rows vs columns, composition order, base frame) is centimetres and more.
+TOLERANCE = {"relative": (10.0, 3.0), "absolute": (2.5, 0.5)}
 
 
 def read_dataset(root):
@@ -47,8 +50,7 @@ def test_replayed_actions_reproduce_the_recorded_trajectory(converted, replay_ca
     for arm in ("arm_left", "arm_right"):
         sl = layout.state_slice(arm)
         mm, deg = pose_errors(states[:, sl].astype(np.float64), replayed[:, sl])
-        assert mm < TOLERANCE_MM and deg < TOLERANCE_DEG, (
-            f"{mode} {arm}: {mm:.2f} mm, {deg:.2f} deg"
-        )
+        max_mm, max_deg = TOLERANCE[mode]
+        assert mm < max_mm and deg < max_deg, f"{mode} {arm}: {mm:.2f} mm, {deg:.2f} deg"
     # the replay does the task too: actions, decoded as the env decodes them, mean what they meant
     assert info["is_success"], info["milestones"]
