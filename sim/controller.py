@@ -8,20 +8,21 @@ sits at the origin (so the world frame is the base frame the targets are given i
    moves in its sagittal plane, pitches and yaws); the least-squares solution is taken.
 2. arms: with the torso at its solution, each arm's 7 joints are iterated toward its flange
    target (`arm_{side}_ee`, the frame the state reports). One redundant DoF per arm is spent on
-   a posture term in the null space of the task Jacobian, pulling toward a nominal posture
-   (elbows down and out), so the same target gives the same joint solution from nearby starts.
+   a posture term in the exact null space of the task Jacobian, pulling toward the home posture
+   (the elbow's swivel), so the same target gives the same joint solution from nearby starts.
 
 Each iteration is dq = J^T (J J^T + lambda^2 I)^-1 e (e = position error and rotation vector,
-in the base frame, from `mj_jacSite`/`mj_jacBody`), clamped to a maximum step and to the joint
-limits. The joint solution becomes the position servos' targets.
+in the base frame, from `mj_jacSite`/`mj_jacBody`), clamped to a maximum step; a joint that
+would pass its limit is held there and the step solved again without it, so the free joints
+make up for it. The joint solution becomes the position servos' targets (`tune_servos`).
 
-What it can do: track reachable targets to within ~0.1 mm / 0.01 deg after the iterations,
-degrade gracefully at the edge of the workspace and at singularities (damping: the closest
-pose is reached, the error is reported), respect joint limits.
+What it can do: solve reachable targets to a ~1e-5 m residual, stay within joint limits, degrade
+gracefully at the edge of the workspace and at singularities (damping: the closest pose is
+reached, the residual is reported).
 What it cannot do: use the torso to extend an arm's reach (the torso follows its own target),
 avoid collisions (the arms pass through tables; only the hands and base collide), plan around
-joint limits (a target behind a limit is approached as far as the limit allows), or move
-faster than the servos (large steps are followed over several control steps).
+joint limits (a target behind a limit is approached as far as the limit allows; a target far
+from the current posture may land on another IK branch), or move faster than the servos.
 """
 
 from __future__ import annotations

@@ -54,3 +54,19 @@ def test_replayed_actions_reproduce_the_recorded_trajectory(converted, replay_ca
         assert mm < max_mm and deg < max_deg, f"{mode} {arm}: {mm:.2f} mm, {deg:.2f} deg"
     # the replay does the task too: actions, decoded as the env decodes them, mean what they meant
     assert info["is_success"], info["milestones"]
+
+
+def test_converted_views_are_the_env_views(converted, replay_case, make_env):
+    """The recorded head views (BGR in the HDF5, as a recorder stores them) decode from the
+    dataset's videos as the RGB frames the env showed (up to video compression)."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    ds = LeRobotDataset("local/dexroam", root=converted("relative"), video_backend="pyav")
+    env = make_env(task=replay_case["task"])
+    obs, _ = env.reset(seed=replay_case["seed"])
+    for key in layout.IMAGE_KEYS:
+        decoded = ds[0][key].permute(1, 2, 0).numpy()  # (H, W, 3) in [0, 1]
+        shown = obs[key].astype(np.float32) / 255.0
+        error = np.abs(decoded - shown).mean()
+        swapped = np.abs(decoded[..., ::-1] - shown).mean()
+        assert error < 0.03 and error < 0.6 * swapped, (key, error, swapped)
