@@ -5,14 +5,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from dexroam_train.core.action_space import ACTION_MODES
+from dexroam_train.sim.errors import SimSettingError
+from dexroam_train.sim.tasks import TASKS
 
-
-class SimSettingError(ValueError):
-    """A simulator setting with a value it cannot take."""
-
-    def __init__(self, setting: str, value: object, expected: str):
-        self.setting = setting
-        super().__init__(f"{setting}: {value!r} is not allowed; expected {expected}")
+__all__ = ["SimConfig", "SimSettingError"]
 
 
 @dataclass(frozen=True)
@@ -37,8 +33,6 @@ class SimConfig:
     terminate_on_success: bool = False
 
     def __post_init__(self) -> None:
-        from dexroam_train.sim.tasks import TASKS  # tasks import this module for the error
-
         if self.task not in TASKS:
             raise SimSettingError("task", self.task, f"one of {sorted(TASKS)}")
         if self.action_mode not in ACTION_MODES:

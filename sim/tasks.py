@@ -26,6 +26,7 @@ import numpy as np
 
 from dexroam_train.core import geometry as geo
 from dexroam_train.sim import robot_model as rm
+from dexroam_train.sim.errors import SimSettingError
 
 
 @dataclass(frozen=True)
@@ -438,8 +439,6 @@ TASKS: dict[str, type[Task]] = {BoxLift.name: BoxLift, PickPlace.name: PickPlace
 
 def make_task(name: str) -> Task:
     """A task by its registered name; an unknown name is an error naming the setting."""
-    from dexroam_train.sim.config import SimSettingError  # the one error of a bad setting
-
     if name not in TASKS:
         raise SimSettingError("task", name, f"one of {sorted(TASKS)}")
     return TASKS[name]()
