@@ -65,10 +65,8 @@ def test_describe_is_consistent():
         "units": "m, m, rad",
         "names": ["dx", "dy", "dtheta"],
     }
-    assert (
-        d["action"]["components"]["arm_left"]["semantics"] == "relative"
-        and d["action_mode"] == "relative"
-    )
+    assert d["action"]["components"]["arm_left"]["semantics"] == "relative"
+    assert "action_mode" not in d  # recorded once beside the description, not in it
     ab = ActionSpace.parse(
         "absolute"
     ).describe()  # the ablation: arm/torso slots hold the next absolute pose

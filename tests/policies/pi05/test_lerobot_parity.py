@@ -297,7 +297,7 @@ def test_same_token_ids_for_the_same_task_and_state(
         out[layout.STATE_KEY], lr_out[layout.STATE_KEY], atol=1e-5, rtol=1e-5
     )
     # the prompt is pi0.5's, BOS first, with the out-of-range bins as LeRobot writes them
-    tok = pre.steps[2].tokenizer
+    tok = pre.steps[3].tokenizer  # after the rename, batch and normalizer steps
     text2 = tok.decode(ids[2][mask[2]][1:])
     assert ids[0, 0] == tok.bos_token_id
     assert text2 == f"Task: wipe the table, State: {' '.join(['-1'] * layout.STATE_DIM)};\nAction: "

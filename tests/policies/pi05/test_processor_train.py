@@ -44,7 +44,7 @@ def test_prompt_format_and_quantile_normalized_state_tokens(
     raw[layout.STATE_KEY][0] = q01  # normalizes to -1 -> bin 0
     raw[layout.STATE_KEY][1] = q99  # normalizes to +1 -> bin 255
     out = pre(raw)
-    tok = pre.steps[2].tokenizer
+    tok = pre.steps[3].tokenizer  # after the rename, batch and normalizer steps
     ids, mask = out["observation.language.tokens"], out["observation.language.attention_mask"]
     assert ids.shape == (2, cfg.tokenizer_max_length) and mask.dtype == torch.bool
     assert ids[0, 0] == tok.bos_token_id  # BOS first, as openpi's tokenizer

@@ -25,7 +25,7 @@ TASK_20_WORDS = (
 
 
 def _prompt_step(pre):
-    return pre.steps[2]
+    return pre.steps[3]  # after the rename, batch and normalizer steps
 
 
 def test_tiny_prompt_holds_the_longest_state_and_a_20_word_task(
