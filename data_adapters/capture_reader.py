@@ -101,7 +101,10 @@ class CaptureAlignment:
             return stages, None
         without = [s for s in stages if s != "temporal"]
         if not self.temporal.enabled:
-            return without, "disabled (source.reader.temporal.enabled=false)"  # the paper's ablation
+            return (
+                without,
+                "disabled (source.reader.temporal.enabled=false)",
+            )  # the paper's ablation
         if self.temporal.mode is None:
             # as the public alignment without --robot-dir/--target-length/--speed-factor
             logger.warning(
