@@ -100,6 +100,30 @@ def leaf_keys(tree: Any, prefix: str = "") -> list[str]:
     return keys
 
 
+def target_fields(tree: Any, prefix: str = "") -> list[str]:
+    """The full paths of the fields of every `_target_` node's class (a dataclass): a policy's
+    LeRobot config fields may be set whether or not its YAML lists them."""
+    import dataclasses
+
+    keys: list[str] = []
+    if not isinstance(tree, dict):
+        return keys
+    target = tree.get("_target_")
+    if isinstance(target, str) and "." in target:
+        import importlib
+
+        module, _, name = target.rpartition(".")
+        try:
+            cls = getattr(importlib.import_module(module), name, None)
+        except ImportError:  # not importable here: its YAML keys only
+            cls = None
+        if isinstance(cls, type) and dataclasses.is_dataclass(cls):
+            keys += [f"{prefix}{f.name}" for f in dataclasses.fields(cls)]
+    for name, value in tree.items():
+        keys += target_fields(value, f"{prefix}{name}.")
+    return keys
+
+
 def nearest_key(key: str, valid: Iterable[str]) -> str | None:
     """The valid full path closest to `key` (a typo, or a path missing its prefix)."""
     valid = list(valid)
@@ -116,7 +140,7 @@ def unknown_key_errors(
     """One message per override (`key=...`, `+key=...`, `++key=...`) whose key `composed` (the
     config composed with only the group selections, as a container) does not have, unless it
     names a config group (`policy=pi05`, `+experiment=paper_groot`) or Hydra's own settings."""
-    valid = set(leaf_keys(composed))
+    valid = set(leaf_keys(composed)) | set(target_fields(composed))
     groups = set(groups)
     errors = []
     for override in overrides:
