@@ -257,7 +257,7 @@ def _groot_batch(config, batch_size: int, device: torch.device, hw=(480, 640)) -
         + [config.image_token_id] * config.tokens_per_image
         + [config.vision_end_token_id]
     ) * len(layout.IMAGE_KEYS)
-    max_text = config.tokenizer_max_length or 32  # N1.7 prompts: chat markers + a short task
+    max_text = 32  # N1.7 prompts are not truncated: chat markers + a short task
     text_len = int(0.85 * max_text)
     vocab = config.vlm_text_config["vocab_size"]
     low = 1000 if vocab > 2000 else 10
