@@ -43,8 +43,10 @@ class Settings:
     eval_seed: int = 0  # evaluation: seeds eval_seed .. eval_seed + eval_episodes - 1
     eval_episodes: int = 20
     image_size: tuple[int, int] = (96, 128)  # the env's head views = the converted frames
+    action_mode: str = "absolute"  # the converter's action_mode (absolute: no drift to integrate)
     policy: str = "groot_tiny"
-    steps: int = 2000
+    tune_vision: bool = True  # train the tiny VLM (vision + LLM); frozen, it is random init
+    steps: int = 6000
     batch_size: int = 8
     chunk_size: int = 16
     n_action_steps: int = 8
@@ -143,6 +145,7 @@ def convert_command(run: Run) -> list[str]:
         f"task={LANGUAGE}",
         f"fps={CONTROL_HZ}",
         f"resize=[{h},{w}]",
+        f"action_mode={run.settings.action_mode}",
         "progress=false",
     )
 
@@ -157,6 +160,7 @@ def train_command(run: Run) -> list[str]:
         f"data.robot.num_val_episodes={s.num_val_episodes}",
         f"policy.chunk_size={s.chunk_size}",
         f"policy.n_action_steps={s.n_action_steps}",
+        *tune_vision_overrides(s),
         f"train.steps={s.steps}",
         f"train.batch_size={s.batch_size}",
         f"optimizer.lr={s.lr}",
@@ -169,6 +173,16 @@ def train_command(run: Run) -> list[str]:
     )
 
 
+def tune_vision_overrides(s: Settings) -> list[str]:
+    """Train the VLM too: the tiny presets' vision and LLM start from random weights, and frozen
+    they do not localize the box well enough (docs/simulation.md)."""
+    if not s.tune_vision:
+        return []
+    if s.policy.startswith("groot"):
+        return ["policy.tune_visual=true", "policy.tune_llm=true"]
+    return []  # pi0.5 trains its whole network
+
+
 def eval_command(run: Run, actor: str) -> list[str]:
     s = run.settings
     if actor == "policy":
@@ -176,7 +190,7 @@ def eval_command(run: Run, actor: str) -> list[str]:
     elif actor == "replay":
         who = ["baseline=replay", f"dataset={run.dataset}", "replay_episode=0"]
     else:
-        who = ["baseline=zero"]
+        who = ["baseline=zero", f"action_mode={s.action_mode}"]
     h, w = s.image_size
     return python_module(
         "dexroam_train.evaluate",

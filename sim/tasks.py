@@ -215,6 +215,10 @@ class BoxLift(Task):
     handle_grip_z = 0.02  # where a hand holds it
     box_x = 0.42
     lift_goal = 0.08
+    # Initial conditions, uniform in +-these: wide enough that replaying one demonstration's
+    # actions misses the handles most of the time (a policy has to look where the box is).
+    box_spread = (0.04, 0.07, 0.3)  # box x, y (m), yaw (rad)
+    base_spread = (0.03, 0.03, 0.05)  # base x, y (m), yaw (rad)
 
     def add_objects(self, worldbody: ET.Element) -> None:
         add_table(worldbody, "table", self.table_centre, (0.6, 1.1), self.table_height)
@@ -271,15 +275,14 @@ class BoxLift(Task):
         self.handle_sites = {side: model.site(f"box_handle_{side}").id for side in rm.SIDES}
 
     def sample(self, rng: np.random.Generator) -> InitialConditions:
+        dx, dy, dyaw = self.box_spread
         box = (
-            self.box_x + rng.uniform(-0.03, 0.03),
-            rng.uniform(-0.02, 0.02),
+            self.box_x + rng.uniform(-dx, dx),
+            rng.uniform(-dy, dy),
             self.table_height + self.box_half[2] + 1e-3,
-            rng.uniform(-0.1, 0.1),
+            rng.uniform(-dyaw, dyaw),
         )
-        base = np.array(
-            [rng.uniform(-0.03, 0.03), rng.uniform(-0.03, 0.03), rng.uniform(-0.05, 0.05)]
-        )
+        base = np.array([rng.uniform(-s, s) for s in self.base_spread])
         return InitialConditions(base=base, objects={"box": np.array(box)})
 
     def place(self, data: mujoco.MjData, init: InitialConditions) -> None:
