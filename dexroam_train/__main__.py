@@ -38,6 +38,8 @@ _task_started = False  # False while Hydra composes: its exit code 1 then means 
 def train(cfg: DictConfig) -> dict:
     global _task_started
     _task_started = True
+    if cfg.get("study") is not None:
+        return _study(cfg)
     from accelerate import PartialState
     from hydra.core.hydra_config import HydraConfig
 
@@ -78,6 +80,40 @@ def train(cfg: DictConfig) -> dict:
             f"checkpoint {result.get('checkpoint')}; val {summary} ...; results {cfg.output_dir}/results.json"
         )
     return result
+
+
+# what a study command line may set besides study.*: everything else is the study's own choice
+_STUDY_KEYS = ("study.", "+study.", "output_dir=", "+experiment=", "experiment=", "hydra.")
+
+
+def _study(cfg: DictConfig) -> dict:
+    """+experiment=sim_study: the study in miniature (dexroam_train/study/, docs/sim_study.md)."""
+    from hydra.core.hydra_config import HydraConfig
+
+    from dexroam_train.study.runner import StepFailed, run_study, settings_from_node
+
+    others = [o for o in HydraConfig.get().overrides.task if not o.startswith(_STUDY_KEYS)]
+    try:
+        if others:
+            raise ValueError(
+                f"{others[0]}: the study sets the training runs itself; set study.<key> "
+                "(conf/experiment/sim_study.yaml lists them) or output_dir=..."
+            )
+        written = run_study(settings_from_node(cfg.study), cfg.output_dir)
+    except ValueError as e:  # a bad setting: one line, exit 2
+        print(f"[dexroam_train] error: {e}", file=sys.stderr)
+        sys.exit(2)
+    except StepFailed as e:
+        print(f"[dexroam_train] study stopped: {e}", file=sys.stderr)
+        print(
+            f"[dexroam_train] the same command with output_dir={cfg.output_dir} continues it",
+            file=sys.stderr,
+        )
+        sys.exit(1)
+    print(f"[dexroam_train] study written to {cfg.output_dir}:")
+    for what, path in written.items():
+        print(f"  {what}: {path}")
+    return {"status": "done", "report": {k: str(v) for k, v in written.items()}}
 
 
 def _run_dir_is_output_dir(flags: list[str], overrides: list[str]) -> list[str]:

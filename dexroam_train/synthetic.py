@@ -3,6 +3,8 @@
     python -m dexroam_train.synthetic robot-hdf5 OUT      # robot episodes, DexRoam HDF5 release
     python -m dexroam_train.synthetic recorder OUT        # human captures, DexRoam recorder HDF5
     python -m dexroam_train.synthetic robot-teleop OUT    # raw robot teleop logs
+    python -m dexroam_train.synthetic sim-human OUT       # a simulated human (MuJoCo) doing a
+                                                          # sim task, as recorder captures
 
 Every generator plays the same parametric tasks (`--task`: walk, turn, reach, grasp, carry,
 release; data_adapters.synthetic), the robot 1.75x slower than the human demonstrators, and
@@ -21,6 +23,19 @@ from pathlib import Path
 from typing import Any
 
 from dexroam_train.cli import OneLineParser, fail
+
+# sim.human.HUMAN_GAP_RANGES's names and ranges (a test keeps them equal), spelled out so that
+# --help does not import MuJoCo
+HUMAN_GAP = {
+    "height": ("m", 1.5, 2.0),
+    "arm_scale": ("x", 0.8, 1.25),
+    "shoulder_width": ("m", 0.30, 0.50),
+    "hand_scale": ("x", 0.8, 1.25),
+    "speed": ("x the robot teleoperator", 0.5, 3.0),
+    "walk_in": ("m", 0.0, 1.0),
+    "head_pitch": ("rad", 0.0, 0.9),
+}
+SIM_TASKS = ("box_lift",)  # the sim tasks the simulated human performs
 
 # the names of data_adapters.synthetic.tasks.TASKS (a test keeps them equal), spelled out so
 # that --help does not import scipy through the task scripts
@@ -116,7 +131,40 @@ def build_parser() -> argparse.ArgumentParser:
         default=(1280, 480),
         help="side-by-side camera frame, WxH (default 1280x480)",
     )
+    _sim_human_parser(sub)
     return ap
+
+
+def _sim_human_parser(sub: Any) -> None:
+    human = sub.add_parser(
+        "sim-human",
+        help="a simulated human in the MuJoCo scene, as DexRoam recorder captures",
+        description="A simulated human (its own proportions, five-finger hands, walking, a head "
+        "camera at eye height) performs a simulator task in MuJoCo; each episode that succeeds "
+        "in the human's scene is written as a DexRoam recorder capture (Quest 3 joint matrices, "
+        "ZED side-by-side JPEGs rendered from its head): episodeNNNN.h5, tasks.yaml, "
+        "human_summary.json; convert with source=human_capture (docs/sim_study.md).",
+    )
+    human.add_argument("out", type=Path, metavar="OUT", help="folder to write (new or empty)")
+    human.add_argument("--task", choices=SIM_TASKS, default="box_lift", help="(default box_lift)")
+    human.add_argument("--episodes", type=_positive(int), default=10, help="(default 10)")
+    human.add_argument("--seed", type=int, default=5000, help="first scene seed (default 5000)")
+    human.add_argument(
+        "--view-size", type=_size, default=(128, 96), help="each head view, WxH (default 128x96)"
+    )
+    human.add_argument("--fps", type=_positive(float), default=30.0, help="(default 30)")
+    human.add_argument(
+        "--no-tracking-noise", action="store_true", help="exact joint poses (tests, zero gap)"
+    )
+    human.add_argument("--no-progress", action="store_true")
+    gap = human.add_argument_group("embodiment gap (defaults: sim.human.HumanGap)")
+    for name, (unit, lo, hi) in HUMAN_GAP.items():
+        gap.add_argument(
+            f"--{name.replace('_', '-')}", type=float, default=None, help=f"{unit}, [{lo}, {hi}]"
+        )
+    gap.add_argument(
+        "--robot-like", action="store_true", help="the zero gap: the robot's proportions and pace"
+    )
 
 
 def _fresh_folder(out: Path) -> Path:
@@ -237,7 +285,56 @@ def _listing(paths: Sequence[Path], shown: int = 6) -> list[str]:
     return lines
 
 
-COMMANDS = {"robot-hdf5": robot_hdf5, "recorder": recorder, "robot-teleop": robot_teleop}
+def sim_human(a: argparse.Namespace) -> list[str]:
+    import dataclasses
+
+    from tqdm.auto import tqdm
+
+    from dexroam_train.sim.errors import SimSettingError
+    from dexroam_train.sim.human import HumanGap
+    from dexroam_train.study.human_captures import record_human_captures
+
+    given = {k: getattr(a, k) for k in HUMAN_GAP if getattr(a, k) is not None}
+    gap = dataclasses.replace(HumanGap.robot_like() if a.robot_like else HumanGap(), **given)
+    try:
+        gap.check()
+    except SimSettingError as e:
+        fail(f"{PROG} sim-human: error: {e}")
+    w, h = a.view_size
+    with tqdm(total=a.episodes, desc="sim-human", unit="episode", disable=a.no_progress) as bar:
+        summary = record_human_captures(
+            a.out,
+            task=a.task,
+            episodes=a.episodes,
+            seed=a.seed,
+            gap=gap,
+            image_size=(h, w),
+            fps=a.fps,
+            tracking_noise=not a.no_tracking_noise,
+            on_attempt=lambda row: bar.update(int(row["success"])),
+        )
+    tasks = a.out / "tasks.yaml"
+    return [
+        f"wrote {summary['written']} simulated-human recorder captures ({a.task}: "
+        f'"{summary["language"]}", {summary["attempts"]} attempts, '
+        f"{100 * summary['success_rate']:.0f}% successful in the human's scene, failed seeds "
+        f"{summary['failed_seeds'] or 'none'}; {summary['frames']} frames at {a.fps:g} Hz, "
+        f"views {w}x{h}) to {a.out} in {summary['seconds']:.1f} s",
+        f"  gap: {summary['gap']}",
+        "convert them, resampled to the robot demonstrations of the task:",
+        f"  python -m dexroam_train.convert source=human_capture input={a.out} "
+        f"output=<human dataset> source.reader.task_map={tasks} "
+        f"source.reader.temporal.robot_dataset=<robot dataset> source.reader.crop_size=null "
+        f"source.reader.image_size=[{w},{h}] fps=10",
+    ]
+
+
+COMMANDS = {
+    "robot-hdf5": robot_hdf5,
+    "recorder": recorder,
+    "robot-teleop": robot_teleop,
+    "sim-human": sim_human,
+}
 
 
 def main(argv: Sequence[str] | None = None) -> None:

@@ -115,26 +115,35 @@ def _with_rotation(T: np.ndarray, R: np.ndarray) -> np.ndarray:
     return out
 
 
+HandTracks = dict[str, tuple[np.ndarray, np.ndarray]]
+"""Per side: the hand link's world poses (T, 4, 4) and the 25 WebXR hand joints in the hand-link
+frame (T, 25, 3), e.g. measured on a simulated hand."""
+
+
 def recorder_poses(
     motion: TaskMotion,
     params: DemonstratorParams | None = None,
     rng: np.random.Generator | int | None = None,
     embodiment: Any = None,
+    hands: HandTracks | None = None,
 ) -> dict[str, np.ndarray]:
     """The recorder's pose datasets for a task motion: head (T, 4, 4), body (T, 33, 4, 4) in
     `BODY_JOINT_NAMES` order, left/right hand (T, 25, 4, 4), world frame, float64; tracking
-    noise per `params`, lost frames (dropouts) as NaN matrices."""
+    noise per `params`, lost frames (dropouts) as NaN matrices. `hands` gives the hands' tracks
+    instead of the parametric hand skeleton at the motion's grasp closure."""
     from dexroam_train.data_adapters.alignment.embodiment import EmbodimentConfig
+    from dexroam_train.data_adapters.alignment.hands import hand_matrices_from_keypoints
 
     params = params or DemonstratorParams()
     rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
     comps = EmbodimentConfig.resolve(embodiment).components
-    streams = {
-        "head": np.array(motion.head, dtype=np.float64),
-        "body": _body_joints(motion, comps),
-        "left_hand": _hand_joints(motion, "left", params.hand_scale),
-        "right_hand": _hand_joints(motion, "right", params.hand_scale),
-    }
+    streams = {"head": np.array(motion.head, dtype=np.float64), "body": _body_joints(motion, comps)}
+    for side in SIDES:
+        if hands is None:
+            streams[f"{side}_hand"] = _hand_joints(motion, side, params.hand_scale)
+        else:
+            hand_link, keypoints = hands[side]
+            streams[f"{side}_hand"] = hand_matrices_from_keypoints(keypoints, side, hand_link)
     for name, clean in list(streams.items()):
         m = _noisy(clean, rng, params.position_noise, params.rotation_noise)
         m[~_dropouts(len(motion), motion.fps, params, rng)] = np.nan
@@ -225,6 +234,8 @@ def write_recorder_capture(
     capture_status: str = "stopped",
     start_ns: int = 1_760_000_000_000_000_000,
     embodiment: Any = None,
+    hands: HandTracks | None = None,
+    frames: np.ndarray | None = None,
 ) -> Path:
     """Write one capture in the recorder's HDF5 schema (docs/human_capture_format.md) from a task
     motion, and its ground truth beside it (`<stem>.gt.npz`, `TaskMotion.save`).
@@ -232,17 +243,24 @@ def write_recorder_capture(
     image_size: side-by-side (W, H) (3840x1080 = HD1080). mode: "jpeg" (SBS JPEGs with the
     recorder's colour quirk) or "raw" (frame_rgb_u8). distinct_frames: render and encode only that
     many different frames and cycle them (fast long captures for the benchmark). missing_frames:
-    drop that many stereo frames (failed grabs) from the middle."""
+    drop that many stereo frames (failed grabs) from the middle. hands: the hands' tracks
+    (`HandTracks`) instead of the parametric skeleton. frames: (T, H, 2W, 3) RGB side-by-side
+    views to store (e.g. rendered from a simulated head) instead of the drawn test pattern; they
+    set image_size."""
     import h5py
 
     if mode not in ("jpeg", "raw"):
         raise ValueError(f"mode must be 'jpeg' or 'raw', got {mode!r}")
+    if frames is not None:
+        if frames.ndim != 4 or frames.shape[0] != len(motion) or frames.shape[-1] != 3:
+            raise ValueError(f"frames: expected ({len(motion)}, H, 2W, 3), got {frames.shape}")
+        image_size = (int(frames.shape[2]), int(frames.shape[1]))
     params = params or DemonstratorParams()
     rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     T = len(motion)
-    poses = recorder_poses(motion, params, rng, embodiment)
+    poses = recorder_poses(motion, params, rng, embodiment, hands)
     wall, mono = _sample_clocks(motion, rng, start_ns)
     keep = np.ones(T, bool)
     if missing_frames:
@@ -251,7 +269,7 @@ def write_recorder_capture(
     with h5py.File(path, "w") as f:
         _write_meta(f, mode, image_size, motion.fps, capture_status)
         _write_pose_streams(f, poses, wall, mono)
-        _write_stereo(f, mode, image_size, motion, zed_frames, wall, mono, distinct_frames)
+        _write_stereo(f, mode, image_size, motion, zed_frames, wall, mono, distinct_frames, frames)
         _write_stats(f, T, len(zed_frames), capture_status)
     motion.save(path.with_name(path.name.split(".")[0] + ".gt.npz"))
     return path
@@ -327,8 +345,10 @@ def _write_stereo(
     wall: np.ndarray,
     mono: np.ndarray,
     distinct_frames: int | None,
+    frames: np.ndarray | None = None,
 ) -> None:
-    """/zed: capture clocks and the side-by-side frames (JPEG bytes or raw RGB)."""
+    """/zed: capture clocks and the side-by-side frames (JPEG bytes or raw RGB): `frames[i]`
+    when given, else the drawn test pattern."""
     import h5py
 
     from dexroam_train.data_adapters.frames import encode_jpeg
@@ -349,7 +369,7 @@ def _write_stereo(
     for k, i in enumerate(zed_frames):
         slot = k % n_distinct
         if slot not in cache:
-            img = _stereo_image(int(i), T, w, h, float(yaw[i]))
+            img = frames[i] if frames is not None else _stereo_image(int(i), T, w, h, float(yaw[i]))
             # the recorder hands RGB data to a BGR JPEG encoder: reproduce that
             cache[slot] = (
                 np.frombuffer(encode_jpeg(img, 85, swapped_channels=True), np.uint8)

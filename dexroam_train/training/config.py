@@ -347,6 +347,9 @@ class TrainConfig(Validated):
     output_dir: str = "outputs/train"
     resume: bool = False  # continue the run in output_dir from checkpoints/last
     device: str = setting("auto", check=one_of("auto", "cpu", "cuda"))
+    # +experiment=sim_study: the study in miniature instead of one training run (a _target_ node,
+    # dexroam_train.study.config.StudyConfig, checked by the study)
+    study: Any = None
 
     def problems(self, prefix: str = "") -> list[Problem]:
         found = super().problems(prefix)

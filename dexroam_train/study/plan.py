@@ -1,0 +1,233 @@
+"""What the study runs, as the project's own command lines (each printed, run as a subprocess).
+
+Folders under the study's output directory R:
+
+    demos/robot/       the scripted teleoperator's robot HDF5 files (sim.teleop)
+    demos/human/       the simulated human's recorder captures (synthetic sim-human)
+    datasets/robot     robot demos converted (source=dexroam_hdf5)
+    datasets/human     human captures converted through every alignment stage (source=human_capture)
+    datasets/human_no_temporal, datasets/human_no_hands   the ablations' conversions
+    distribution/      MMD / SWD / PCA of human vs robot actions, before and after alignment
+    runs/<job>/        one training run per recipe, robot budget and seed (stage 1 in stage1/)
+    eval/<job>/        its closed-loop evaluation
+    report/            study.md, study.json, success_vs_budget.png
+"""
+
+from __future__ import annotations
+
+import shlex
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from dexroam_train.study.config import StudyConfig
+
+CONTROL_HZ = 10  # the simulator's control rate = the datasets' fps
+
+
+@dataclass(frozen=True)
+class Job:
+    """One training run and its closed-loop evaluation."""
+
+    recipe: str
+    budget: int
+    seed: int
+    ablation: str | None = None  # human data converted without one stage (cotrain)
+
+    @property
+    def name(self) -> str:
+        what = self.recipe if self.ablation is None else f"{self.recipe}_{self.ablation}"
+        return f"{what}_r{self.budget:03d}_s{self.seed}"
+
+    @property
+    def two_stage(self) -> bool:
+        return self.recipe.startswith("pretrain")
+
+    @property
+    def uses_human(self) -> bool:
+        return self.recipe != "robot_only"
+
+
+def jobs(s: StudyConfig) -> list[Job]:
+    """Every run, ordered so that 2 workers keep busy: one two-stage run per seed first (each
+    trains that seed's stage 1, which the others then reuse from the cache), then the one-stage
+    runs, then the remaining two-stage runs."""
+    main = [Job(r, b, seed) for seed in s.seeds for b in s.robot_budgets for r in s.recipes]
+    ablations = [
+        Job("cotrain", s.ablation_budget, seed, a) for seed in s.seeds for a in s.ablations
+    ]
+    first_two_stage = []
+    for seed in s.seeds:
+        first = next((j for j in main if j.two_stage and j.seed == seed), None)
+        if first is not None:
+            first_two_stage.append(first)
+    one_stage = [j for j in main if not j.two_stage] + ablations
+    rest = [j for j in main if j.two_stage and j not in first_two_stage]
+    return first_two_stage + one_stage + rest
+
+
+class Paths:
+    def __init__(self, root: Path):
+        self.root = root
+
+    demos_robot = property(lambda self: self.root / "demos" / "robot")
+    demos_human = property(lambda self: self.root / "demos" / "human")
+    robot = property(lambda self: self.root / "datasets" / "robot")
+    distribution = property(lambda self: self.root / "distribution")
+    stage1 = property(lambda self: self.root / "stage1")
+    report = property(lambda self: self.root / "report")
+    logs = property(lambda self: self.root / "logs")
+
+    def human(self, ablation: str | None = None) -> Path:
+        return self.root / "datasets" / ("human" if ablation is None else f"human_{ablation}")
+
+    def run(self, job: Job) -> Path:
+        return self.root / "runs" / job.name
+
+    def eval(self, job: Job) -> Path:
+        return self.root / "eval" / job.name
+
+    def checkpoint(self, job: Job) -> Path:
+        return self.run(job) / "checkpoints" / "last" / "pretrained_model"
+
+
+def shown(command: list[str]) -> str:
+    """The command as a user types it (the interpreter as `python`)."""
+    return shlex.join(["python", *command[1:]])
+
+
+def module(name: str, *args: str) -> list[str]:
+    return [sys.executable, "-m", name, *args]
+
+
+def robot_demos_command(s: StudyConfig, p: Paths) -> list[str]:
+    h, w = s.image_size
+    return module(
+        "dexroam_train.sim.teleop",
+        str(p.demos_robot),
+        f"--task={s.task}",
+        f"--episodes={s.robot_demos}",
+        f"--seed={s.robot_demo_seed}",
+        "--image-size",
+        str(h),
+        str(w),
+        "--no-progress",
+    )
+
+
+def human_demos_command(s: StudyConfig, p: Paths) -> list[str]:
+    h, w = s.image_size
+    gap = [f"--{k.replace('_', '-')}={v}" for k, v in sorted(s.gap.items()) if v is not None]
+    return module(
+        "dexroam_train.synthetic",
+        "sim-human",
+        str(p.demos_human),
+        f"--task={s.task}",
+        f"--episodes={s.human_episodes}",
+        f"--seed={s.human_demo_seed}",
+        f"--view-size={w}x{h}",
+        *gap,
+        *([] if s.tracking_noise else ["--no-tracking-noise"]),
+        "--no-progress",
+    )
+
+
+def convert_robot_command(s: StudyConfig, p: Paths, language: str) -> list[str]:
+    h, w = s.image_size
+    return module(
+        "dexroam_train.convert",
+        "source=dexroam_hdf5",
+        f"input={p.demos_robot}",
+        f"output={p.robot}",
+        f"task={language}",
+        f"fps={CONTROL_HZ}",
+        f"resize=[{h},{w}]",
+        f"action_mode={s.action_mode}",
+        "progress=false",
+    )
+
+
+# what each human conversion leaves out (the ablations), as converter overrides
+ABLATION_OVERRIDES = {
+    None: [],
+    "no_temporal": ["source.reader.temporal.enabled=false"],
+    # the hands stage off: the XHand joints stay at 0 (open), what the robot gets without
+    # retargeting the human fingers onto its hand
+    "no_hands": ["source.reader.stages=[embodiment,temporal,action_semantic]"],
+}
+
+
+def convert_human_command(s: StudyConfig, p: Paths, ablation: str | None = None) -> list[str]:
+    h, w = s.image_size
+    return module(
+        "dexroam_train.convert",
+        "source=human_capture",
+        f"input={p.demos_human}",
+        f"output={p.human(ablation)}",
+        f"source.reader.task_map={p.demos_human / 'tasks.yaml'}",
+        f"source.reader.temporal.robot_dataset={p.robot}",
+        "source.reader.crop_size=null",  # the simulated views are already the robot's 4:3
+        f"source.reader.image_size=[{w},{h}]",
+        f"fps={CONTROL_HZ}",
+        f"action_mode={s.action_mode}",
+        *ABLATION_OVERRIDES[ablation],
+        "progress=false",
+    )
+
+
+def distribution_command(s: StudyConfig, p: Paths) -> list[str]:
+    raw = p.human("no_temporal")
+    return module(
+        "dexroam_train.evaluate",
+        "distribution",
+        f"human={p.human()}",
+        f"robot={p.robot}",
+        *([f"human_raw_relative={raw}"] if "no_temporal" in s.ablations else []),
+        f"out_dir={p.distribution}",
+    )
+
+
+def train_command(s: StudyConfig, p: Paths, job: Job) -> list[str]:
+    human = [str(p.human(job.ablation))] if job.uses_human else []
+    vision = ["policy.tune_visual=true", "policy.tune_llm=true"]
+    return module(
+        "dexroam_train",
+        f"policy={s.policy}",
+        f"recipe={job.recipe}",
+        f"data.robot.roots=[{p.robot}]",
+        f"data.human.roots=[{','.join(human)}]",
+        f"data.robot.num_episodes={job.budget}",
+        f"data.robot.num_val_episodes={s.num_val_episodes}",
+        f"policy.chunk_size={s.chunk_size}",
+        f"policy.n_action_steps={s.n_action_steps}",
+        *(vision if s.tune_vision and s.policy.startswith("groot") else []),
+        f"train.steps={s.steps}",
+        f"pretrain.steps={s.pretrain_steps}",
+        f"train.batch_size={s.batch_size}",
+        f"optimizer.lr={s.lr}",
+        f"train.save_every={s.steps}",
+        "train.progress=false",
+        f"validation.every={s.steps}",
+        f"pretrain.cache_dir={p.stage1}",
+        f"seed={job.seed}",
+        f"device={s.device}",
+        f"output_dir={p.run(job)}",
+    )
+
+
+def eval_command(s: StudyConfig, p: Paths, job: Job) -> list[str]:
+    h, w = s.image_size
+    return module(
+        "dexroam_train.evaluate",
+        "closed_loop",
+        f"checkpoint={p.checkpoint(job)}",
+        f"task={s.task}",
+        f"episodes={s.eval_episodes}",
+        f"seed={s.eval_seed}",
+        f"image_size=[{h},{w}]",
+        *([f"max_steps={s.eval_max_steps}"] if s.eval_max_steps else []),
+        f"videos={s.videos}",
+        *([f"device={s.device}"] if s.device != "auto" else []),
+        "progress=false",
+        f"out_dir={p.eval(job)}",
+    )

@@ -1,0 +1,215 @@
+"""Run the study in miniature: generate -> convert -> distribution -> train + evaluate -> report.
+
+Every step is one of the project's commands (`study.plan`), run as a subprocess with its output in
+`logs/<phase>/<name>.log`; a failed one stops the study with its log's tail. Independent steps
+run `workers` at a time, one torch thread each (OMP_NUM_THREADS=1). A step whose result is
+already on disk is not run again, so the same command continues a killed study.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from dexroam_train.study import plan
+from dexroam_train.study.config import StudyConfig
+
+CHILD_ENV = {
+    "MUJOCO_GL": "egl",
+    "OMP_NUM_THREADS": "1",
+    "HF_HUB_OFFLINE": "1",
+    "WANDB_MODE": "disabled",
+    "TOKENIZERS_PARALLELISM": "false",
+}
+
+
+class StepFailed(RuntimeError):
+    """A step of the study exited non-zero; the message has its command and log tail."""
+
+
+@dataclass
+class Step:
+    phase: str
+    name: str
+    command: list[str]
+    seconds: float = 0.0
+    skipped: bool = False
+
+
+@dataclass
+class Timeline:
+    steps: list[Step] = field(default_factory=list)
+    wall: dict[str, float] = field(default_factory=dict)  # phase -> wall-clock seconds
+
+    def by_phase(self) -> dict[str, dict[str, float]]:
+        out: dict[str, dict[str, float]] = {}
+        for st in self.steps:
+            row = out.setdefault(st.phase, {"steps": 0, "run": 0, "cpu_seconds": 0.0})
+            row["steps"] += 1
+            row["run"] += 0 if st.skipped else 1
+            row["cpu_seconds"] += st.seconds
+        for phase, row in out.items():
+            row["wall_seconds"] = self.wall.get(phase, row["cpu_seconds"])
+        return out
+
+
+class StudyRunner:
+    def __init__(self, settings: StudyConfig, root: Path, say=print):
+        self.s = settings
+        self.p = plan.Paths(root)
+        self.say = say
+        self.timeline = Timeline()
+
+    # ------------------------------------------------------------------ one step
+    def step(self, phase: str, name: str, command: list[str], done: Path | None) -> Step:
+        """Run `command` unless `done` exists; output to logs/<phase>/<name>.log."""
+        st = Step(phase, name, command)
+        if done is not None and done.exists():
+            st.skipped = True
+            self.timeline.steps.append(st)
+            return st
+        log = self.p.logs / phase / f"{name}.log"
+        log.parent.mkdir(parents=True, exist_ok=True)
+        self.say(f"[{phase}] {plan.shown(command)}")
+        start = time.perf_counter()
+        with log.open("w") as f:
+            f.write(plan.shown(command) + "\n")
+            f.flush()
+            status = subprocess.call(
+                command, stdout=f, stderr=subprocess.STDOUT, env={**os.environ, **CHILD_ENV}
+            )
+        st.seconds = time.perf_counter() - start
+        self.timeline.steps.append(st)
+        if status != 0:
+            tail = "\n".join(log.read_text().splitlines()[-25:])
+            raise StepFailed(f"{phase} {name} failed (exit {status}); {log}:\n{tail}")
+        return st
+
+    def parallel(self, phase: str, items: list[tuple[str, list[str], Path | None]]) -> None:
+        start = time.perf_counter()
+        with ThreadPoolExecutor(max_workers=self.s.workers) as pool:
+            futures = [pool.submit(self.step, phase, *item) for item in items]
+            for f in futures:
+                f.result()
+        self.timeline.wall[phase] = self.timeline.wall.get(phase, 0.0) + (
+            time.perf_counter() - start
+        )
+
+    # ------------------------------------------------------------------ phases
+    def generate(self) -> None:
+        # a folder without its summary is a killed generation: start it again
+        for folder, summary in (
+            (self.p.demos_robot, "teleop_summary.json"),
+            (self.p.demos_human, "human_summary.json"),
+        ):
+            if folder.exists() and not (folder / summary).exists():
+                shutil.rmtree(folder)
+        self.parallel(
+            "generation",
+            [
+                (
+                    "robot_demos",
+                    plan.robot_demos_command(self.s, self.p),
+                    self.p.demos_robot / "teleop_summary.json",
+                ),
+                (
+                    "human_demos",
+                    plan.human_demos_command(self.s, self.p),
+                    self.p.demos_human / "human_summary.json",
+                ),
+            ],
+        )
+
+    def convert(self) -> None:
+        from dexroam_train.sim.tasks import TASKS
+
+        language = TASKS[self.s.task]().language
+        info = Path("meta") / "info.json"
+        self.parallel(
+            "conversion",
+            [("robot", plan.convert_robot_command(self.s, self.p, language), self.p.robot / info)],
+        )
+        human = [None, *self.s.ablations]
+        self.parallel(
+            "conversion",
+            [
+                (
+                    f"human{'' if a is None else '_' + a}",
+                    plan.convert_human_command(self.s, self.p, a),
+                    self.p.human(a) / info,
+                )
+                for a in human
+            ],
+        )
+
+    def distribution(self) -> None:
+        self.parallel(
+            "distribution",
+            [
+                (
+                    "human_vs_robot",
+                    plan.distribution_command(self.s, self.p),
+                    self.p.distribution / "distribution.json",
+                )
+            ],
+        )
+
+    def train_and_evaluate(self) -> None:
+        jobs = plan.jobs(self.s)
+        start = time.perf_counter()
+
+        def one(job: plan.Job) -> None:
+            self.step(
+                "training", job.name, plan.train_command(self.s, self.p, job), self._trained(job)
+            )
+            self.step(
+                "evaluation",
+                job.name,
+                plan.eval_command(self.s, self.p, job),
+                self.p.eval(job) / "closed_loop.json",
+            )
+
+        with ThreadPoolExecutor(max_workers=self.s.workers) as pool:
+            for f in [pool.submit(one, job) for job in jobs]:
+                f.result()
+        self.timeline.wall["training + evaluation"] = time.perf_counter() - start
+
+    def _trained(self, job: plan.Job) -> Path:
+        return self.p.run(job) / "results.json"
+
+    # ------------------------------------------------------------------ all
+    def run(self) -> dict[str, Path]:
+        from dexroam_train.study.report import write_report
+
+        self.p.root.mkdir(parents=True, exist_ok=True)
+        (self.p.root / "study_config.json").write_text(json.dumps(asdict(self.s), indent=2))
+        started = time.perf_counter()
+        self.generate()
+        self.convert()
+        self.distribution()
+        self.train_and_evaluate()
+        self.timeline.wall["total"] = time.perf_counter() - started
+        return write_report(self.s, self.p, self.timeline)
+
+
+def run_study(settings: StudyConfig, root: str | Path) -> dict[str, Path]:
+    """Run the study with `settings` (resolved and checked) in `root`; returns the report's
+    files."""
+    resolved = settings.resolved()
+    return StudyRunner(resolved, Path(root)).run()
+
+
+def settings_from_node(node: Any) -> StudyConfig:
+    """A `StudyConfig` from the composed `study` node (a plain mapping, `_target_` dropped)."""
+    from omegaconf import OmegaConf
+
+    d = OmegaConf.to_container(node, resolve=True) if not isinstance(node, dict) else dict(node)
+    d.pop("_target_", None)
+    return StudyConfig(**d)

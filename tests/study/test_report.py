@@ -1,0 +1,37 @@
+"""The study's report pools seeds per cell and reads its verdict from the intervals."""
+
+from __future__ import annotations
+
+from dexroam_train.study.report import Cell, verdict
+
+
+def cell(recipe: str, budget: int, k: int, n: int = 20) -> Cell:
+    return Cell(recipe, budget, None, k, n, {0: k / n}, 0.5)
+
+
+def test_better_only_when_the_intervals_separate():
+    lines = verdict([cell("robot_only", 5, 2), cell("cotrain", 5, 17)], [5])
+    assert "Cotrain 85%" in lines[0] and "better than Robot-only 10%" in lines[0]
+    lines = verdict([cell("robot_only", 5, 8), cell("cotrain", 5, 11)], [5])
+    assert "not measurably different from" in lines[0]
+    lines = verdict([cell("robot_only", 5, 18), cell("pretrain_ft", 5, 3)], [5])
+    assert "worse than" in lines[0]
+
+
+def test_the_paper_claim_compares_with_twice_the_robot_demos():
+    cells = [
+        cell("robot_only", 5, 4),
+        cell("cotrain", 5, 12),
+        cell("robot_only", 10, 13),
+        cell("cotrain", 10, 15),
+    ]
+    lines = verdict(cells, [5, 10])
+    claim = [line for line in lines if "claim" in line]
+    assert len(claim) == 1 and "10 robot demos alone (65%)" in claim[0]
+    assert "intervals overlap" in claim[0]
+
+
+def test_pooled_rate_and_interval():
+    c = Cell("cotrain", 5, None, 7, 20, {0: 0.3, 1: 0.4}, 0.6)
+    lo, hi = c.ci95
+    assert c.rate == 0.35 and 0.15 < lo < 0.2 and 0.55 < hi < 0.6
