@@ -14,12 +14,19 @@ import mujoco
 from dexroam_train.sim import robot_model
 
 AddObjects = Callable[[ET.Element], None]
+AddAgent = Callable[[ET.Element, ET.Element], None]  # (worldbody, actuators)
 
 
 def scene_xml(
-    add_objects: AddObjects, physics_dt: float, image_height: int, image_width: int
+    add_objects: AddObjects,
+    physics_dt: float,
+    image_height: int,
+    image_width: int,
+    add_agent: AddAgent = robot_model.add_robot,
 ) -> str:
-    """The MJCF text of the robot in a room, with the objects `add_objects(worldbody)` adds."""
+    """The MJCF text of an agent (by default the robot, `robot_model.add_robot`) in a room, with
+    the objects `add_objects(worldbody)` adds; `add_agent(worldbody, actuators)` adds the agent's
+    bodies and actuators (`human_model.add_human(dims)` builds the other agent)."""
     root = ET.Element("mujoco", model="dexroam_sim")
     ET.SubElement(root, "compiler", angle="radian", autolimits="true")
     # implicitfast: the stiff position servos' damping is integrated implicitly (stable at 2 ms);
@@ -63,7 +70,7 @@ def scene_xml(
         conaffinity=str(conaffinity),
     )
     actuators = ET.Element("actuator")
-    robot_model.add_robot(worldbody, actuators)
+    add_agent(worldbody, actuators)
     add_objects(worldbody)
     root.append(actuators)
     return ET.tostring(root, encoding="unicode")
@@ -100,9 +107,13 @@ def _assets(root: ET.Element) -> None:
 
 
 def compile_scene(
-    add_objects: AddObjects, physics_dt: float, image_height: int, image_width: int
+    add_objects: AddObjects,
+    physics_dt: float,
+    image_height: int,
+    image_width: int,
+    add_agent: AddAgent = robot_model.add_robot,
 ) -> mujoco.MjModel:
     """The compiled model of `scene_xml`."""
     return mujoco.MjModel.from_xml_string(
-        scene_xml(add_objects, physics_dt, image_height, image_width)
+        scene_xml(add_objects, physics_dt, image_height, image_width, add_agent)
     )
