@@ -104,10 +104,11 @@ class HumanGap:
         """The zero gap: the simulated robot's proportions, speed and viewpoint as closely as the
         model allows. The eye height in the working posture equals the robot's head-camera height
         at its home posture, the shoulder-to-wrist reach the robot's shoulder-to-flange length
-        (the XHand's wrist is at the flange), the shoulder width the robot's, the hand as long as
-        the XHand, speed 1 (the teleoperator's nominal durations), no walk-in, the head pitched as
+        (the XHand's wrist is at the flange), the shoulder width the robot's, a nominal human hand
+        (1.0), speed 1 (the teleoperator's nominal durations), no walk-in, the head pitched as
         far down as the range allows (the robot's home pitch is 0.95 rad). What the proportions
-        cannot match: the shoulders sit `ROBOT.shoulder_height` vs ~0.82 h (see `robot_like_report`)."""
+        cannot match: the human's shoulders are ~0.82 h high (1.56 m at the robot-like height of
+        1.91 m; the robot's are at 1.42 m, `robot_reference()["shoulder_height"]`)."""
         ref = robot_reference()
         head_pitch = float(np.clip(ref["head_pitch"], *HUMAN_GAP_RANGES["head_pitch"]))
         # the working eye height is linear in the height (fixed posture angles)
@@ -120,9 +121,9 @@ class HumanGap:
             shoulder_width=float(
                 np.clip(ref["shoulder_width"], *HUMAN_GAP_RANGES["shoulder_width"])
             ),
-            hand_scale=float(
-                np.clip(ref["hand_length"] / hm.HAND_LENGTH, *HUMAN_GAP_RANGES["hand_scale"])
-            ),
+            # a human hand of the nominal size: the XHand (0.206 m, hand_scale 1.08) is not
+            # human-proportioned, and hands from 1.08 up grasp the bars less reliably (MEASURED)
+            hand_scale=1.0,
             speed=1.0,
             walk_in=0.0,
             head_pitch=head_pitch,
@@ -179,6 +180,7 @@ SWAY = 0.02  # m peak to peak, once per stride
 ARM_SWING = 0.04  # m forward and back while walking
 FOOT_LIFT = 0.05
 TOE_IN = 0.1  # rad the fingers point toward the midline when holding the box (as the robot's)
+BAR_MARGIN = 0.003  # m between the bar and the middle finger's proximal phalanx at the grasp
 WALK_SPEED_DIVISOR = 1.0
 
 
@@ -454,7 +456,9 @@ class HumanDemonstrator:
         toe = -TOE_IN if side == "left" else TOE_IN
         R = geo.rot_z(np.array(heading + toe)) @ PALM_INWARD[side]
         geo_mid = hm.LONG_FINGER_GEOMETRY["middle"]
-        z_bar = geo_mid[1][2] * s - task.handle_radius - geo_mid[3] * s - 0.003
+        z_bar = (
+            geo_mid[1][2] * s - task.handle_radius - geo_mid[3] * hm.finger_girth(s) - BAR_MARGIN
+        )
         # the hand's middle 1 cm below the handle's grip point (room for the thumb under the
         # upper stub); thumb up: the left hand's -y, the right's +y point up
         y_up = -1.0 if side == "left" else 1.0

@@ -31,6 +31,7 @@ text. Names are in `HUMAN_BODIES`, `HAND_JOINTS`, `FINGERS`.
 
 from __future__ import annotations
 
+import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
@@ -322,6 +323,12 @@ def thumb_frame(side: str) -> np.ndarray:
     return np.column_stack([x, y, z])
 
 
+def finger_girth(hand_scale: float) -> float:
+    """Finger radii scale with the square root of the hand's scale (lengths scale with it): a
+    large hand's fingers still fit between the box's bar and its face."""
+    return math.sqrt(hand_scale)
+
+
 def _hinge(body, name, axis, limit, actuators, servo) -> None:
     ET.SubElement(
         body,
@@ -359,7 +366,8 @@ def add_hand(worldbody: ET.Element, side: str, dims: BodyDims, actuators: ET.Ele
     root = ET.SubElement(worldbody, "body", name=HAND_LINKS[side], pos=_fmt(start), gravcomp="1")
     ET.SubElement(root, "freejoint", name=f"{side}_hand_free")
     ys = [_mirror(geo[1], side)[1] * s for geo in LONG_FINGER_GEOMETRY.values()]
-    radii = [geo[3] * s for geo in LONG_FINGER_GEOMETRY.values()]
+    girth = finger_girth(s)
+    radii = [geo[3] * girth for geo in LONG_FINGER_GEOMETRY.values()]
     y_lo, y_hi = min(ys) - max(radii), max(ys) + max(radii)
     z_lo, z_hi = PALM_Z[0] * s, PALM_Z[1] * s
     t = PALM_HALF_THICKNESS * s
@@ -407,7 +415,7 @@ def add_hand(worldbody: ET.Element, side: str, dims: BodyDims, actuators: ET.Ele
                 actuators,
                 FINGER_SERVO[joint],
             )
-            r = radius * s
+            r = radius * girth
             end = length * s - (r if link == "distal" else 0.0)
             _hand_geom(body, (0, 0, 0), (0, 0, end), r, PHALANX_MASS)
             parent, pos = body, (0.0, 0.0, length * s)
@@ -441,7 +449,7 @@ def add_hand(worldbody: ET.Element, side: str, dims: BodyDims, actuators: ET.Ele
         actuators,
         FINGER_SERVO["cmc_abd"],
     )
-    _hand_geom(body, (0, 0, 0), (0, 0, THUMB_LENGTHS[0] * s), THUMB_RADII[0] * s, 0.03)
+    _hand_geom(body, (0, 0, 0), (0, 0, THUMB_LENGTHS[0] * s), THUMB_RADII[0] * girth, 0.03)
     parent = body
     for link, joint, length, radius, prev in zip(
         THUMB_LINKS[1:], ("mcp", "ip"), THUMB_LENGTHS[1:], THUMB_RADII[1:], THUMB_LENGTHS[:2]
@@ -461,7 +469,7 @@ def add_hand(worldbody: ET.Element, side: str, dims: BodyDims, actuators: ET.Ele
             actuators,
             FINGER_SERVO[f"thumb_{joint}"],
         )
-        r = radius * s
+        r = radius * girth
         end = length * s - (r if link == "distal" else 0.0)
         _hand_geom(body, (0, 0, 0), (0, 0, end), r, PHALANX_MASS)
         parent = body
