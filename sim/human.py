@@ -18,7 +18,17 @@ them, a power grasp (the fingers wrap the bars), lift 11 cm, hold 1 s. Its phase
 of the teleoperator's nominal durations, minimum-jerk, no tremor, no aim-miss. Physics at
 1/600 s; poses, keypoints and the head cameras' images are sampled at `fps`.
 
-Measured (box_lift, seeds 1000-1019, the human in its own scene): see `MEASURED` below.
+Measured (box_lift, the human in its own scene, seeds 1000-1019, 2026-12-21, the project's loaded
+2-core machine, llvmpipe):
+
+- success: default gap **20/20**, `HumanGap.robot_like()` **20/20**; hand_scale 1.08 or more
+  grasps less reliably (seeds 1000, 1004, 1014: 1.08 -> 1-2 of 3, 1.25 -> 1-2 of 3; the closing
+  fingers drag the bar toward the wrist and the box tilts past 20 deg), 0.8 -> 3 of 3;
+- time: ~2.3 s per episode without rendering, ~5 s with both views at 96 x 128 or 24 x 32
+  (224 frames at 30 fps, 7.5 s of physics at 1/600 s);
+- viewpoint: at the default head_pitch 0.5 the box is below the head views once the human
+  stands at it (it is 65-70 deg below the horizon, the views reach 0.5 + 0.51 rad down): box
+  pixels in the last left view, seed 1000: 0 % at 0.5, 5 % at 0.7, 24 % at 0.9.
 """
 
 from __future__ import annotations
@@ -122,7 +132,7 @@ class HumanGap:
                 np.clip(ref["shoulder_width"], *HUMAN_GAP_RANGES["shoulder_width"])
             ),
             # a human hand of the nominal size: the XHand (0.206 m, hand_scale 1.08) is not
-            # human-proportioned, and hands from 1.08 up grasp the bars less reliably (MEASURED)
+            # human-proportioned, and hands from 1.08 up grasp the bars less reliably (module docstring)
             hand_scale=1.0,
             speed=1.0,
             walk_in=0.0,
