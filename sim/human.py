@@ -191,7 +191,6 @@ ARM_SWING = 0.04  # m forward and back while walking
 FOOT_LIFT = 0.05
 TOE_IN = 0.1  # rad the fingers point toward the midline when holding the box (as the robot's)
 BAR_MARGIN = 0.003  # m between the bar and the middle finger's proximal phalanx at the grasp
-WALK_SPEED_DIVISOR = 1.0
 
 
 def _eye_height(dims: hm.BodyDims, pitch: float, lean: float, crouch: float) -> float:
@@ -599,7 +598,6 @@ class HumanDemonstrator:
             self.state.pose = goal
             self.state.feet = self._stance_feet(goal)
         # hands up and out, palms inward; the trunk leans, the knees bend if needed, eyes on the box
-        cur = self.state.pose
         work = Pose(
             pelvis=stand.copy(),
             drop=crouch,
@@ -643,7 +641,6 @@ class HumanDemonstrator:
         )
         go(top, DURATIONS["lift"] / sp, "lift")
         go(top, HOLD_S, "hold")
-        del cur
         return rec.episode(seed, init, start, stand, phases)
 
     def _hanging(self, pose: Pose) -> dict[str, np.ndarray]:
