@@ -26,9 +26,9 @@ Measured (box_lift, the human in its own scene, seeds 1000-1019, 2026-12-21, the
   fingers drag the bar toward the wrist and the box tilts past 20 deg), 0.8 -> 3 of 3;
 - time: ~2.3 s per episode without rendering, ~5 s with both views at 96 x 128 or 24 x 32
   (224 frames at 30 fps, 7.5 s of physics at 1/600 s);
-- viewpoint: at the default head_pitch 0.5 the box is below the head views once the human
-  stands at it (it is 65-70 deg below the horizon, the views reach 0.5 + 0.51 rad down): box
-  pixels in the last left view, seed 1000: 0 % at 0.5, 5 % at 0.7, 24 % at 0.9.
+- viewpoint: standing at the box, the box is 65-70 deg below the horizon and the views reach
+  head_pitch + 0.51 rad down: box pixels in the last left view, seed 1000: 0 % at 0.5, 5 % at
+  0.7, 24 % at 0.9; the default 0.85 keeps it in view, as a person looks at what they lift.
 """
 
 from __future__ import annotations
@@ -88,7 +88,7 @@ class HumanGap:
     hand_scale: float = 1.0
     speed: float = 1.6
     walk_in: float = 0.4
-    head_pitch: float = 0.5
+    head_pitch: float = 0.85  # the box in view while working at it (0.5 looks over it)
 
     def check(self) -> HumanGap:
         """This gap, or one `SimSettingError` naming `human.<field>`, its value and range."""
@@ -530,6 +530,8 @@ class HumanDemonstrator:
         back = geo.rot_z(np.array(heading)) @ np.array([-gap.walk_in, 0.0, 0.0])
         start = np.array([init.base[0] + back[0], init.base[1] + back[1], heading])
         stand, crouch = self._plan_stand(start)
+        if gap.walk_in == 0.0:  # no walk: it works from where it starts, as the robot's base does
+            stand = start.copy()
         box = self.task.box_pose(d)[:3, 3]
         # smooth natural head motion: two slow sinusoids per axis
         freqs = style.uniform(0.2, 0.7, (2, 2))

@@ -68,7 +68,8 @@ def test_episode_arrays(episode):
         axis=1,
     )
     np.testing.assert_allclose(episode.head[:, :3, 0], view, atol=1e-9)
-    assert 0.4 < pitch[-40:].mean() < 0.5  # default head_pitch 0.5, a little less while lifting
+    gap = episode.gap.head_pitch  # the default: the box in view; a little less while lifting
+    assert gap - 0.15 < pitch[-40:].mean() < gap
 
 
 def test_seed_gives_the_robot_envs_initial_conditions(make_env, episode):

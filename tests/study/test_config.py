@@ -1,0 +1,81 @@
+"""The study's settings: presets, and a bad setting is one named error before anything runs."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from dexroam_train.study import plan
+from dexroam_train.study.config import ABLATIONS, RECIPES, SIZES, StudyConfig, StudySettingError
+
+
+def test_presets_fill_only_what_is_left_null():
+    s = StudyConfig(size="smoke", steps=7).resolved()
+    assert s.steps == 7  # explicit wins
+    assert s.robot_budgets == SIZES["smoke"]["robot_budgets"]
+    assert s.eval_episodes == SIZES["smoke"]["eval_episodes"]
+    default = StudyConfig().resolved()
+    assert default.robot_demos == max(default.robot_budgets) + default.num_val_episodes
+
+
+@pytest.mark.parametrize(
+    "change, setting",
+    [
+        (dict(size="huge"), "study.size"),
+        (dict(recipes=["robot_only", "cotrian"]), "study.recipes"),
+        (dict(recipes=[]), "study.recipes"),
+        (dict(ablations=["no_eyes"]), "study.ablations"),
+        (dict(seeds=[]), "study.seeds"),
+        (dict(seeds=[0, 0]), "study.seeds"),
+        (dict(robot_budgets=[0, 5]), "study.robot_budgets"),
+        (dict(ablation_budget=7), "study.ablation_budget"),
+        (dict(eval_episodes=0), "study.eval_episodes"),
+        (dict(task="stack_cups"), "study.task"),
+        (dict(policy="act"), "study.policy"),
+        (dict(action_mode="delta"), "study.action_mode"),
+        (dict(n_action_steps=32), "study.n_action_steps"),
+        (dict(robot_demo_seed=5), "study.robot_demo_seed"),  # overlaps the evaluation's scenes
+        (dict(gap={"height": 2.5}), "study.gap.height"),
+        (dict(gap={"speed": 0.1}), "study.gap.speed"),
+        (dict(gap={"heigth": 1.8}), "study.gap.heigth"),
+    ],
+)
+def test_a_bad_setting_is_one_named_error(change, setting):
+    with pytest.raises(StudySettingError) as e:
+        dataclasses.replace(StudyConfig(), **change).resolved()
+    assert str(e.value).startswith(setting + ":"), str(e.value)
+
+
+def test_null_gap_entries_keep_the_human_default():
+    from dexroam_train.sim.human import HumanGap
+
+    s = StudyConfig(gap={"height": None, "speed": 2.0})
+    assert s.human_gap() == dataclasses.replace(HumanGap(), speed=2.0)
+
+
+def test_jobs_cover_every_cell_and_train_each_stage_1_first():
+    s = StudyConfig(size="default").resolved()
+    jobs = plan.jobs(s)
+    cells = {(j.recipe, j.budget, j.seed) for j in jobs if j.ablation is None}
+    assert cells == {(r, b, k) for r in RECIPES for b in s.robot_budgets for k in s.seeds}
+    ablations = {(j.ablation, j.seed) for j in jobs if j.ablation is not None}
+    assert ablations == {(a, k) for a in ABLATIONS for k in s.seeds}
+    assert len({j.name for j in jobs}) == len(jobs)
+    # the first len(seeds) jobs are two-stage, one per seed: they train the shared stage 1s
+    first = jobs[: len(s.seeds)]
+    assert all(j.two_stage for j in first) and {j.seed for j in first} == set(s.seeds)
+
+
+def test_commands_are_the_project_commands():
+    s = StudyConfig(size="smoke").resolved()
+    p = plan.Paths(__import__("pathlib").Path("/r"))
+    job = plan.Job("cotrain", 1, 0, "no_hands")
+    train = plan.shown(plan.train_command(s, p, job))
+    assert train.startswith("python -m dexroam_train policy=groot_tiny recipe=cotrain")
+    assert "data.human.roots=[/r/datasets/human_no_hands]" in train
+    robot_only = plan.shown(plan.train_command(s, p, plan.Job("robot_only", 1, 0)))
+    assert "data.human.roots=[]" in robot_only
+    human = plan.shown(plan.convert_human_command(s, p, "no_temporal"))
+    assert "source=human_capture" in human and "source.reader.temporal.enabled=false" in human
+    assert "source.reader.temporal.robot_dataset=/r/datasets/robot" in human
