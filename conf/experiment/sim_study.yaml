@@ -26,8 +26,8 @@ study:
   image_size: null           # [H, W] of each head view, robot and human (default [48, 64])
   policy: groot_tiny         # groot_tiny | pi05_tiny
   action_mode: relative      # relative (the paper's) | absolute
-  steps: null                # training steps per run (default 1500)
-  pretrain_steps: null       # stage-1 steps of the two-stage recipes (default 1500)
+  steps: null                # training steps per run (default 1000)
+  pretrain_steps: null       # stage-1 steps of the two-stage recipes (default 1000)
   batch_size: null
   chunk_size: null
   n_action_steps: null       # actions executed per predicted chunk

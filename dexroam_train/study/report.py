@@ -131,7 +131,7 @@ def plot(cells: list[Cell], s: StudyConfig, path: Path) -> Path:
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5))
     offsets = {r: (i - 1.5) * 0.012 for i, r in enumerate(LABELS)}
-    span = max(s.robot_budgets) - min(s.robot_budgets) or 1
+    span = (max(s.robot_budgets) - min(s.robot_budgets)) or max(s.robot_budgets)
     for recipe in LABELS:
         row = sorted(
             (c for c in cells if c.recipe == recipe and c.ablation is None), key=lambda c: c.budget
@@ -144,8 +144,9 @@ def plot(cells: list[Cell], s: StudyConfig, path: Path) -> Path:
         ax.errorbar(x, y, yerr=err, marker="o", capsize=3, label=LABELS[recipe])
     for c in cells:
         if c.ablation is not None:
+            shift = 0.05 if c.ablation == "no_temporal" else 0.08
             ax.errorbar(
-                [c.budget + 0.04 * span],
+                [c.budget + shift * span],
                 [c.rate],
                 yerr=[[c.rate - c.ci95[0]], [c.ci95[1] - c.rate]],
                 marker="x" if c.ablation == "no_temporal" else "s",

@@ -12,6 +12,7 @@ import json
 import os
 import shutil
 import subprocess
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
@@ -64,8 +65,13 @@ class StudyRunner:
     def __init__(self, settings: StudyConfig, root: Path, say=print):
         self.s = settings
         self.p = plan.Paths(root)
-        self.say = say
+        self._lock = threading.Lock()  # one line at a time from the worker threads
+        self.say = lambda line: self._locked(say, line)
         self.timeline = Timeline()
+
+    def _locked(self, say, line: str) -> None:
+        with self._lock:
+            say(line)
 
     # ------------------------------------------------------------------ one step
     def step(self, phase: str, name: str, command: list[str], done: Path | None) -> Step:
