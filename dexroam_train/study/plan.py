@@ -7,6 +7,7 @@ Folders under the study's output directory R:
     datasets/robot     robot demos converted (source=dexroam_hdf5)
     datasets/human     human captures converted through every alignment stage (source=human_capture)
     datasets/human_no_temporal, datasets/human_no_hands   the ablations' conversions
+    datasets/human_retargeted_absolute   the paper's "before alignment" stage (distribution)
     distribution/      MMD / SWD / PCA of human vs robot actions, before and after alignment
     runs/<job>/        one training run per recipe, robot budget and seed (stage 1 in stage1/)
     eval/<job>/        its closed-loop evaluation
@@ -147,9 +148,12 @@ def convert_robot_command(s: StudyConfig, p: Paths, language: str) -> list[str]:
     )
 
 
-# what each human conversion leaves out (the ablations), as converter overrides
+# what each human conversion leaves out, as converter overrides: the ablations, and the paper's
+# "before alignment" stage of the distribution table (retargeted, absolute, not resampled)
+STAGE0 = "retargeted_absolute"
 ABLATION_OVERRIDES = {
     None: [],
+    STAGE0: [f"stage={STAGE0}"],
     "no_temporal": ["source.reader.temporal.enabled=false"],
     # the hands stage off: the XHand joints stay at 0 (open), what the robot gets without
     # retargeting the human fingers onto its hand
@@ -169,10 +173,15 @@ def convert_human_command(s: StudyConfig, p: Paths, ablation: str | None = None)
         "source.reader.crop_size=null",  # the simulated views are already the robot's 4:3
         f"source.reader.image_size=[{w},{h}]",
         f"fps={CONTROL_HZ}",
-        f"action_mode={s.action_mode}",
+        f"action_mode={'absolute' if ablation == STAGE0 else s.action_mode}",
         *ABLATION_OVERRIDES[ablation],
         "progress=false",
     )
+
+
+def human_conversions(s: StudyConfig) -> list[str | None]:
+    """The human datasets the study converts: all stages, each ablation, the stage-0 one."""
+    return [None, *s.ablations, STAGE0]
 
 
 def distribution_command(s: StudyConfig, p: Paths) -> list[str]:
@@ -182,6 +191,7 @@ def distribution_command(s: StudyConfig, p: Paths) -> list[str]:
         "distribution",
         f"human={p.human()}",
         f"robot={p.robot}",
+        f"human_stage0={p.human(STAGE0)}",  # robot stage 0: absolute actions from its states
         *([f"human_raw_relative={raw}"] if "no_temporal" in s.ablations else []),
         f"out_dir={p.distribution}",
     )

@@ -142,7 +142,7 @@ class StudyRunner:
             "conversion",
             [("robot", plan.convert_robot_command(self.s, self.p, language), self.p.robot / info)],
         )
-        human = [None, *self.s.ablations]
+        human = plan.human_conversions(self.s)
         self.parallel(
             "conversion",
             [
