@@ -16,7 +16,7 @@ study:
   task: box_lift
   recipes: [robot_only, cotrain, pretrain_ft, pretrain_cotrain_ft]
   ablations: [no_temporal, no_hands]   # Cotrain with human data converted without that stage
-  robot_budgets: null        # robot demos per run (default [5, 10, 20]; full [10, 25, 50])
+  robot_budgets: null        # robot demos per run (default [5, 20]; full [10, 25, 50])
   human_episodes: null       # human demos, all used by every recipe with human data (default 20)
   seeds: null                # training seeds (default [0, 1])
   ablation_budget: null      # the robot budget of the ablation runs (default 5)
@@ -26,8 +26,8 @@ study:
   image_size: null           # [H, W] of each head view, robot and human (default [48, 64])
   policy: groot_tiny         # groot_tiny | pi05_tiny
   action_mode: relative      # relative (the paper's) | absolute
-  steps: null                # training steps per run (default 1000)
-  pretrain_steps: null       # stage-1 steps of the two-stage recipes (default 1000)
+  steps: null                # training steps per run (default 800)
+  pretrain_steps: null       # stage-1 steps of the two-stage recipes (default 800)
   batch_size: null
   chunk_size: null
   n_action_steps: null       # actions executed per predicted chunk
