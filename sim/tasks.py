@@ -4,7 +4,8 @@ progress milestones and a success predicate.
 - `box_lift` (bimanual, the easier task): a box with a U-shaped vertical bar handle on each side
   stands on a table in front of the robot; grasp both handles and lift the box by 8 cm, level.
   Milestones: reached (both palms at their handles), grasped (both hands touch the box), lifted
-  (box 3 cm up, both hands on it), held (8 cm up, tilted < 20 deg, both hands on it).
+  (box 3 cm up, both hands on it), held (8 cm up, tilted < 20 deg, both hands on it, both palms
+  at their handles).
 - `pick_place` (mobile): a block lies on a counter 0.7-0.9 m ahead of the robot, a bin beside
   it; drive to the counter, grasp the block with the right hand, lift it, place it in the bin.
   Milestones: reached (right palm at the block), grasped (right fingers and thumb touch it),
@@ -310,7 +311,8 @@ class BoxLift(Task):
             "reached": near,
             "grasped": on,
             "lifted": on and rise > 0.03,
-            "held": on and level and rise > self.lift_goal,
+            # by the handles: squeezing the box's sides lifts it too, but is not the task
+            "held": near and on and level and rise > self.lift_goal,
         }
 
     def success(self, data: mujoco.MjData) -> bool:
