@@ -88,8 +88,14 @@ class StudyRunner:
         with log.open("w") as f:
             f.write(plan.shown(command) + "\n")
             f.flush()
+            # in the study's folder: whatever the user's current folder holds (a stray `h2.py`
+            # shadows the HTTP/2 package `python -m` would import from there) stays out of it
             status = subprocess.call(
-                command, stdout=f, stderr=subprocess.STDOUT, env={**os.environ, **CHILD_ENV}
+                command,
+                stdout=f,
+                stderr=subprocess.STDOUT,
+                env={**os.environ, **CHILD_ENV},
+                cwd=self.p.root,
             )
         st.seconds = time.perf_counter() - start
         self.timeline.steps.append(st)
@@ -209,7 +215,7 @@ def run_study(settings: StudyConfig, root: str | Path) -> dict[str, Path]:
     """Run the study with `settings` (resolved and checked) in `root`; returns the report's
     files."""
     resolved = settings.resolved()
-    return StudyRunner(resolved, Path(root)).run()
+    return StudyRunner(resolved, Path(root).resolve()).run()
 
 
 def settings_from_node(node: Any) -> StudyConfig:
