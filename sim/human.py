@@ -19,11 +19,12 @@ of the teleoperator's nominal durations, minimum-jerk, no tremor, no aim-miss. P
 1/600 s; poses, keypoints and the head cameras' images are sampled at `fps`.
 
 Measured (box_lift, the human in its own scene, seeds 1000-1019, 2026-12-21, the project's loaded
-2-core machine, llvmpipe):
+2-core machine, llvmpipe; success = held by the handles, both palms within 6 cm of them):
 
-- success: default gap **20/20**, `HumanGap.robot_like()` **20/20**; hand_scale 1.08 or more
-  grasps less reliably (seeds 1000, 1004, 1014: 1.08 -> 1-2 of 3, 1.25 -> 1-2 of 3; the closing
-  fingers drag the bar toward the wrist and the box tilts past 20 deg), 0.8 -> 3 of 3;
+- success: default gap **20/20**, `HumanGap.robot_like()` **20/20**, hand_scale 0.8 **20/20**,
+  1.2 and 1.25 **20/20** (default gap otherwise); the hands turn 0.7 of the box's yaw (`YAW_FOLLOW`):
+  keeping the heading's yaw lost the bar on the side the box's face turns toward from ~0.2 rad of
+  yaw (13/20), turning all the way tilted the box past 20 deg when lifted (7/20);
 - time: ~2.3 s per episode without rendering, ~5 s with both views at 96 x 128 or 24 x 32
   (224 frames at 30 fps, 7.5 s of physics at 1/600 s);
 - viewpoint: standing at the box, the box is 65-70 deg below the horizon and the views reach
@@ -132,7 +133,7 @@ class HumanGap:
                 np.clip(ref["shoulder_width"], *HUMAN_GAP_RANGES["shoulder_width"])
             ),
             # a human hand of the nominal size: the XHand (0.206 m, hand_scale 1.08) is not
-            # human-proportioned, and hands from 1.08 up grasp the bars less reliably (module docstring)
+            # human-proportioned
             hand_scale=1.0,
             speed=1.0,
             walk_in=0.0,
@@ -190,6 +191,12 @@ SWAY = 0.02  # m peak to peak, once per stride
 ARM_SWING = 0.04  # m forward and back while walking
 FOOT_LIFT = 0.05
 TOE_IN = 0.1  # rad the fingers point toward the midline when holding the box (as the robot's)
+# The hands turn with the box, this fraction of its yaw to the heading. Keeping the heading's yaw
+# (as the robot's wrists do) fails from ~0.2 rad of box yaw: on the side whose face turns toward
+# the palm (the right hand for a negative yaw, the left for a positive one) the long fingertips
+# hit the face, push the box round and the bar out of the hand (seeds 1000-1019: 13/20). Turning
+# all the way (1.0) seats the bars so that the box pitches out of level when lifted (7/20).
+YAW_FOLLOW = 0.7
 BAR_MARGIN = 0.003  # m between the bar and the middle finger's proximal phalanx at the grasp
 
 
@@ -459,11 +466,22 @@ class HumanDemonstrator:
         return float(np.arctan2(local[1], local[0]))
 
     # ------------------------------------------------------------------ planning
+    def _box_yaw(self) -> float:
+        """The box's yaw in the world (the heading its side faces run along)."""
+        R = self.task.box_pose(self.data)[:3, :3]
+        return float(math.atan2(R[1, 0], R[0, 0]))
+
+    def _hand_yaw(self, heading: float) -> float:
+        """The grasp frames' yaw (before the toe-in): `YAW_FOLLOW` of the way from `heading` to
+        the box's."""
+        return heading + YAW_FOLLOW * float(geo.wrap_angle(self._box_yaw() - heading))
+
     def _grasp_wrist(self, side: str, heading: float, up: float = 0.0) -> np.ndarray:
-        """The wrist pose that puts the bar across the palm just short of the knuckles."""
+        """The wrist pose that puts the bar across the palm just short of the knuckles, the
+        hand turned toward the box's yaw (`YAW_FOLLOW`), toed in."""
         task, d, s = self.task, self.data, self.dims.hand_scale
         toe = -TOE_IN if side == "left" else TOE_IN
-        R = geo.rot_z(np.array(heading + toe)) @ PALM_INWARD[side]
+        R = geo.rot_z(np.array(self._hand_yaw(heading) + toe)) @ PALM_INWARD[side]
         geo_mid = hm.LONG_FINGER_GEOMETRY["middle"]
         z_bar = (
             geo_mid[1][2] * s - task.handle_radius - geo_mid[3] * hm.finger_girth(s) - BAR_MARGIN
@@ -611,9 +629,9 @@ class HumanDemonstrator:
         )
         work.head = np.array([float(np.clip(self._look_yaw(work, box), -0.6, 0.6)), work_pitch])
         behind = {}
+        Rz = geo.rot_z(np.array(self._hand_yaw(heading)))  # behind and outside along the hands
         for side in hm.SIDES:
             T = self._grasp_wrist(side, heading)
-            Rz = geo.rot_z(np.array(heading))
             behind[side] = geo.make_pose(
                 T[:3, :3], T[:3, 3] + Rz @ np.array([-0.08, 0.04 * _OUT[side], 0.0])
             )
