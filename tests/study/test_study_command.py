@@ -84,10 +84,9 @@ def test_the_same_command_continues_without_running_anything_again(smoke_study):
 @pytest.mark.parametrize(
     "override, named",
     [
+        # (every setting's check in-process: test_config.py; here: through the command line)
         ("study.recipes=[robot_only,cotrian]", "study.recipes"),
-        ("study.seeds=[]", "study.seeds"),
         ("study.gap.height=2.5", "study.gap.height"),
-        ("study.size=huge", "study.size"),
         ("policy=pi05_tiny", "policy=pi05_tiny"),  # the study sets the runs itself
     ],
 )
