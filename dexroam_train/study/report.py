@@ -53,10 +53,17 @@ class Cell:
         return wilson_interval(self.successes, self.episodes)
 
 
-def collect(s: StudyConfig, p: plan.Paths) -> list[Cell]:
+def collect(s: StudyConfig, p: plan.Paths) -> tuple[list[Cell], list[plan.Job]]:
+    """The cells of the evaluated runs, and the runs not evaluated (yet: a study in progress or
+    stopped is reported as far as it got)."""
     groups: dict[tuple, list[tuple[int, dict]]] = {}
+    missing = []
     for job in plan.jobs(s):
-        result = json.loads((p.eval(job) / "closed_loop.json").read_text())
+        path = p.eval(job) / "closed_loop.json"
+        if not path.exists():
+            missing.append(job)
+            continue
+        result = json.loads(path.read_text())
         groups.setdefault((job.recipe, job.budget, job.ablation), []).append((job.seed, result))
     cells = []
     for (recipe, budget, ablation), rows in groups.items():
@@ -73,7 +80,7 @@ def collect(s: StudyConfig, p: plan.Paths) -> list[Cell]:
                 sum(r["mean_progress"] * r["episodes"] for _, r in rows) / n,
             )
         )
-    return cells
+    return cells, missing
 
 
 def verdict(cells: list[Cell], budgets: list[int]) -> list[str]:
@@ -188,7 +195,7 @@ def _distribution_lines(p: plan.Paths) -> list[str]:
 
 
 def write_report(s: StudyConfig, p: plan.Paths, timeline: Any) -> dict[str, Path]:
-    cells = collect(s, p)
+    cells, missing = collect(s, p)
     out = p.report
     out.mkdir(parents=True, exist_ok=True)
     human = json.loads((p.demos_human / "human_summary.json").read_text())
@@ -226,6 +233,7 @@ def write_report(s: StudyConfig, p: plan.Paths, timeline: Any) -> dict[str, Path
         "## Success against robot budget",
         "",
         *table,
+        *(["", f"Not evaluated (yet): {', '.join(j.name for j in missing)}."] if missing else []),
         "",
         f"![success vs budget]({png.name})",
         "",
@@ -248,6 +256,7 @@ def write_report(s: StudyConfig, p: plan.Paths, timeline: Any) -> dict[str, Path
         "settings": asdict(s),
         "cells": [{**asdict(c), "rate": c.rate, "ci95": list(c.ci95)} for c in cells],
         "verdict": verdict(cells, s.robot_budgets),
+        "not_evaluated": [j.name for j in missing],
         "human_demos": {k: v for k, v in human.items() if k != "episodes"},
         "robot_demos": {k: v for k, v in robot.items() if k != "episodes"},
         "time": timeline.by_phase(),
