@@ -302,17 +302,21 @@ def sim_human(a: argparse.Namespace) -> list[str]:
         fail(f"{PROG} sim-human: error: {e}")
     w, h = a.view_size
     with tqdm(total=a.episodes, desc="sim-human", unit="episode", disable=a.no_progress) as bar:
-        summary = record_human_captures(
-            a.out,
-            task=a.task,
-            episodes=a.episodes,
-            seed=a.seed,
-            gap=gap,
-            image_size=(h, w),
-            fps=a.fps,
-            tracking_noise=not a.no_tracking_noise,
-            on_attempt=lambda row: bar.update(int(row["success"])),
-        )
+        try:
+            summary = record_human_captures(
+                a.out,
+                task=a.task,
+                episodes=a.episodes,
+                seed=a.seed,
+                gap=gap,
+                image_size=(h, w),
+                fps=a.fps,
+                tracking_noise=not a.no_tracking_noise,
+                on_attempt=lambda row: bar.update(int(row["success"])),
+            )
+        except RuntimeError as e:  # too few episodes succeeded: what was kept stays, exit 1
+            print(f"{PROG} sim-human: {e}", file=sys.stderr)
+            sys.exit(1)
     tasks = a.out / "tasks.yaml"
     return [
         f"wrote {summary['written']} simulated-human recorder captures ({a.task}: "

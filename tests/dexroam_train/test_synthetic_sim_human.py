@@ -1,0 +1,91 @@
+"""`python -m dexroam_train.synthetic sim-human` as a user runs it: the simulated human's recorder
+captures, then the convert command it prints (placeholders filled), read back with stock
+LeRobotDataset; its gap flags are the simulator's; a gap outside its range exits 2 naming it."""
+
+from __future__ import annotations
+
+import os
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+ENV = dict(os.environ, HF_HUB_OFFLINE="1", MUJOCO_GL="egl", OMP_NUM_THREADS="1")
+
+
+def _run(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, *args], cwd=cwd, capture_output=True, text=True, env=ENV, timeout=900
+    )
+
+
+def test_the_gap_flags_are_the_simulators_gap():
+    from dexroam_train.sim.human import HUMAN_GAP_RANGES, HumanGap
+    from dexroam_train.synthetic import HUMAN_GAP
+
+    assert {k: (lo, hi) for k, (_, lo, hi) in HUMAN_GAP.items()} == HUMAN_GAP_RANGES
+    assert set(HUMAN_GAP) == set(HumanGap.__dataclass_fields__)
+
+
+def test_sim_human_writes_captures_the_converter_reads(tmp_path):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from dexroam_train.core.dataset_meta import DexroamDatasetMetadata
+
+    captures, robot = tmp_path / "captures", tmp_path / "robot"
+    made = _run(
+        [
+            "-m",
+            "dexroam_train.synthetic",
+            "sim-human",
+            str(captures),
+            "--episodes=1",
+            "--seed=5000",
+            "--view-size=32x24",
+            "--height=1.85",  # a gap of its own: taller, slower, no walk
+            "--speed=1.2",
+            "--walk-in=0",
+            "--no-progress",
+        ],
+        tmp_path,
+    )
+    assert made.returncode == 0, made.stderr[-2000:]
+    assert sorted(p.name for p in captures.glob("*.h5")) == ["episode0001.h5"]
+    assert "'height': 1.85" in made.stdout and "'speed': 1.2" in made.stdout
+    # a robot dataset of the task for temporal alignment: the scripted teleoperator's, converted
+    teleop = _run(
+        ["-m", "dexroam_train.sim.teleop", str(tmp_path / "robot_hdf5"), "--episodes", "1",
+         "--image-size", "24", "32", "--no-progress"],
+        tmp_path,
+    )  # fmt: skip
+    assert teleop.returncode == 0, teleop.stderr[-2000:]
+    conv = _run(
+        ["-m", "dexroam_train.convert", "source=dexroam_hdf5", f"input={tmp_path / 'robot_hdf5'}",
+         f"output={robot}", "task=lift the box with both hands", "fps=10", "progress=false"],
+        tmp_path,
+    )  # fmt: skip
+    assert conv.returncode == 0, conv.stderr[-2000:]
+    (line,) = [ln.strip() for ln in made.stdout.splitlines() if "dexroam_train.convert" in ln]
+    line = line.replace("<human dataset>", str(tmp_path / "human"))
+    line = line.replace("<robot dataset>", str(robot))
+    args = shlex.split(line)
+    assert args[:3] == ["python", "-m", "dexroam_train.convert"] and "<" not in line
+    human = _run([*args[1:], "progress=false"], tmp_path)
+    assert human.returncode == 0, human.stderr[-2000:]
+    ds = LeRobotDataset("local/dexroam", root=tmp_path / "human", video_backend="pyav")
+    (episode,) = DexroamDatasetMetadata(tmp_path / "human").episodes
+    assert ds.num_episodes == 1 and episode.source == "human"
+    assert episode.task == "lift the box with both hands"  # from the tasks.yaml it wrote
+    # resampled to the robot episode's length (temporal alignment), at the robot's view size
+    robot_ds = LeRobotDataset("local/dexroam", root=robot, video_backend="pyav")
+    assert ds.num_frames == robot_ds.num_frames
+    assert tuple(ds[0]["observation.images.head_stereo_left"].shape) == (3, 24, 32)
+
+
+def test_a_gap_outside_its_range_is_one_named_error(tmp_path):
+    bad = _run(
+        ["-m", "dexroam_train.synthetic", "sim-human", str(tmp_path / "x"), "--arm-scale=2"],
+        tmp_path,
+    )
+    assert bad.returncode == 2
+    assert "human.arm_scale" in bad.stderr and "Traceback" not in bad.stderr
