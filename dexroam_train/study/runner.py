@@ -178,9 +178,7 @@ class StudyRunner:
         start = time.perf_counter()
 
         def one(job: plan.Job) -> None:
-            self.step(
-                "training", job.name, plan.train_command(self.s, self.p, job), self._trained(job)
-            )
+            self.step("training", job.name, self._train_command(job), self._trained(job))
             self.step(
                 "evaluation",
                 job.name,
@@ -195,6 +193,17 @@ class StudyRunner:
 
     def _trained(self, job: plan.Job) -> Path:
         return self.p.run(job) / "results.json"
+
+    def _train_command(self, job: plan.Job) -> list[str]:
+        """The run's command; a run killed after a checkpoint resumes from it (the trainer's
+        `resume=true` with the same settings), one killed before any starts again."""
+        command = plan.train_command(self.s, self.p, job)
+        run = self.p.run(job)
+        if (run / "checkpoints" / "last").exists() and not self._trained(job).exists():
+            return [*command, "resume=true"]
+        if run.exists() and not self._trained(job).exists():
+            shutil.rmtree(run)
+        return command
 
     # ------------------------------------------------------------------ all
     def run(self) -> dict[str, Path]:
