@@ -177,11 +177,18 @@ def plot(cells: list[Cell], s: StudyConfig, path: Path) -> Path:
 def _phase_table(timeline: Any) -> list[str]:
     rows = timeline.by_phase()
     lines = ["| phase | steps run (of) | process time | wall clock |", "|---|---|---|---|"]
+    shared = "training + evaluation"  # one pool runs both: their wall clock is shared
     for phase, r in rows.items():
-        lines.append(
-            f"| {phase} | {r['run']} ({r['steps']}) | {r['cpu_seconds'] / 60:.1f} min | "
-            f"{r['wall_seconds'] / 60:.1f} min |"
+        wall = (
+            "(see below)"
+            if phase in ("training", "evaluation")
+            else (f"{r['wall_seconds'] / 60:.1f} min")
         )
+        lines.append(
+            f"| {phase} | {r['run']} ({r['steps']}) | {r['cpu_seconds'] / 60:.1f} min | {wall} |"
+        )
+    if shared in timeline.wall:
+        lines.append(f"| {shared} | | | {timeline.wall[shared] / 60:.1f} min |")
     if "total" in timeline.wall:
         lines.append(f"| total | | | {timeline.wall['total'] / 60:.1f} min |")
     return lines
