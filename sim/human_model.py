@@ -267,17 +267,7 @@ def _add_body(worldbody: ET.Element, dims: BodyDims) -> None:
         size="0.027 0.085 0.04",
         rgba=HEADSET,
     )
-    half = rm.ZED_MINI_BASELINE / 2.0
-    for name, y in zip(rm.CAMERAS, (half, -half)):
-        # MuJoCo cameras look along their -z with +y up: x_cam = -y_head, y_cam = +z_head
-        ET.SubElement(
-            head,
-            "camera",
-            name=name,
-            pos=_fmt([0.0, y, 0.0]),
-            xyaxes="0 -1 0 0 0 1",
-            fovy=_fmt([rm.CAMERA_FOVY]),
-        )
+    rm.add_stereo_cameras(head, at=(0.0, 0.0, 0.0))  # the head frame is between the eyes
     segments = {
         "upper_arm": (dims.upper_arm, 0.045 * g, SHIRT),
         "forearm": (dims.forearm, 0.035 * g, SKIN),

@@ -277,7 +277,9 @@ def _arm_link_geometry(body: ET.Element, link: str, child_xyz) -> None:
         )
 
 
-def _add_cameras(head: ET.Element) -> None:
+def add_stereo_cameras(head: ET.Element, at=(0.062, 0.0, 0.04)) -> None:
+    """The ZED Mini pair on a head body, centred at `at` (the robot's head by default; the
+    simulated human's headset uses its own origin)."""
     # MuJoCo cameras look along their -z with +y up: x_cam = -y_head, y_cam = +z_head gives a
     # view along the head's +x (forward). The left view sits at +y.
     half = ZED_MINI_BASELINE / 2.0
@@ -286,7 +288,7 @@ def _add_cameras(head: ET.Element) -> None:
             head,
             "camera",
             name=name,
-            pos=_fmt([0.062, y, 0.04]),
+            pos=_fmt([at[0], at[1] + y, at[2]]),
             xyaxes="0 -1 0 0 0 1",
             fovy=_fmt([CAMERA_FOVY]),
         )
@@ -413,6 +415,6 @@ def add_robot(worldbody: ET.Element, actuators: ET.Element) -> None:
     for arm in ARMS:
         ee = bodies[EE_SITES[arm]]
         ET.SubElement(ee, "site", name=EE_SITES[arm], size="0.01", rgba="0 0 1 0.5", group="4")
-    _add_cameras(bodies["head_link"])
+    add_stereo_cameras(bodies["head_link"])
     for side, arm in zip(SIDES, ARMS):
         add_hand(bodies[EE_SITES[arm]], side, actuators)
