@@ -30,14 +30,8 @@ TASK_MAP_FILE = "tasks.yaml"
 
 def root_frames(pelvis: np.ndarray) -> np.ndarray:
     """(T, 4, 4) the paper's human root frame F_H in the world: the pelvis dropped to the floor,
-    heading = the pelvis's forward axis projected on the floor (x forward, y left, z up)."""
-    fwd = np.array(pelvis[:, :3, 0], copy=True)
-    fwd[:, 2] = 0.0
-    fwd /= np.linalg.norm(fwd, axis=1, keepdims=True)
-    yaw = np.arctan2(fwd[:, 1], fwd[:, 0])
-    position = np.array(pelvis[:, :3, 3], copy=True)
-    position[:, 2] = 0.0
-    return geo.make_pose(geo.rot_z(yaw), position)
+    heading = the pelvis's forward axis on the floor (x forward, y left, z up)."""
+    return geo.planar_to_matrix(geo.matrix_to_planar(pelvis))
 
 
 def episode_motion(episode: Any) -> Any:
@@ -47,13 +41,14 @@ def episode_motion(episode: Any) -> Any:
     from dexroam_train.data_adapters.synthetic.motion import PHASES, TaskMotion
 
     root = root_frames(episode.pelvis)
-    yaw = np.unwrap(np.arctan2(root[:, 1, 0], root[:, 0, 0]))
+    base_pose = geo.matrix_to_planar(root)
+    base_pose[:, 2] = geo.unwrap_yaw(base_pose[:, 2])
     T = len(episode.timestamps)
     return TaskMotion(
         task=episode.task,
         fps=float(episode.fps),
         timestamps=np.asarray(episode.timestamps, dtype=np.float64),
-        base_pose=np.column_stack([root[:, 0, 3], root[:, 1, 3], yaw]),
+        base_pose=base_pose,
         root=root,
         pelvis=episode.pelvis,
         chest=episode.chest,
