@@ -156,6 +156,12 @@ def _sim_human_parser(sub: Any) -> None:
     human.add_argument(
         "--no-tracking-noise", action="store_true", help="exact joint poses (tests, zero gap)"
     )
+    human.add_argument(
+        "--scene-spread",
+        type=float,
+        default=1.0,
+        help="fraction of the task's initial-condition ranges drawn, 0..1 (default 1)",
+    )
     human.add_argument("--no-progress", action="store_true")
     gap = human.add_argument_group("embodiment gap (defaults: sim.human.HumanGap)")
     for name, (unit, lo, hi) in HUMAN_GAP.items():
@@ -292,12 +298,14 @@ def sim_human(a: argparse.Namespace) -> list[str]:
 
     from dexroam_train.sim.errors import SimSettingError
     from dexroam_train.sim.human import HumanGap
+    from dexroam_train.sim.tasks import check_scene_spread
     from dexroam_train.study.human_captures import record_human_captures
 
     given = {k: getattr(a, k) for k in HUMAN_GAP if getattr(a, k) is not None}
     gap = dataclasses.replace(HumanGap.robot_like() if a.robot_like else HumanGap(), **given)
     try:
         gap.check()
+        check_scene_spread(a.scene_spread)
     except SimSettingError as e:
         fail(f"{PROG} sim-human: error: {e}")
     w, h = a.view_size
@@ -312,6 +320,7 @@ def sim_human(a: argparse.Namespace) -> list[str]:
                 image_size=(h, w),
                 fps=a.fps,
                 tracking_noise=not a.no_tracking_noise,
+                scene_spread=a.scene_spread,
                 on_attempt=lambda row: bar.update(int(row["success"])),
             )
         except RuntimeError as e:  # too few episodes succeeded: what was kept stays, exit 1

@@ -84,6 +84,7 @@ class ClosedLoopSettings:
     control_hz: float = 10.0
     max_steps: int | None = None
     terminate_on_success: bool = True
+    scene_spread: float = 1.0
     action_mode: str | None = None
     videos: int = 2
     video_view: str = "overview"
@@ -126,6 +127,11 @@ def check_settings(s: ClosedLoopSettings) -> ClosedLoopSettings:
         raise ClosedLoopSettingError("videos", s.videos, "an integer >= 0")
     if s.video_view not in VIDEO_VIEWS:
         raise ClosedLoopSettingError("video_view", s.video_view, f"one of {list(VIDEO_VIEWS)}")
+    ok = isinstance(s.scene_spread, (int, float)) and not isinstance(s.scene_spread, bool)
+    if not ok or not 0 <= s.scene_spread <= 1:
+        raise ClosedLoopSettingError(
+            "scene_spread", s.scene_spread, "a number in [0, 1] (the task's ranges drawn)"
+        )
     if s.max_steps is not None and (not _is_int(s.max_steps) or s.max_steps < 1):
         raise ClosedLoopSettingError("max_steps", s.max_steps, "an integer >= 1 or null")
     size = s.image_size
@@ -360,6 +366,7 @@ def make_env(s: ClosedLoopSettings, actor: Actor, render: bool) -> Any:
         control_hz=float(s.control_hz),
         max_steps=s.max_steps,
         terminate_on_success=s.terminate_on_success,
+        scene_spread=float(s.scene_spread),
         render_mode="rgb_array" if render else None,
     )
 

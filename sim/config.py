@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 from dexroam_train.core.action_space import ACTION_MODES
 from dexroam_train.sim.errors import SimSettingError
-from dexroam_train.sim.tasks import TASKS
+from dexroam_train.sim.tasks import TASKS, check_scene_spread
 
 __all__ = ["SimConfig", "SimSettingError"]
 
@@ -22,6 +22,7 @@ class SimConfig:
     control_hz: policy steps per second (the dataset's fps); physics_dt: physics step (s), a
         whole number of which make one control step.
     max_steps: control steps before truncation (None: the task's duration at control_hz).
+    scene_spread: the fraction of the task's initial-condition ranges drawn (`tasks`), 0..1.
     """
 
     task: str = "box_lift"
@@ -31,10 +32,12 @@ class SimConfig:
     physics_dt: float = 0.002
     max_steps: int | None = None
     terminate_on_success: bool = False
+    scene_spread: float = 1.0
 
     def __post_init__(self) -> None:
         if self.task not in TASKS:
             raise SimSettingError("task", self.task, f"one of {sorted(TASKS)}")
+        object.__setattr__(self, "scene_spread", check_scene_spread(self.scene_spread))
         if self.action_mode not in ACTION_MODES:
             raise SimSettingError("action_mode", self.action_mode, f"one of {ACTION_MODES}")
         size = tuple(self.image_size) if _is_pair(self.image_size) else None

@@ -59,6 +59,7 @@ class DexRoamSimEnv(gym.Env):
         physics_dt: float = 0.002,
         max_steps: int | None = None,
         terminate_on_success: bool = False,
+        scene_spread: float = 1.0,
         render_mode: str | None = None,
         render_size: tuple[int, int] = (240, 320),
     ):
@@ -70,13 +71,14 @@ class DexRoamSimEnv(gym.Env):
             physics_dt=physics_dt,
             max_steps=max_steps,
             terminate_on_success=terminate_on_success,
+            scene_spread=scene_spread,
         )
         if render_mode not in (None, "rgb_array"):
             raise SimSettingError("render_mode", render_mode, "None or 'rgb_array'")
         self.render_mode = render_mode
         self.render_size = _check_size("render_size", render_size)
         self.metadata = {**self.metadata, "render_fps": self.config.control_hz}
-        self.task = make_task(self.config.task)
+        self.task = make_task(self.config.task, self.config.scene_spread)
         self.action_space_decoder = ActionSpace.parse(self.config.action_mode)
         height, width = self.config.image_size
         self.model = compile_scene(

@@ -367,6 +367,7 @@ class HumanDemonstrator:
         gap: HumanGap | None = None,
         image_size: tuple[int, int] = (96, 128),
         fps: float = 30.0,
+        scene_spread: float = 1.0,
     ):
         self.gap = (gap or HumanGap()).check()
         self.dims = self.gap.dims
@@ -386,7 +387,7 @@ class HumanDemonstrator:
             )
         self.fps = float(fps)
         self.steps_per_frame = int(round(steps))
-        self.task: Task = make_task(task)
+        self.task: Task = make_task(task, scene_spread)
         if self.task.name != "box_lift":
             raise SimSettingError("task", task, "'box_lift' (the only scripted human task)")
         h, w = self.image_size
@@ -926,9 +927,10 @@ def run_human_episode(
     image_size: tuple[int, int] = (96, 128),
     fps: float = 30.0,
     render: bool = True,
+    scene_spread: float = 1.0,
 ) -> HumanEpisode:
     """One scripted human demonstration (see the module docstring)."""
-    demo = HumanDemonstrator(task, gap or HumanGap(), image_size, fps)
+    demo = HumanDemonstrator(task, gap or HumanGap(), image_size, fps, scene_spread)
     try:
         return demo.run(seed, render=render)
     finally:

@@ -11,6 +11,10 @@ progress milestones and a success predicate.
   Milestones: reached (right palm at the block), grasped (right fingers and thumb touch it),
   lifted (5 cm above the counter, held), placed (inside the bin, released).
 
+A task's initial conditions are uniform draws from its ranges; `scene_spread` (0..1, a setting of
+the env, the teleoperator, the simulated human and the closed-loop evaluation) shrinks every range
+about its middle: 1 is the task as documented, smaller is an easier scene to generalize over.
+
 Each milestone counts once reached in order (progress = the number reached / 4); `is_success`
 is the task's predicate evaluated on the current step. Grasps are contact physics: friction and
 finger closure, nothing is attached.
@@ -130,8 +134,15 @@ class Task(ABC):
     max_duration_s: float
     overview: dict  # the third-person camera of rollout videos (MjvCamera fields)
 
-    def __init__(self) -> None:
+    def __init__(self, scene_spread: float = 1.0) -> None:
         self.model: mujoco.MjModel | None = None
+        self.scene_spread = check_scene_spread(scene_spread)
+
+    def uniform(self, rng: np.random.Generator, low: float, high: float) -> float:
+        """A draw from [low, high] shrunk about its middle by `scene_spread` (1: the task's full
+        range, 0: always the middle); one rng draw either way, so a seed's scene only narrows."""
+        mid = 0.5 * (low + high)
+        return mid + self.scene_spread * (float(rng.uniform(low, high)) - mid)
 
     @abstractmethod
     def add_objects(self, worldbody: ET.Element) -> None:
@@ -278,12 +289,12 @@ class BoxLift(Task):
     def sample(self, rng: np.random.Generator) -> InitialConditions:
         dx, dy, dyaw = self.box_spread
         box = (
-            self.box_x + rng.uniform(-dx, dx),
-            rng.uniform(-dy, dy),
+            self.box_x + self.uniform(rng, -dx, dx),
+            self.uniform(rng, -dy, dy),
             self.table_height + self.box_half[2] + 1e-3,
-            rng.uniform(-dyaw, dyaw),
+            self.uniform(rng, -dyaw, dyaw),
         )
-        base = np.array([rng.uniform(-s, s) for s in self.base_spread])
+        base = np.array([self.uniform(rng, -s, s) for s in self.base_spread])
         return InitialConditions(base=base, objects={"box": np.array(box)})
 
     def place(self, data: mujoco.MjData, init: InitialConditions) -> None:
@@ -386,20 +397,21 @@ class PickPlace(Task):
         self.bin_mocap = int(model.body("bin").mocapid[0])
 
     def sample(self, rng: np.random.Generator) -> InitialConditions:
-        block_y = rng.uniform(-0.22, -0.08)
+        u = self.uniform
+        block_y = u(rng, -0.22, -0.08)
         block = (
-            self.block_x + rng.uniform(-0.03, 0.03),
+            self.block_x + u(rng, -0.03, 0.03),
             block_y,
             self.table_height + self.block_half[2] + 1e-3,
-            rng.uniform(-0.3, 0.3),
+            u(rng, -0.3, 0.3),
         )
         bin_ = (
-            self.block_x + rng.uniform(-0.02, 0.04),
-            block_y + rng.uniform(0.3, 0.36),
+            self.block_x + u(rng, -0.02, 0.04),
+            block_y + u(rng, 0.3, 0.36),
             self.table_height,
             0.0,
         )
-        base = np.array([rng.uniform(-0.1, 0.05), rng.uniform(-0.1, 0.1), rng.uniform(-0.2, 0.2)])
+        base = np.array([u(rng, -0.1, 0.05), u(rng, -0.1, 0.1), u(rng, -0.2, 0.2)])
         return InitialConditions(
             base=base, objects={"block": np.array(block), "bin": np.array(bin_)}
         )
@@ -442,8 +454,21 @@ class PickPlace(Task):
 TASKS: dict[str, type[Task]] = {BoxLift.name: BoxLift, PickPlace.name: PickPlace}
 
 
-def make_task(name: str) -> Task:
-    """A task by its registered name; an unknown name is an error naming the setting."""
+def check_scene_spread(value: object) -> float:
+    """`scene_spread` in [0, 1]: the fraction of the task's initial-condition ranges drawn."""
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and 0 <= value <= 1
+    if not ok:
+        raise SimSettingError(
+            "scene_spread",
+            value,
+            "a number in [0, 1] (1: the task's full initial-condition ranges)",
+        )
+    return float(value)
+
+
+def make_task(name: str, scene_spread: float = 1.0) -> Task:
+    """A task by its registered name, its initial conditions drawn from `scene_spread` of its
+    ranges; a bad name or spread is an error naming the setting."""
     if name not in TASKS:
         raise SimSettingError("task", name, f"one of {sorted(TASKS)}")
-    return TASKS[name]()
+    return TASKS[name](scene_spread)

@@ -95,6 +95,7 @@ def record_episodes(
     image_size: tuple[int, int] = (96, 128),
     action_mode: str = "relative",
     progress: bool = True,
+    scene_spread: float = 1.0,
 ) -> dict:
     """Attempt consecutive seeds from `seed` until `episodes` successful episodes are written to
     `out_dir` (at most `max_attempts`, default 2 * episodes); failed attempts are not kept.
@@ -105,7 +106,9 @@ def record_episodes(
     if not isinstance(max_attempts, int) or max_attempts < episodes:
         raise SimSettingError("max_attempts", max_attempts, f"an integer >= episodes ({episodes})")
     out_dir = Path(out_dir)
-    env = DexRoamSimEnv(task=task, action_mode=action_mode, image_size=image_size)
+    env = DexRoamSimEnv(
+        task=task, action_mode=action_mode, image_size=image_size, scene_spread=scene_spread
+    )
     from tqdm import tqdm
 
     started = time.perf_counter()
@@ -138,6 +141,7 @@ def record_episodes(
         "frames": sum(r.steps + 1 for r in results if r.success),
         "control_hz": env.control_hz,
         "image_size": list(image_size),
+        "scene_spread": env.config.scene_spread,
         "seconds": round(time.perf_counter() - started, 1),
         "episodes": [asdict(r) for r in results],
     }
@@ -179,6 +183,12 @@ def _parser() -> argparse.ArgumentParser:
         help="how the operator's targets are sent to the env (the recording is the same "
         "state trajectory format either way)",
     )
+    p.add_argument(
+        "--scene-spread",
+        type=float,
+        default=1.0,
+        help="fraction of the task's initial-condition ranges drawn, 0..1 (default 1: the task)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -195,6 +205,7 @@ def main(argv: list[str] | None = None) -> int:
             image_size=tuple(args.image_size),
             action_mode=args.action_mode,
             progress=not args.no_progress,
+            scene_spread=args.scene_spread,
         )
     except SimSettingError as exc:
         print(f"error: {exc}", file=sys.stderr)

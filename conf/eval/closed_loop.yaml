@@ -16,6 +16,7 @@ image_size: null       # [height, width] of each head view; null: the policy's t
 control_hz: 10.0       # the dataset's fps (the scripted demonstrations are converted at 10)
 max_steps: null        # control steps per episode; null: the task's duration (box_lift 20 s, pick_place 40 s)
 terminate_on_success: true  # end an episode at its first successful step (success = any step succeeded)
+scene_spread: 1.0      # fraction of the task's initial-condition ranges drawn, 0..1 (the demos' own: sim.teleop --scene-spread)
 action_mode: null      # null: the policy's / dataset's record (checked against it when given); zero baseline: relative
 videos: 2              # MP4s of the first N episodes
 video_view: overview   # overview (third-person camera) | head_left (the policy's left view)

@@ -40,6 +40,7 @@ SIZES: dict[str, dict[str, Any]] = {
         num_val_episodes=1,
         ablation_budget=1,
         videos=0,
+        scene_spread=1.0,
     ),
     "default": dict(
         robot_budgets=[5, 20],
@@ -56,6 +57,7 @@ SIZES: dict[str, dict[str, Any]] = {
         num_val_episodes=2,
         ablation_budget=5,
         videos=1,
+        scene_spread=1.0,
     ),
     "full": dict(
         robot_budgets=[10, 25, 50],
@@ -72,6 +74,7 @@ SIZES: dict[str, dict[str, Any]] = {
         num_val_episodes=2,
         ablation_budget=25,
         videos=2,
+        scene_spread=1.0,
     ),
 }
 
@@ -90,6 +93,7 @@ class StudyConfig:
 
     size: str = "default"
     task: str = "box_lift"
+    scene_spread: float | None = None
     recipes: list[str] = field(default_factory=lambda: list(RECIPES))
     ablations: list[str] = field(default_factory=lambda: list(ABLATIONS))
     robot_budgets: list[int] | None = None
@@ -188,6 +192,12 @@ class StudyConfig:
             raise StudySettingError("image_size", self.image_size, "[height, width]")
         if any(int(v) < 8 for v in self.image_size):
             raise StudySettingError("image_size", self.image_size, "both sides >= 8 pixels")
+        spread = self.scene_spread
+        ok = isinstance(spread, int | float) and not isinstance(spread, bool)
+        if not ok or not 0 <= spread <= 1:
+            raise StudySettingError(
+                "scene_spread", spread, "a number in [0, 1] (the task's initial-condition ranges)"
+            )
         if self.policy not in POLICIES:
             raise StudySettingError("policy", self.policy, f"one of {', '.join(POLICIES)}")
         if self.action_mode not in ACTION_MODES:

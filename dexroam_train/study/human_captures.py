@@ -109,6 +109,7 @@ def record_human_captures(
     max_attempts: int | None = None,
     tracking_noise: bool = True,
     demonstrator_id: str = "sim_human",
+    scene_spread: float = 1.0,
     on_attempt: Callable[[dict[str, Any]], None] | None = None,
 ) -> dict[str, Any]:
     """Play consecutive seeds from `seed` until `episodes` successful ones are written to
@@ -129,7 +130,9 @@ def record_human_captures(
     out.mkdir(parents=True, exist_ok=True)
     language = TASKS[task]().language
     started = time.perf_counter()
-    human = HumanDemonstrator(task=task, gap=gap, image_size=image_size, fps=fps)
+    human = HumanDemonstrator(
+        task=task, gap=gap, image_size=image_size, fps=fps, scene_spread=scene_spread
+    )
     attempts, written, mapping, frames = [], [], {}, 0
     for s in range(seed, seed + max_attempts):
         if len(written) == episodes:
@@ -172,6 +175,7 @@ def record_human_captures(
         "image_size": list(image_size),
         "gap": dataclasses.asdict(gap),
         "tracking_noise": tracking_noise,
+        "scene_spread": human.task.scene_spread,
         "seconds": time.perf_counter() - started,
         "episodes": attempts,
     }

@@ -112,6 +112,7 @@ def robot_demos_command(s: StudyConfig, p: Paths) -> list[str]:
         "--image-size",
         str(h),
         str(w),
+        f"--scene-spread={s.scene_spread}",
         "--no-progress",
     )
 
@@ -127,6 +128,7 @@ def human_demos_command(s: StudyConfig, p: Paths) -> list[str]:
         f"--episodes={s.human_episodes}",
         f"--seed={s.human_demo_seed}",
         f"--view-size={w}x{h}",
+        f"--scene-spread={s.scene_spread}",
         *gap,
         *([] if s.tracking_noise else ["--no-tracking-noise"]),
         "--no-progress",
@@ -235,6 +237,7 @@ def eval_command(s: StudyConfig, p: Paths, job: Job) -> list[str]:
         f"episodes={s.eval_episodes}",
         f"seed={s.eval_seed}",
         f"image_size=[{h},{w}]",
+        f"scene_spread={s.scene_spread}",
         *([f"max_steps={s.eval_max_steps}"] if s.eval_max_steps else []),
         f"videos={s.videos}",
         *([f"device={s.device}"] if s.device != "auto" else []),

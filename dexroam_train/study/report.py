@@ -235,7 +235,8 @@ def write_report(s: StudyConfig, p: plan.Paths, timeline: Any) -> dict[str, Path
         f"{s.pretrain_steps}), batch {s.batch_size}, chunk {s.chunk_size} / {s.n_action_steps} "
         f"executed, views {s.image_size[0]}x{s.image_size[1]}; training seeds {s.seeds}; each "
         f"checkpoint evaluated closed loop on scene seeds {s.eval_seed}.."
-        f"{s.eval_seed + s.eval_episodes - 1}.",
+        f"{s.eval_seed + s.eval_episodes - 1}. Scenes drawn from {_pct(s.scene_spread)} of "
+        f"the task's initial-condition ranges (demos and rollouts alike).",
         "",
         "## Success against robot budget",
         "",

@@ -1,14 +1,18 @@
 """`python -m dexroam_train.synthetic sim-human` as a user runs it: the simulated human's recorder
 captures, then the convert command it prints (placeholders filled), read back with stock
-LeRobotDataset; its gap flags are the simulator's; a gap outside its range exits 2 naming it."""
+LeRobotDataset; its gap flags are the simulator's; a gap or scene spread outside its range exits 2
+naming it."""
 
 from __future__ import annotations
 
+import json
 import os
 import shlex
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 ENV = dict(os.environ, HF_HUB_OFFLINE="1", MUJOCO_GL="egl", OMP_NUM_THREADS="1")
 
@@ -45,6 +49,7 @@ def test_sim_human_writes_captures_the_converter_reads(tmp_path):
             "--height=1.85",  # a gap of its own: taller, slower, no walk
             "--speed=1.2",
             "--walk-in=0",
+            "--scene-spread=0.5",  # half the task's initial-condition ranges
             "--no-progress",
         ],
         tmp_path,
@@ -52,6 +57,8 @@ def test_sim_human_writes_captures_the_converter_reads(tmp_path):
     assert made.returncode == 0, made.stderr[-2000:]
     assert sorted(p.name for p in captures.glob("*.h5")) == ["episode0001.h5"]
     assert "'height': 1.85" in made.stdout and "'speed': 1.2" in made.stdout
+    summary = json.loads((captures / "human_summary.json").read_text())
+    assert summary["scene_spread"] == 0.5
     # a robot dataset of the task for temporal alignment: the scripted teleoperator's, converted
     teleop = _run(
         ["-m", "dexroam_train.sim.teleop", str(tmp_path / "robot_hdf5"), "--episodes", "1",
@@ -82,10 +89,11 @@ def test_sim_human_writes_captures_the_converter_reads(tmp_path):
     assert tuple(ds[0]["observation.images.head_stereo_left"].shape) == (3, 24, 32)
 
 
-def test_a_gap_outside_its_range_is_one_named_error(tmp_path):
-    bad = _run(
-        ["-m", "dexroam_train.synthetic", "sim-human", str(tmp_path / "x"), "--arm-scale=2"],
-        tmp_path,
-    )
+@pytest.mark.parametrize(
+    "flag, setting", [("--arm-scale=2", "human.arm_scale"), ("--scene-spread=3", "scene_spread")]
+)
+def test_a_gap_outside_its_range_is_one_named_error(tmp_path, flag, setting):
+    bad = _run(["-m", "dexroam_train.synthetic", "sim-human", str(tmp_path / "x"), flag], tmp_path)
     assert bad.returncode == 2
-    assert "human.arm_scale" in bad.stderr and "Traceback" not in bad.stderr
+    assert f"{setting}:" in bad.stderr and "Traceback" not in bad.stderr
+    assert not (tmp_path / "x" / "human_summary.json").exists()

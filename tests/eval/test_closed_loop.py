@@ -252,6 +252,7 @@ def wrong_width_bundle(deploy_kit, tmp_path: Path) -> Path:
         ([], "checkpoint", ["baseline"]),
         (["baseline=replay"], "dataset", []),
         (["baseline=zero", "video_view=ceiling"], "video_view", ["overview"]),
+        (["baseline=zero", "scene_spread=2"], "scene_spread", ["[0, 1]"]),
         (["CHECKPOINT", "n_action_steps=9"], "n_action_steps", ["chunk_size=4"]),
         (["WRONG_WIDTH"], "checkpoint", ["[53]", "[56]", "[60]", "[57]", "config.json"]),
     ],

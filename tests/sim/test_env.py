@@ -141,6 +141,9 @@ def test_action_of_the_wrong_width_is_refused(box_env):
         ({"max_steps": 0}, "max_steps"),
         ({"render_mode": "human"}, "render_mode"),
         ({"render_size": (-1, 64)}, "render_size"),
+        ({"scene_spread": 1.5}, "scene_spread"),
+        ({"scene_spread": -0.1}, "scene_spread"),
+        ({"scene_spread": True}, "scene_spread"),
     ],
 )
 def test_a_bad_setting_is_one_error_naming_it(kwargs, setting):
@@ -149,6 +152,23 @@ def test_a_bad_setting_is_one_error_naming_it(kwargs, setting):
     with pytest.raises(SimSettingError, match=rf"^{setting}: ") as info:
         DexRoamSimEnv(**kwargs)
     assert info.value.setting == setting
+
+
+@pytest.mark.parametrize("task", ["box_lift", "pick_place"])
+def test_scene_spread_shrinks_every_initial_condition_about_its_middle(task):
+    from dexroam_train.sim.tasks import make_task
+
+    def scene(spread: float, seed: int) -> np.ndarray:
+        init = make_task(task, spread).sample(np.random.default_rng(seed))
+        return np.concatenate([init.base, *init.objects.values()])
+
+    middle = scene(0.0, 0)
+    for seed in range(5):
+        assert np.allclose(scene(0.0, seed), middle)  # no spread: every seed the same scene
+        full, half = scene(1.0, seed), scene(0.5, seed)
+        # the same draw, half as far from the middle, in every coordinate
+        assert np.allclose(half - middle, 0.5 * (full - middle))
+    assert not np.allclose(scene(1.0, 0), scene(1.0, 1))
 
 
 def test_milestones_count_only_in_order():

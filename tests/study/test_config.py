@@ -39,6 +39,7 @@ def test_presets_fill_only_what_is_left_null():
         (dict(gap={"height": 2.5}), "study.gap.height"),
         (dict(gap={"speed": 0.1}), "study.gap.speed"),
         (dict(gap={"heigth": 1.8}), "study.gap.heigth"),
+        (dict(scene_spread=1.2), "study.scene_spread"),
     ],
 )
 def test_a_bad_setting_is_one_named_error(change, setting):
@@ -76,6 +77,13 @@ def test_commands_are_the_project_commands():
     assert "data.human.roots=[/r/datasets/human_no_hands]" in train
     robot_only = plan.shown(plan.train_command(s, p, plan.Job("robot_only", 1, 0)))
     assert "data.human.roots=[]" in robot_only
+    spread = dataclasses.replace(s, scene_spread=0.4)
+    for command in (
+        plan.robot_demos_command(spread, p),
+        plan.human_demos_command(spread, p),
+    ):
+        assert "--scene-spread=0.4" in command  # the same scenes for robot and human demos
+    assert "scene_spread=0.4" in plan.eval_command(spread, p, job)  # ... and for the rollouts
     human = plan.shown(plan.convert_human_command(s, p, "no_temporal"))
     assert "source=human_capture" in human and "source.reader.temporal.enabled=false" in human
     assert "source.reader.temporal.robot_dataset=/r/datasets/robot" in human
