@@ -14,10 +14,10 @@ study:
   _target_: dexroam_train.study.config.StudyConfig
   size: default              # smoke | default | full: presets for every null below
   task: box_lift
-  scene_spread: null         # fraction of the task's initial-condition ranges (box, base) drawn, 0..1, for robot demos, human demos and rollouts alike (default 1.0)
+  scene_spread: null         # fraction of the task's initial-condition ranges (box, base) drawn, 0..1, for robot demos, human demos and rollouts alike (default 0.5; full 1.0)
   recipes: [robot_only, cotrain, pretrain_ft, pretrain_cotrain_ft]
   ablations: [no_temporal, no_hands]   # Cotrain with human data converted without that stage
-  robot_budgets: null        # robot demos per run (default [5, 20]; full [10, 25, 50])
+  robot_budgets: null        # robot demos per run (default [5, 10]; full [10, 25, 50])
   human_episodes: null       # human demos, all used by every recipe with human data (default 20)
   seeds: null                # training seeds (default [0, 1])
   ablation_budget: null      # the robot budget of the ablation runs (default 5)
@@ -26,9 +26,9 @@ study:
   eval_max_steps: null       # default 150 (1.5x the teleoperator's ~100 steps); full: the task's duration (200)
   image_size: null           # [H, W] of each head view, robot and human (default [48, 64])
   policy: groot_tiny         # groot_tiny | pi05_tiny
-  action_mode: relative      # relative (the paper's) | absolute
-  steps: null                # training steps per run (default 800)
-  pretrain_steps: null       # stage-1 steps of the two-stage recipes (default 800)
+  action_mode: null          # relative (the paper's; full) | absolute (default: learns in fewer steps); the distribution table is in relative actions either way
+  steps: null                # training steps per run (default 1500)
+  pretrain_steps: null       # stage-1 steps of the two-stage recipes (default 1500)
   batch_size: null
   chunk_size: null
   n_action_steps: null       # actions executed per predicted chunk

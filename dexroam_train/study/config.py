@@ -41,23 +41,29 @@ SIZES: dict[str, dict[str, Any]] = {
         ablation_budget=1,
         videos=0,
         scene_spread=1.0,
+        action_mode="absolute",  # the default's path (its relative-action twins included)
     ),
     "default": dict(
-        robot_budgets=[5, 20],
+        robot_budgets=[5, 10],  # b and 2b: the paper's "b robot + human vs 2b robot-only"
         human_episodes=20,
         seeds=[0, 1],
         eval_episodes=10,
         eval_max_steps=150,  # 1.5x the teleoperator's ~100 steps: a failing rollout costs less
         image_size=[48, 64],
-        steps=800,
-        pretrain_steps=800,
+        steps=1500,
+        pretrain_steps=1500,
         batch_size=8,
         chunk_size=16,
         n_action_steps=8,
         num_val_episodes=2,
         ablation_budget=5,
         videos=1,
-        scene_spread=1.0,
+        # half the task's ranges: the full ones need ~4000 steps from 20 demos to reach 40%,
+        # which the hour on 2 cores cannot buy 22 times (docs/sim_study.md)
+        scene_spread=0.5,
+        # absolute actions learn box_lift in fewer steps here (docs/simulation.md); the
+        # distribution table still compares the paper's relative ones
+        action_mode="absolute",
     ),
     "full": dict(
         robot_budgets=[10, 25, 50],
@@ -75,6 +81,7 @@ SIZES: dict[str, dict[str, Any]] = {
         ablation_budget=25,
         videos=2,
         scene_spread=1.0,
+        action_mode="relative",  # the paper's
     ),
 }
 
@@ -105,7 +112,7 @@ class StudyConfig:
     eval_max_steps: int | None = None
     image_size: list[int] | None = None
     policy: str = "groot_tiny"
-    action_mode: str = "relative"
+    action_mode: str | None = None
     steps: int | None = None
     pretrain_steps: int | None = None
     batch_size: int | None = None

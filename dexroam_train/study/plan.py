@@ -8,6 +8,8 @@ Folders under the study's output directory R:
     datasets/human     human captures converted through every alignment stage (source=human_capture)
     datasets/human_no_temporal, datasets/human_no_hands   the ablations' conversions
     datasets/human_retargeted_absolute   the paper's "before alignment" stage (distribution)
+    datasets/*_relative   a study on absolute actions: robot and human (and no-temporal human)
+                       converted again with relative ones, the paper's aligned stage (distribution)
     distribution/      MMD / SWD / PCA of human vs robot actions, before and after alignment
     runs/<job>/        one training run per recipe, robot budget and seed (stage 1 in stage1/)
     eval/<job>/        its closed-loop evaluation
@@ -135,17 +137,26 @@ def human_demos_command(s: StudyConfig, p: Paths) -> list[str]:
     )
 
 
-def convert_robot_command(s: StudyConfig, p: Paths, language: str) -> list[str]:
+def relative_copy(dataset: Path) -> Path:
+    """Where a dataset's relative-action twin goes (a study on absolute actions)."""
+    return dataset.with_name(dataset.name + "_relative")
+
+
+def convert_robot_command(
+    s: StudyConfig, p: Paths, language: str, relative: bool = False
+) -> list[str]:
+    """The robot demos converted for training (`relative`: again with relative actions, for the
+    distribution of a study on absolute ones)."""
     h, w = s.image_size
     return module(
         "dexroam_train.convert",
         "source=dexroam_hdf5",
         f"input={p.demos_robot}",
-        f"output={p.robot}",
+        f"output={relative_copy(p.robot) if relative else p.robot}",
         f"task={language}",
         f"fps={CONTROL_HZ}",
         f"resize=[{h},{w}]",
-        f"action_mode={s.action_mode}",
+        f"action_mode={'relative' if relative else s.action_mode}",
         "progress=false",
     )
 
@@ -163,19 +174,22 @@ ABLATION_OVERRIDES = {
 }
 
 
-def convert_human_command(s: StudyConfig, p: Paths, ablation: str | None = None) -> list[str]:
+def convert_human_command(
+    s: StudyConfig, p: Paths, ablation: str | None = None, relative: bool = False
+) -> list[str]:
     h, w = s.image_size
+    mode = "absolute" if ablation == STAGE0 else ("relative" if relative else s.action_mode)
     return module(
         "dexroam_train.convert",
         "source=human_capture",
         f"input={p.demos_human}",
-        f"output={p.human(ablation)}",
+        f"output={relative_copy(p.human(ablation)) if relative else p.human(ablation)}",
         f"source.reader.task_map={p.demos_human / 'tasks.yaml'}",
         f"source.reader.temporal.robot_dataset={p.robot}",
         "source.reader.crop_size=null",  # the simulated views are already the robot's 4:3
         f"source.reader.image_size=[{w},{h}]",
         f"fps={CONTROL_HZ}",
-        f"action_mode={'absolute' if ablation == STAGE0 else s.action_mode}",
+        f"action_mode={mode}",
         *ABLATION_OVERRIDES[ablation],
         "progress=false",
     )
@@ -186,13 +200,22 @@ def human_conversions(s: StudyConfig) -> list[str | None]:
     return [None, *s.ablations, STAGE0]
 
 
+def relative_conversions(s: StudyConfig) -> list[str | None]:
+    """The human datasets converted again with relative actions: the paper's distribution table
+    compares its aligned stage in relative actions, whatever the study trains on."""
+    if s.action_mode == "relative":
+        return []
+    return [None, *(["no_temporal"] if "no_temporal" in s.ablations else [])]
+
+
 def distribution_command(s: StudyConfig, p: Paths) -> list[str]:
-    raw = p.human("no_temporal")
+    twin = relative_copy if s.action_mode != "relative" else (lambda path: path)
+    raw = twin(p.human("no_temporal"))
     return module(
         "dexroam_train.evaluate",
         "distribution",
-        f"human={p.human()}",
-        f"robot={p.robot}",
+        f"human={twin(p.human())}",
+        f"robot={twin(p.robot)}",
         f"human_stage0={p.human(STAGE0)}",  # robot stage 0: absolute actions from its states
         *([f"human_raw_relative={raw}"] if "no_temporal" in s.ablations else []),
         f"out_dir={p.distribution}",

@@ -251,6 +251,16 @@ def write_report(s: StudyConfig, p: plan.Paths, timeline: Any) -> dict[str, Path
         "",
         "## Human vs robot actions before and after alignment (MMD, SWD)",
         "",
+        *(
+            [
+                "Aligned = the human and robot demos converted again with relative actions "
+                "(datasets/*_relative), the paper's aligned stage; the policies trained on "
+                "absolute ones.",
+                "",
+            ]
+            if s.action_mode != "relative"
+            else []
+        ),
         *_distribution_lines(p),
         "",
         "## Time",

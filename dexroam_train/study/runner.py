@@ -144,22 +144,27 @@ class StudyRunner:
 
         language = TASKS[self.s.task]().language
         info = Path("meta") / "info.json"
-        self.parallel(
-            "conversion",
-            [("robot", plan.convert_robot_command(self.s, self.p, language), self.p.robot / info)],
-        )
-        human = plan.human_conversions(self.s)
-        self.parallel(
-            "conversion",
-            [
-                (
-                    f"human{'' if a is None else '_' + a}",
-                    plan.convert_human_command(self.s, self.p, a),
-                    self.p.human(a) / info,
-                )
-                for a in human
-            ],
-        )
+        robot = [
+            ("robot", plan.convert_robot_command(self.s, self.p, language), self.p.robot / info)
+        ]
+        if self.s.action_mode != "relative":  # the distribution's relative-action twin
+            twin = plan.relative_copy(self.p.robot)
+            command = plan.convert_robot_command(self.s, self.p, language, relative=True)
+            robot.append((twin.name, command, twin / info))
+        self.parallel("conversion", robot)
+        human = [
+            (
+                f"human{'' if a is None else '_' + a}",
+                plan.convert_human_command(self.s, self.p, a),
+                self.p.human(a) / info,
+            )
+            for a in plan.human_conversions(self.s)
+        ]
+        for a in plan.relative_conversions(self.s):
+            twin = plan.relative_copy(self.p.human(a))
+            command = plan.convert_human_command(self.s, self.p, a, relative=True)
+            human.append((twin.name, command, twin / info))
+        self.parallel("conversion", human)
 
     def distribution(self) -> None:
         self.parallel(
