@@ -87,3 +87,23 @@ def test_commands_are_the_project_commands():
     human = plan.shown(plan.convert_human_command(s, p, "no_temporal"))
     assert "source=human_capture" in human and "source.reader.temporal.enabled=false" in human
     assert "source.reader.temporal.robot_dataset=/r/datasets/robot" in human
+
+
+@pytest.mark.parametrize("mode", ["relative", "absolute"])
+def test_the_distribution_compares_relative_actions_whatever_the_policies_train_on(mode):
+    s = dataclasses.replace(StudyConfig(size="smoke"), action_mode=mode).resolved()
+    p = plan.Paths(__import__("pathlib").Path("/r"))
+    dist = plan.distribution_command(s, p)
+    twin = "_relative" if mode == "absolute" else ""
+    assert f"robot=/r/datasets/robot{twin}" in dist and f"human=/r/datasets/human{twin}" in dist
+    assert f"human_raw_relative=/r/datasets/human_no_temporal{twin}" in dist
+    assert "human_stage0=/r/datasets/human_retargeted_absolute" in dist
+    assert plan.relative_conversions(s) == ([] if mode == "relative" else [None, "no_temporal"])
+    for command in (
+        plan.convert_robot_command(s, p, "lift", relative=True),
+        plan.convert_human_command(s, p, "no_temporal", relative=True),
+    ):
+        assert "action_mode=relative" in command and any(a.endswith("_relative") for a in command)
+    # the training datasets keep the study's action mode
+    assert f"action_mode={mode}" in plan.convert_robot_command(s, p, "lift")
+    assert f"action_mode={mode}" in plan.convert_human_command(s, p)

@@ -61,7 +61,9 @@ def test_the_study_runs_end_to_end_and_writes_its_report(smoke_study):
         assert label in md
     # the data went through the real commands: recorder captures, converted datasets, runs
     assert len(list((root / "demos" / "human").glob("episode*.h5"))) == 2
-    for name in ("robot", "human", "human_no_hands", "human_retargeted_absolute"):
+    # the smoke size trains on absolute actions: the distribution's relative twins exist too
+    twins = ("robot_relative", "human_relative")
+    for name in ("robot", "human", "human_no_hands", "human_retargeted_absolute", *twins):
         assert (root / "datasets" / name / "meta" / "info.json").exists()
     assert json.loads((root / "datasets" / "human" / "meta" / "dexroam.json").read_text())
     for job in (Job("robot_only", 1, 0), Job("pretrain_cotrain_ft", 1, 0)):
