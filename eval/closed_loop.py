@@ -103,7 +103,8 @@ def _is_int(value: object) -> bool:
 
 def check_settings(s: ClosedLoopSettings) -> ClosedLoopSettings:
     """Every setting checked before anything heavy is built; returns them normalized."""
-    from dexroam_train.sim.tasks import TASKS
+    from dexroam_train.sim.errors import SimSettingError
+    from dexroam_train.sim.tasks import TASKS, check_scene_spread
 
     if s.task not in TASKS:
         raise ClosedLoopSettingError("task", s.task, f"one of {sorted(TASKS)}")
@@ -127,11 +128,10 @@ def check_settings(s: ClosedLoopSettings) -> ClosedLoopSettings:
         raise ClosedLoopSettingError("videos", s.videos, "an integer >= 0")
     if s.video_view not in VIDEO_VIEWS:
         raise ClosedLoopSettingError("video_view", s.video_view, f"one of {list(VIDEO_VIEWS)}")
-    ok = isinstance(s.scene_spread, (int, float)) and not isinstance(s.scene_spread, bool)
-    if not ok or not 0 <= s.scene_spread <= 1:
-        raise ClosedLoopSettingError(
-            "scene_spread", s.scene_spread, "a number in [0, 1] (the task's ranges drawn)"
-        )
+    try:
+        check_scene_spread(s.scene_spread)
+    except SimSettingError as e:
+        raise ClosedLoopSettingError("scene_spread", s.scene_spread, e.expected) from None
     if s.max_steps is not None and (not _is_int(s.max_steps) or s.max_steps < 1):
         raise ClosedLoopSettingError("max_steps", s.max_steps, "an integer >= 1 or null")
     size = s.image_size

@@ -8,4 +8,5 @@ class SimSettingError(ValueError):
 
     def __init__(self, setting: str, value: object, expected: str):
         self.setting = setting
+        self.expected = expected
         super().__init__(f"{setting}: {value!r} is not allowed; expected {expected}")

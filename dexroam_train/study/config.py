@@ -163,7 +163,8 @@ class StudyConfig:
         return gap
 
     def check(self) -> None:
-        from dexroam_train.sim.tasks import TASKS
+        from dexroam_train.sim.errors import SimSettingError
+        from dexroam_train.sim.tasks import TASKS, check_scene_spread
 
         if self.task not in TASKS:
             raise StudySettingError("task", self.task, f"one of {', '.join(TASKS)}")
@@ -199,12 +200,10 @@ class StudyConfig:
             raise StudySettingError("image_size", self.image_size, "[height, width]")
         if any(int(v) < 8 for v in self.image_size):
             raise StudySettingError("image_size", self.image_size, "both sides >= 8 pixels")
-        spread = self.scene_spread
-        ok = isinstance(spread, int | float) and not isinstance(spread, bool)
-        if not ok or not 0 <= spread <= 1:
-            raise StudySettingError(
-                "scene_spread", spread, "a number in [0, 1] (the task's initial-condition ranges)"
-            )
+        try:
+            check_scene_spread(self.scene_spread)
+        except SimSettingError as e:
+            raise StudySettingError("scene_spread", self.scene_spread, e.expected) from None
         if self.policy not in POLICIES:
             raise StudySettingError("policy", self.policy, f"one of {', '.join(POLICIES)}")
         if self.action_mode not in ACTION_MODES:
