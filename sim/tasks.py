@@ -141,8 +141,11 @@ class Task(ABC):
     def uniform(self, rng: np.random.Generator, low: float, high: float) -> float:
         """A draw from [low, high] shrunk about its middle by `scene_spread` (1: the task's full
         range, 0: always the middle); one rng draw either way, so a seed's scene only narrows."""
+        draw = float(rng.uniform(low, high))
+        if self.scene_spread == 1.0:
+            return draw  # bit for bit the task's own draw
         mid = 0.5 * (low + high)
-        return mid + self.scene_spread * (float(rng.uniform(low, high)) - mid)
+        return mid + self.scene_spread * (draw - mid)
 
     @abstractmethod
     def add_objects(self, worldbody: ET.Element) -> None:

@@ -3,7 +3,11 @@
 Every step is one of the project's commands (`study.plan`), run as a subprocess with its output in
 `logs/<phase>/<name>.log`; a failed one stops the study with its log's tail. Independent steps
 run `workers` at a time, one torch thread each (OMP_NUM_THREADS=1). A step whose result is
-already on disk is not run again, so the same command continues a killed study.
+already on disk is not run again, so the same command continues a killed study. Each finished
+step's seconds are kept beside its log (`<name>.seconds`) and each phase's wall clock in
+`logs/wall_clock.json`, so a continued study's report times the whole study, not only its last
+invocation; the report is rewritten after every evaluation, so a study stopped early still says
+what it measured and lists what it did not.
 """
 
 from __future__ import annotations
@@ -66,6 +70,7 @@ class StudyRunner:
         self.s = settings
         self.p = plan.Paths(root)
         self._lock = threading.Lock()  # one line at a time from the worker threads
+        self._report_lock = threading.Lock()  # one report writer at a time
         self.say = lambda line: self._locked(say, line)
         self.timeline = Timeline()
 
@@ -77,11 +82,13 @@ class StudyRunner:
     def step(self, phase: str, name: str, command: list[str], done: Path | None) -> Step:
         """Run `command` unless `done` exists; output to logs/<phase>/<name>.log."""
         st = Step(phase, name, command)
+        log = self.p.logs / phase / f"{name}.log"
+        recorded = log.with_suffix(".seconds")
         if done is not None and done.exists():
             st.skipped = True
+            st.seconds = float(recorded.read_text()) if recorded.exists() else 0.0
             self.timeline.steps.append(st)
             return st
-        log = self.p.logs / phase / f"{name}.log"
         log.parent.mkdir(parents=True, exist_ok=True)
         self.say(f"[{phase}] {plan.shown(command)}")
         start = time.perf_counter()
@@ -98,6 +105,8 @@ class StudyRunner:
                 cwd=self.p.root,
             )
         st.seconds = time.perf_counter() - start
+        if status == 0:
+            recorded.write_text(f"{st.seconds:.3f}\n")
         self.timeline.steps.append(st)
         if status != 0:
             tail = "\n".join(log.read_text().splitlines()[-25:])
@@ -110,9 +119,22 @@ class StudyRunner:
             futures = [pool.submit(self.step, phase, *item) for item in items]
             for f in futures:
                 f.result()
-        self.timeline.wall[phase] = self.timeline.wall.get(phase, 0.0) + (
-            time.perf_counter() - start
-        )
+        self._add_wall(phase, time.perf_counter() - start)
+
+    # ------------------------------------------------------------------ wall clock
+    def _wall_file(self) -> Path:
+        return self.p.logs / "wall_clock.json"
+
+    def _load_wall(self) -> None:
+        """The wall clock of this study's earlier invocations (a continued study)."""
+        f = self._wall_file()
+        self.timeline.wall = json.loads(f.read_text()) if f.exists() else {}
+
+    def _add_wall(self, phase: str, seconds: float) -> None:
+        with self._lock:
+            self.timeline.wall[phase] = self.timeline.wall.get(phase, 0.0) + seconds
+            self.p.logs.mkdir(parents=True, exist_ok=True)
+            self._wall_file().write_text(json.dumps(self.timeline.wall, indent=1))
 
     # ------------------------------------------------------------------ phases
     def generate(self) -> None:
@@ -182,19 +204,36 @@ class StudyRunner:
         jobs = plan.jobs(self.s)
         start = time.perf_counter()
 
+        shared = "training + evaluation"
+        before = self.timeline.wall.get(shared, 0.0)
+
         def one(job: plan.Job) -> None:
             self.step("training", job.name, self._train_command(job), self._trained(job))
-            self.step(
+            evaluated = self.step(
                 "evaluation",
                 job.name,
                 plan.eval_command(self.s, self.p, job),
                 self.p.eval(job) / "closed_loop.json",
             )
+            if not evaluated.skipped:  # the report so far: what is measured, what is not yet
+                self._set_wall(shared, before + time.perf_counter() - start)
+                self.report()
 
         with ThreadPoolExecutor(max_workers=self.s.workers) as pool:
             for f in [pool.submit(one, job) for job in jobs]:
                 f.result()
-        self.timeline.wall["training + evaluation"] = time.perf_counter() - start
+        self._set_wall(shared, before + time.perf_counter() - start)
+
+    def _set_wall(self, phase: str, seconds: float) -> None:
+        with self._lock:
+            self.timeline.wall[phase] = seconds
+        self._add_wall(phase, 0.0)
+
+    def report(self) -> dict[str, Path]:
+        from dexroam_train.study.report import write_report
+
+        with self._report_lock:
+            return write_report(self.s, self.p, self.timeline)
 
     def _trained(self, job: plan.Job) -> Path:
         return self.p.run(job) / "results.json"
@@ -212,17 +251,17 @@ class StudyRunner:
 
     # ------------------------------------------------------------------ all
     def run(self) -> dict[str, Path]:
-        from dexroam_train.study.report import write_report
-
         self.p.root.mkdir(parents=True, exist_ok=True)
         (self.p.root / "study_config.json").write_text(json.dumps(asdict(self.s), indent=2))
-        started = time.perf_counter()
+        self._load_wall()
         self.generate()
         self.convert()
         self.distribution()
         self.train_and_evaluate()
-        self.timeline.wall["total"] = time.perf_counter() - started
-        return write_report(self.s, self.p, self.timeline)
+        # every phase's wall clock accumulates over the study's invocations; so does the total
+        phases = ("generation", "conversion", "distribution", "training + evaluation")
+        self._set_wall("total", sum(self.timeline.wall.get(k, 0.0) for k in phases))
+        return self.report()
 
 
 def run_study(settings: StudyConfig, root: str | Path) -> dict[str, Path]:

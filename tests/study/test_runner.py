@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import sys
 
+import pytest
+
 from dexroam_train.study import plan
 from dexroam_train.study.config import StudyConfig
 from dexroam_train.study.runner import StudyRunner
@@ -37,3 +39,24 @@ def test_a_finished_step_is_skipped_and_a_failed_one_names_its_log(tmp_path):
         assert str(tmp_path / "logs" / "phase" / "fails.log") in str(e)
     else:
         raise AssertionError("a failing step must raise")
+
+
+def test_a_continued_study_keeps_the_time_its_earlier_steps_took(tmp_path):
+    first = runner(tmp_path)
+    done = tmp_path / "done.txt"
+    command = [sys.executable, "-c", f"open({str(done)!r}, 'w').write('x')"]
+    first.parallel("generation", [("robot_demos", command, done)])
+    ran = first.timeline.steps[-1]
+    assert not ran.skipped and ran.seconds > 0
+    wall = first.timeline.wall["generation"]
+    # the same study started again: the step is skipped but keeps its seconds, and the phase's
+    # wall clock adds this invocation's (near zero) to the first one's
+    again = runner(tmp_path)
+    again._load_wall()
+    again.parallel("generation", [("robot_demos", command, done)])
+    skipped = again.timeline.steps[-1]
+    assert skipped.skipped and skipped.seconds == pytest.approx(ran.seconds, abs=1e-3)
+    assert again.timeline.wall["generation"] >= wall
+    assert again.timeline.by_phase()["generation"]["cpu_seconds"] == pytest.approx(
+        ran.seconds, abs=1e-3
+    )
