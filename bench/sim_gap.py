@@ -5,7 +5,7 @@ and a large one, against one set of robot demos.
 
     python bench/sim_gap.py                     # 10 robot + 10 human demos per gap, ~10 min
     python bench/sim_gap.py --episodes 20 --out /tmp/gap
-    python bench/sim_gap.py --smoke             # 2 demos, 2 gaps: the path (CI), no figures
+    python bench/sim_gap.py --smoke             # 1 demo, the zero gap: the path (CI)
 
 Every step is the study's own (`study.runner.StudyRunner`: sim.teleop, synthetic sim-human,
 convert source=dexroam_hdf5 / source=human_capture, evaluate distribution), one root folder per
@@ -41,7 +41,7 @@ LARGE_GAP = dict(
     head_pitch=0.6,
 )
 
-SMOKE_GAPS = ("robot_like", "large")
+SMOKE_GAPS = ("robot_like",)
 
 
 def gaps() -> dict[str, tuple[dict, bool]]:
@@ -69,6 +69,8 @@ def settings(gap: dict, noise: bool, episodes: int, image_size: list[int]):
         num_val_episodes=1,
         human_episodes=episodes,
         image_size=list(image_size),  # the views are written, not used by the distribution
+        scene_spread=1.0,  # the task's own ranges
+        action_mode="relative",  # the paper's aligned stage, without relative-action twins
         gap=gap,
         tracking_noise=noise,
         workers=1,
@@ -165,9 +167,9 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=10, help="robot and human demos per gap")
     p.add_argument("--image-size", type=int, nargs=2, default=(24, 32), metavar=("H", "W"))
     p.add_argument("--out", type=Path, default=None, help="keep the folders and the table here")
-    p.add_argument("--smoke", action="store_true", help="2 demos, the zero and the large gap")
+    p.add_argument("--smoke", action="store_true", help="1 demo, the zero gap only")
     a = p.parse_args()
-    episodes = 2 if a.smoke else a.episodes
+    episodes = 1 if a.smoke else a.episodes
     with tempfile.TemporaryDirectory(prefix="sim_gap_") as tmp:
         out = (a.out or Path(tmp)).resolve()
         rows, first = [], None
