@@ -52,21 +52,23 @@ class Job:
 
 
 def jobs(s: StudyConfig) -> list[Job]:
-    """Every run, ordered so that 2 workers keep busy: one two-stage run per seed first (each
-    trains that seed's stage 1, which the others then reuse from the cache), then the one-stage
-    runs, then the remaining two-stage runs."""
-    main = [Job(r, b, seed) for seed in s.seeds for b in s.robot_budgets for r in s.recipes]
-    ablations = [
-        Job("cotrain", s.ablation_budget, seed, a) for seed in s.seeds for a in s.ablations
-    ]
+    """Every run, in the order they start: first one two-stage run per seed (each trains that
+    seed's stage 1, which the others then reuse from the cache, so 2 workers keep busy), then
+    seed by seed and budget by budget every recipe and, at `ablation_budget`, the ablations: a
+    study stopped early has every recipe measured on its first seed and budget before any
+    second one."""
     first_two_stage = []
     for seed in s.seeds:
-        first = next((j for j in main if j.two_stage and j.seed == seed), None)
-        if first is not None:
-            first_two_stage.append(first)
-    one_stage = [j for j in main if not j.two_stage] + ablations
-    rest = [j for j in main if j.two_stage and j not in first_two_stage]
-    return first_two_stage + one_stage + rest
+        recipe = next((r for r in s.recipes if r.startswith("pretrain")), None)
+        if recipe is not None:
+            first_two_stage.append(Job(recipe, s.robot_budgets[0], seed))
+    rest = []
+    for seed in s.seeds:
+        for budget in s.robot_budgets:
+            rest += [Job(r, budget, seed) for r in s.recipes]
+            if budget == s.ablation_budget:
+                rest += [Job("cotrain", budget, seed, a) for a in s.ablations]
+    return first_two_stage + [j for j in rest if j not in first_two_stage]
 
 
 class Paths:
