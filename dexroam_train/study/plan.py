@@ -13,6 +13,7 @@ Folders under the study's output directory R:
     distribution/      MMD / SWD / PCA of human vs robot actions, before and after alignment
     runs/<job>/        one training run per recipe, robot budget and seed (stage 1 in stage1/)
     eval/<job>/        its closed-loop evaluation
+    eval/baseline_replay/   no policy: robot demo 0's actions replayed open loop in every scene
     report/            study.md, study.json, success_vs_budget.png
 """
 
@@ -91,6 +92,10 @@ class Paths:
 
     def eval(self, job: Job) -> Path:
         return self.root / "eval" / job.name
+
+    @property
+    def replay(self) -> Path:
+        return self.root / "eval" / "baseline_replay"
 
     def checkpoint(self, job: Job) -> Path:
         return self.run(job) / "checkpoints" / "last" / "pretrained_model"
@@ -249,6 +254,28 @@ def train_command(s: StudyConfig, p: Paths, job: Job) -> list[str]:
         f"seed={job.seed}",
         f"device={s.device}",
         f"output_dir={p.run(job)}",
+    )
+
+
+def replay_command(s: StudyConfig, p: Paths) -> list[str]:
+    """The reference without a policy: one robot demo's actions replayed open loop in each of the
+    evaluation's scenes (what a policy that ignores its cameras could reach)."""
+    h, w = s.image_size
+    return module(
+        "dexroam_train.evaluate",
+        "closed_loop",
+        "baseline=replay",
+        f"dataset={p.robot}",
+        "replay_episode=0",
+        f"task={s.task}",
+        f"episodes={s.eval_episodes}",
+        f"seed={s.eval_seed}",
+        f"image_size=[{h},{w}]",
+        f"scene_spread={s.scene_spread}",
+        *([f"max_steps={s.eval_max_steps}"] if s.eval_max_steps else []),
+        "videos=0",
+        "progress=false",
+        f"out_dir={p.replay}",
     )
 
 

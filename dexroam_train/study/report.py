@@ -132,7 +132,16 @@ def _pct(x: float) -> str:
     return f"{100 * x:.0f}%"
 
 
-def plot(cells: list[Cell], s: StudyConfig, path: Path) -> Path:
+def replay_baseline(p: plan.Paths) -> Cell | None:
+    """The no-policy reference (robot demo 0 replayed open loop in every scene), if evaluated."""
+    path = p.replay / "closed_loop.json"
+    if not path.exists():
+        return None
+    r = json.loads(path.read_text())
+    return Cell("replay", 0, None, r["successes"], r["episodes"], {}, r["mean_progress"])
+
+
+def plot(cells: list[Cell], s: StudyConfig, path: Path, replay: Cell | None = None) -> Path:
     from dexroam_train.eval.plotting import pyplot, save_figure
 
     plt = pyplot()
@@ -161,6 +170,10 @@ def plot(cells: list[Cell], s: StudyConfig, path: Path) -> Path:
                 capsize=3,
                 label=f"Cotrain, human data {ABLATION_LABELS[c.ablation]}",
             )
+    if replay is not None:  # the no-policy reference: a band across the budgets
+        lo, hi = replay.ci95
+        ax.axhspan(lo, hi, color="grey", alpha=0.15)
+        ax.axhline(replay.rate, color="grey", linestyle="--", label="replay of one robot demo")
     ax.set_xlabel("robot demonstrations (budget)")
     ax.set_ylabel("closed-loop success rate")
     ax.set_ylim(-0.02, 1.02)
@@ -207,7 +220,8 @@ def write_report(s: StudyConfig, p: plan.Paths, timeline: Any) -> dict[str, Path
     out.mkdir(parents=True, exist_ok=True)
     human = json.loads((p.demos_human / "human_summary.json").read_text())
     robot = json.loads((p.demos_robot / "teleop_summary.json").read_text())
-    png = plot(cells, s, out / "success_vs_budget.png")
+    replay = replay_baseline(p)
+    png = plot(cells, s, out / "success_vs_budget.png", replay)
     table = [
         "| recipe | human data | robot demos | success (seeds pooled) | 95% Wilson | per seed "
         "| mean progress |",
@@ -241,6 +255,18 @@ def write_report(s: StudyConfig, p: plan.Paths, timeline: Any) -> dict[str, Path
         "## Success against robot budget",
         "",
         *table,
+        *(
+            [
+                "",
+                f"Reference without a policy: robot demo 0's actions replayed open loop in the "
+                f"same scenes, {replay.successes}/{replay.episodes} = {_pct(replay.rate)} "
+                f"[{_pct(replay.ci95[0])}, {_pct(replay.ci95[1])}] (mean progress "
+                f"{replay.mean_progress:.2f}): a policy at or below it has not learned to use "
+                "its cameras.",
+            ]
+            if replay is not None
+            else []
+        ),
         *(["", f"Not evaluated (yet): {', '.join(j.name for j in missing)}."] if missing else []),
         "",
         f"![success vs budget]({png.name})",
@@ -275,6 +301,7 @@ def write_report(s: StudyConfig, p: plan.Paths, timeline: Any) -> dict[str, Path
         "cells": [{**asdict(c), "rate": c.rate, "ci95": list(c.ci95)} for c in cells],
         "verdict": verdict(cells, s.robot_budgets),
         "not_evaluated": [j.name for j in missing],
+        "replay_baseline": None if replay is None else {**asdict(replay), "ci95": replay.ci95},
         "human_demos": {k: v for k, v in human.items() if k != "episodes"},
         "robot_demos": {k: v for k, v in robot.items() if k != "episodes"},
         "time": timeline.by_phase(),

@@ -1,4 +1,5 @@
-"""Run the study in miniature: generate -> convert -> distribution -> train + evaluate -> report.
+"""Run the study in miniature: generate -> convert -> distribution -> baseline -> train + evaluate
+-> report.
 
 Every step is one of the project's commands (`study.plan`), run as a subprocess with its output in
 `logs/<phase>/<name>.log`; a failed one stops the study with its log's tail. Independent steps
@@ -200,6 +201,18 @@ class StudyRunner:
             ],
         )
 
+    def baseline(self) -> None:
+        self.parallel(
+            "baseline",
+            [
+                (
+                    "replay",
+                    plan.replay_command(self.s, self.p),
+                    self.p.replay / "closed_loop.json",
+                )
+            ],
+        )
+
     def train_and_evaluate(self) -> None:
         jobs = plan.jobs(self.s)
         start = time.perf_counter()
@@ -257,9 +270,11 @@ class StudyRunner:
         self.generate()
         self.convert()
         self.distribution()
+        self.baseline()
+        self.report()  # the distribution and the baseline, before the first run ends
         self.train_and_evaluate()
         # every phase's wall clock accumulates over the study's invocations; so does the total
-        phases = ("generation", "conversion", "distribution", "training + evaluation")
+        phases = ("generation", "conversion", "distribution", "baseline", "training + evaluation")
         self._set_wall("total", sum(self.timeline.wall.get(k, 0.0) for k in phases))
         return self.report()
 

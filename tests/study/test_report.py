@@ -35,3 +35,24 @@ def test_pooled_rate_and_interval():
     c = Cell("cotrain", 5, None, 7, 20, {0: 0.3, 1: 0.4}, 0.6)
     lo, hi = c.ci95
     assert c.rate == 0.35 and 0.15 < lo < 0.2 and 0.55 < hi < 0.6
+
+
+def test_the_replay_reference_is_read_and_drawn(tmp_path):
+    import json
+
+    from dexroam_train.study import plan
+    from dexroam_train.study.config import StudyConfig
+    from dexroam_train.study.report import plot, replay_baseline
+
+    p = plan.Paths(tmp_path)
+    assert replay_baseline(p) is None  # not evaluated (yet): no reference line
+    p.replay.mkdir(parents=True)
+    (p.replay / "closed_loop.json").write_text(
+        json.dumps({"successes": 6, "episodes": 10, "mean_progress": 0.65})
+    )
+    ref = replay_baseline(p)
+    assert (ref.successes, ref.episodes, ref.rate) == (6, 10, 0.6)
+    assert ref.ci95[0] < 0.6 < ref.ci95[1]
+    s = StudyConfig(size="smoke").resolved()
+    png = plot([Cell("robot_only", 1, None, 1, 2, {0: 0.5}, 0.5)], s, tmp_path / "p.png", ref)
+    assert png.stat().st_size > 10_000

@@ -68,6 +68,9 @@ def test_the_study_runs_end_to_end_and_writes_its_report(smoke_study):
     assert json.loads((root / "datasets" / "human" / "meta" / "dexroam.json").read_text())
     for job in (Job("robot_only", 1, 0), Job("pretrain_cotrain_ft", 1, 0)):
         assert (root / "eval" / job.name / "closed_loop.json").exists()
+    # the no-policy reference: one robot demo replayed open loop in the same scenes
+    assert (root / "eval" / "baseline_replay" / "closed_loop.json").exists()
+    assert "Reference without a policy" in md and data["replay_baseline"]["episodes"] == 1
     # the distribution gap and the time split by phase are in the report
     assert "MMD" in md and (root / "distribution" / "distribution.json").exists()
     phases = data["time"]
