@@ -26,6 +26,7 @@ from typing import Any
 
 from dexroam_train.study import plan
 from dexroam_train.study.config import StudyConfig
+from dexroam_train.study.report import write_report  # at import: one code version per study
 
 CHILD_ENV = {
     "MUJOCO_GL": "egl",
@@ -243,8 +244,6 @@ class StudyRunner:
         self._add_wall(phase, 0.0)
 
     def report(self) -> dict[str, Path]:
-        from dexroam_train.study.report import write_report
-
         with self._report_lock:
             return write_report(self.s, self.p, self.timeline)
 
