@@ -1,6 +1,6 @@
 # @package _global_
 # The paper's study in miniature, in simulation, from one command (docs/sim_study.md):
-#   python -m dexroam_train +experiment=sim_study                      # size default: ~1 h, 2 CPU cores
+#   python -m dexroam_train +experiment=sim_study                      # size default: 70-90 min on 2 CPU cores (docs/sim_study.md)
 #   python -m dexroam_train +experiment=sim_study study.size=smoke     # minutes: the path, no figures
 #   python -m dexroam_train +experiment=sim_study study.size=full study.device=cuda   # a GPU machine
 # Generates robot demos (scripted teleoperator) and simulated-human recorder captures, converts them

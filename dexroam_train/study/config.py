@@ -21,7 +21,8 @@ POLICIES = ("groot_tiny", "pi05_tiny")
 
 # Preset per size; every field a preset names is a StudyConfig field left null there.
 #   smoke:   the whole path in a few minutes (CI and tests); its figures mean nothing.
-#   default: this 2-core CPU machine, within 60 minutes (docs/sim_study.md says why this size).
+#   default: this 2-core CPU machine; meant for the hour, measured at ~70 min at its best speed
+#            (docs/sim_study.md says why this size and what it measured).
 #   full:    the paper's shape (budgets 10/25/50, 50 human demos, 3 seeds, 50 rollouts per
 #            checkpoint, 96x128 views, 6000 steps): a GPU machine (docs/sim_study.md).
 SIZES: dict[str, dict[str, Any]] = {
