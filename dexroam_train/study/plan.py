@@ -144,6 +144,12 @@ def human_demos_command(s: StudyConfig, p: Paths) -> list[str]:
     )
 
 
+def has_relative_twins(s: StudyConfig) -> bool:
+    """Whether the study converts relative-action twins for the distribution: it trains on
+    absolute actions, and the paper's table compares the aligned stage in relative ones."""
+    return s.action_mode != "relative"
+
+
 def relative_copy(dataset: Path) -> Path:
     """Where a dataset's relative-action twin goes (a study on absolute actions)."""
     return dataset.with_name(dataset.name + "_relative")
@@ -210,13 +216,13 @@ def human_conversions(s: StudyConfig) -> list[str | None]:
 def relative_conversions(s: StudyConfig) -> list[str | None]:
     """The human datasets converted again with relative actions: the paper's distribution table
     compares its aligned stage in relative actions, whatever the study trains on."""
-    if s.action_mode == "relative":
+    if not has_relative_twins(s):
         return []
     return [None, *(["no_temporal"] if "no_temporal" in s.ablations else [])]
 
 
 def distribution_command(s: StudyConfig, p: Paths) -> list[str]:
-    twin = relative_copy if s.action_mode != "relative" else (lambda path: path)
+    twin = relative_copy if has_relative_twins(s) else (lambda path: path)
     raw = twin(p.human("no_temporal"))
     return module(
         "dexroam_train.evaluate",

@@ -284,7 +284,7 @@ def write_report(s: StudyConfig, p: plan.Paths, timeline: Any) -> dict[str, Path
                 "absolute ones.",
                 "",
             ]
-            if s.action_mode != "relative"
+            if plan.has_relative_twins(s)
             else []
         ),
         *_distribution_lines(p),

@@ -133,8 +133,11 @@ class StudyRunner:
         self.timeline.wall = json.loads(f.read_text()) if f.exists() else {}
 
     def _add_wall(self, phase: str, seconds: float) -> None:
+        self._set_wall(phase, self.timeline.wall.get(phase, 0.0) + seconds)
+
+    def _set_wall(self, phase: str, seconds: float) -> None:
         with self._lock:
-            self.timeline.wall[phase] = self.timeline.wall.get(phase, 0.0) + seconds
+            self.timeline.wall[phase] = seconds
             self.p.logs.mkdir(parents=True, exist_ok=True)
             self._wall_file().write_text(json.dumps(self.timeline.wall, indent=1))
 
@@ -171,7 +174,7 @@ class StudyRunner:
         robot = [
             ("robot", plan.convert_robot_command(self.s, self.p, language), self.p.robot / info)
         ]
-        if self.s.action_mode != "relative":  # the distribution's relative-action twin
+        if plan.has_relative_twins(self.s):
             twin = plan.relative_copy(self.p.robot)
             command = plan.convert_robot_command(self.s, self.p, language, relative=True)
             robot.append((twin.name, command, twin / info))
@@ -237,11 +240,6 @@ class StudyRunner:
             for f in [pool.submit(one, job) for job in jobs]:
                 f.result()
         self._set_wall(shared, before + time.perf_counter() - start)
-
-    def _set_wall(self, phase: str, seconds: float) -> None:
-        with self._lock:
-            self.timeline.wall[phase] = seconds
-        self._add_wall(phase, 0.0)
 
     def report(self) -> dict[str, Path]:
         with self._report_lock:
