@@ -9,7 +9,8 @@ baseline is `DataLoader(LeRobotDataset(...), shuffle=True)`, the mixture loader 
 `MixtureDataset` + `MixtureSampler` (50/50 source weights, held-out validation episodes). The two
 are timed alternately (which goes first alternates too), several rounds; the best round of each
 and the median per-round ratio are printed.
-Target: ratio >= 0.95.
+Target: ratio >= 0.95. Then the item cache (`data.item_cache_mb`): a stream that draws each
+training frame `--draws` times, through the mixture loader without and with it.
 """
 
 from __future__ import annotations
@@ -25,7 +26,15 @@ import numpy as np
 import torch
 
 # --smoke: the whole benchmark at a size that runs in seconds (its figures mean nothing there)
-SMOKE = {"batches": 2, "batch_size": 2, "horizon": 8, "rounds": 2, "episodes": 4, "length": 20}
+SMOKE = {
+    "batches": 2,
+    "batch_size": 2,
+    "horizon": 8,
+    "rounds": 2,
+    "episodes": 4,
+    "length": 20,
+    "draws": 2,
+}
 
 
 def _make_data(root: Path, episodes: int, length: int) -> Path:
@@ -83,6 +92,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--rounds", type=int, default=6)
     ap.add_argument("--episodes", type=int, default=6)
     ap.add_argument("--length", type=int, default=120)
+    ap.add_argument("--item-cache-mb", type=int, default=512)
+    ap.add_argument("--draws", type=int, default=4, help="item cache: reads per frame")
     ap.add_argument("--smoke", action="store_true", help=f"a seconds-long run: {SMOKE}")
     a = ap.parse_args(argv)
     if a.smoke:
@@ -159,6 +170,24 @@ def main(argv: list[str] | None = None) -> None:
         print(
             f"\nsame {len(idx)} indices, items per CPU-second: stock {max(per_item_s):.1f}, "
             f"mixture {max(per_item_m):.1f}, ratio {max(per_item_m) / max(per_item_s):.3f}"
+        )
+        # data.item_cache_mb: a training stream that draws each training frame `--draws` times on
+        # average (1500 steps of 8 over 5 robot demos of ~100 frames draws each ~24 times),
+        # through the loader without and with the cache
+        n_frames = sum(len(f) for f in frames.values())
+        n_batches = max(1, a.draws * n_frames // a.batch_size)
+        rates = {}
+        for cache_mb in (0, a.item_cache_mb):
+            kept = mixture.MixtureDataset(cat, item_cache_mb=cache_mb)
+            stream = mixture.MixtureSampler(frames, {"robot": 0.5, "human": 0.5}, seed=2)
+            loader = mixture.make_train_loader(kept, stream, a.batch_size, a.workers)
+            rates[cache_mb] = _time(forever(loader), n_batches)
+        (plain_s, plain_c), (kept_s, kept_c) = rates[0], rates[a.item_cache_mb]
+        print(
+            f"\nitem cache: {n_batches} batches drawing each of {n_frames} frames ~{a.draws}x: "
+            f"without {plain_s:.1f} samples/s ({plain_c:.1f}/CPU-s), with {a.item_cache_mb} MiB "
+            f"{kept_s:.1f} ({kept_c:.1f}/CPU-s): ratio {kept_s / plain_s:.2f} "
+            f"({kept_c / plain_c:.2f} per CPU-second)"
         )
         print(
             f"\ndataset {root} ({len(stock_ds)} frames, stereo video, action chunks of {a.horizon})"

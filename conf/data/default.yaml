@@ -5,6 +5,8 @@
 # The action chunk is the policy's (policy.chunk_size), normalization too (policy.per_source_stats).
 video_backend: pyav
 drop_last_frames: 0             # episode-aware sampling: skip windows starting in the last N frames
+item_cache_mb: 0                # keep items in memory once read, up to this many MiB (0: off); on
+                                # small data each frame is drawn many times and decoding dominates
 budget_per_task: false          # true: num_episodes / num_val_episodes count per task (multi-task data)
 mixed_roots: []
 robot:

@@ -243,6 +243,7 @@ class DataConfig(Validated):
 
     video_backend: str = setting("pyav", check=one_of("pyav", "torchcodec", "video_reader"))
     drop_last_frames: int = setting(0, check=at_least(0))
+    item_cache_mb: int = setting(0, check=at_least(0))  # MiB of items kept in memory once read
     budget_per_task: bool = False
     mixed_roots: list[str] = field(default_factory=list)
     robot: RobotDataConfig = field(default_factory=RobotDataConfig)

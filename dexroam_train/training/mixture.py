@@ -231,11 +231,50 @@ def split_episodes(
 # ----------------------------------------------------------------------------------------------
 # Dataset and sampler
 # ----------------------------------------------------------------------------------------------
+class ItemCache:
+    """Items kept in memory as they are first read, up to `limit_mb` (0: off). The sampler draws
+    each frame of a small dataset many times (1500 steps of 8 over 5 episodes of 100 frames: ~24
+    reads a frame), and most of a read is decoding one video frame, so a kept item saves the
+    repeats. It never evicts: a random stream over data larger than the cache would hit a
+    least-recently-used cache as rarely as this one. Each DataLoader worker holds its own. The
+    kept tensors are shared with every later read: the loaders' collate stacks them into new
+    batch tensors, so nothing writes into them."""
+
+    def __init__(self, limit_mb: int = 0):
+        if limit_mb < 0:
+            raise ValueError(f"data.item_cache_mb={limit_mb}: must be >= 0 (0 turns the cache off)")
+        self.limit_bytes = int(limit_mb * 2**20)
+        self.used_bytes = 0
+        self.hits = 0
+        self.misses = 0
+        self._items: dict[int, dict[str, Any]] = {}
+
+    def get(self, index: int) -> dict[str, Any] | None:
+        item = self._items.get(index)
+        if item is None:
+            self.misses += 1
+            return None
+        self.hits += 1
+        return dict(item)  # a new dict: a consumer adding keys never changes the kept item
+
+    @staticmethod
+    def item_bytes(item: Mapping[str, Any]) -> int:
+        return sum(v.numel() * v.element_size() for v in item.values() if torch.is_tensor(v))
+
+    def put(self, index: int, item: dict[str, Any]) -> None:
+        size = self.item_bytes(item)
+        if not self.limit_bytes or self.used_bytes + size > self.limit_bytes:
+            return
+        self._items[index] = dict(item)
+        self.used_bytes += size
+
+
 class MixtureDataset(Dataset):
     """Global index = offsets[dataset] + absolute frame index in that dataset."""
 
-    def __init__(self, catalog: EpisodeCatalog):
+    def __init__(self, catalog: EpisodeCatalog, item_cache_mb: int = 0):
         self.catalog = catalog
+        self.cache = ItemCache(item_cache_mb)
         self.datasets = catalog.datasets
         sizes = [len(ds.hf_dataset) for ds in self.datasets]
         self.offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
@@ -262,7 +301,15 @@ class MixtureDataset(Dataset):
         return d, int(index - self.offsets[d])
 
     def __getitem__(self, index: int) -> dict[str, Any]:
-        d, frame = self.locate(int(index))
+        index = int(index)
+        item = self.cache.get(index)
+        if item is None:
+            item = self._read(index)
+            self.cache.put(index, item)  # kept while it fits (never with the cache off)
+        return item
+
+    def _read(self, index: int) -> dict[str, Any]:
+        d, frame = self.locate(index)
         item = self.datasets[d][frame]
         sid = int(self._source[d][frame])
         if sid < 0:

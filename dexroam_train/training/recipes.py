@@ -346,7 +346,7 @@ def prepare(config: TrainConfig) -> RunPlan:
         accelerator=accelerator,
         catalog=catalog,
         split=split,
-        dataset=mixture.MixtureDataset(catalog),
+        dataset=mixture.MixtureDataset(catalog, item_cache_mb=data.item_cache_mb),
         policy_config_factory=policy_config_factory(config, action_mode),
         drop_last_frames=data.drop_last_frames,
         fsdp=use_fsdp(config, accelerator),

@@ -204,3 +204,35 @@ def test_separate_roots_and_errors(tmp_path, mixed_root, make_dataset):
         mixture.build_catalog({"robot": [tmp_path / "nope"]}, horizon=H)
     with pytest.raises(ValueError, match="no training frames"):
         mixture.MixtureSampler({"robot": np.zeros(0, dtype=np.int64)}, {"robot": 1.0}, 0)
+
+
+def test_item_cache_returns_the_read_items_and_respects_its_limit(catalog):
+    """data.item_cache_mb: a kept item equals a fresh read key by key and bit for bit, a consumer
+    adding a key does not change the kept item, and the cache stops adding at its limit."""
+    plain = mixture.MixtureDataset(catalog)
+    cached = mixture.MixtureDataset(catalog, item_cache_mb=64)
+    indices = [0, 3, 3, 7, 0, 11]
+    for i in indices:
+        a, b = plain[i], cached[i]
+        assert a.keys() == b.keys()
+        for key, value in a.items():
+            if torch.is_tensor(value):
+                assert torch.equal(value, b[key]), key
+            else:
+                assert value == b[key], key
+        b["added_by_consumer"] = 1
+    assert (cached.cache.hits, cached.cache.misses) == (2, 4)
+    assert "added_by_consumer" not in cached[3]
+
+    first = mixture.ItemCache.item_bytes(plain[0])
+    assert cached.cache.used_bytes == sum(
+        mixture.ItemCache.item_bytes(plain[i]) for i in set(indices)
+    )
+    tiny = mixture.MixtureDataset(catalog, item_cache_mb=1)
+    tiny.cache.limit_bytes = first + first // 2  # room for the first item only
+    for i in indices:
+        tiny[i]
+    assert list(tiny.cache._items) == [0]  # the rest are read every time
+    assert (tiny.cache.hits, tiny.cache.misses) == (1, 5)
+    with pytest.raises(ValueError, match="data.item_cache_mb=-1"):
+        mixture.MixtureDataset(catalog, item_cache_mb=-1)
