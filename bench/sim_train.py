@@ -54,6 +54,7 @@ class Settings:
     num_val_episodes: int = 2
     eval_max_steps: int | None = None  # None: the task's duration (200 steps)
     videos: int = 2
+    item_cache_mb: int = 2048  # data.item_cache_mb: each frame is drawn many times here
     train_overrides: tuple[str, ...] = ()
 
     def check(self) -> None:
@@ -158,6 +159,7 @@ def train_command(run: Run) -> list[str]:
         "recipe=robot_only",
         f"data.robot.roots=[{run.dataset}]",
         f"data.robot.num_val_episodes={s.num_val_episodes}",
+        f"data.item_cache_mb={s.item_cache_mb}",
         f"policy.chunk_size={s.chunk_size}",
         f"policy.n_action_steps={s.n_action_steps}",
         *tune_vision_overrides(s),

@@ -1,6 +1,6 @@
 # @package _global_
 # The paper's study in miniature, in simulation, from one command (docs/sim_study.md):
-#   python -m dexroam_train +experiment=sim_study                      # size default: 70-90 min on 2 CPU cores (docs/sim_study.md)
+#   python -m dexroam_train +experiment=sim_study                      # size default: 51 min on 2 CPU cores, measured (docs/sim_study.md)
 #   python -m dexroam_train +experiment=sim_study study.size=smoke     # minutes: the path, no figures
 #   python -m dexroam_train +experiment=sim_study study.size=full study.device=cuda   # a GPU machine
 # Generates robot demos (scripted teleoperator) and simulated-human recorder captures, converts them
@@ -26,7 +26,8 @@ study:
   eval_max_steps: null       # default 150 (1.5x the teleoperator's ~100 steps); full: the task's duration (200)
   image_size: null           # [H, W] of each head view, robot and human (default [48, 64])
   policy: groot_tiny         # groot_tiny | pi05_tiny
-  action_mode: null          # relative (the paper's; full) | absolute (default: learns in fewer steps); the distribution table is in relative actions either way
+  embodiment: shared         # GR00T embodiment ids of robot and human: shared (one set of state/action encoders and decoder, as DexRoam trains both under NEW_EMBODIMENT) | per_source (the human gets its own)
+  action_mode: null          # relative (the paper's; default and full) | absolute; the distribution table is in relative actions either way
   steps: null                # training steps per run (default 1500)
   pretrain_steps: null       # stage-1 steps of the two-stage recipes (default 1500)
   batch_size: null
@@ -47,5 +48,6 @@ study:
     head_pitch: null         # rad [0, 0.9]: how far the human looks down (viewpoint)
   tracking_noise: true       # the Quest's tracking noise on the recorded joints
   workers: 2                 # steps run in parallel (one torch thread each)
+  item_cache_mb: 2048        # per training run: items kept in memory once read (data.item_cache_mb); ~2x faster steps here
   videos: null               # rollout MP4s per checkpoint (default 1)
   device: cpu                # cpu | cuda | auto

@@ -17,12 +17,16 @@ RECIPES = ("robot_only", "cotrain", "pretrain_ft", "pretrain_cotrain_ft")
 ABLATIONS = ("no_temporal", "no_hands")
 """Human data converted without one alignment stage, trained with `cotrain`."""
 ACTION_MODES = ("relative", "absolute")
+EMBODIMENTS = {"shared": [0, 0], "per_source": [0, 1]}
+"""GR00T's embodiment id of (robot, human): `shared` trains both through one state encoder and
+action encoder/decoder, as DexRoam trains both under NEW_EMBODIMENT; `per_source` gives the
+human its own (groot_tiny's preset)."""
 POLICIES = ("groot_tiny", "pi05_tiny")
 
 # Preset per size; every field a preset names is a StudyConfig field left null there.
 #   smoke:   the whole path in a few minutes (CI and tests); its figures mean nothing.
-#   default: this 2-core CPU machine; meant for the hour, measured at ~70 min at its best speed
-#            (docs/sim_study.md says why this size and what it measured).
+#   default: this 2-core CPU machine, within the hour (docs/sim_study.md says why this size
+#            and what it measured).
 #   full:    the paper's shape (budgets 10/25/50, 50 human demos, 3 seeds, 50 rollouts per
 #            checkpoint, 96x128 views, 6000 steps): a GPU machine (docs/sim_study.md).
 SIZES: dict[str, dict[str, Any]] = {
@@ -62,9 +66,9 @@ SIZES: dict[str, dict[str, Any]] = {
         # half the task's ranges: the full ones need ~4000 steps from 20 demos to reach 40%,
         # which the hour on 2 cores cannot buy 22 times (docs/sim_study.md)
         scene_spread=0.5,
-        # absolute actions learn box_lift in fewer steps here (docs/simulation.md); the
-        # distribution table still compares the paper's relative ones
-        action_mode="absolute",
+        # the paper's: absolute ones carry where the human stands into the robot's targets
+        # (docs/sim_study.md, the first default run)
+        action_mode="relative",
     ),
     "full": dict(
         robot_budgets=[10, 25, 50],
@@ -114,6 +118,7 @@ class StudyConfig:
     image_size: list[int] | None = None
     policy: str = "groot_tiny"
     action_mode: str | None = None
+    embodiment: str = "shared"
     steps: int | None = None
     pretrain_steps: int | None = None
     batch_size: int | None = None
@@ -127,6 +132,7 @@ class StudyConfig:
     gap: dict[str, Any] = field(default_factory=dict)
     tracking_noise: bool = True
     workers: int = 2
+    item_cache_mb: int = 2048
     videos: int | None = None
     device: str = "cpu"
 
@@ -189,6 +195,8 @@ class StudyConfig:
             _positive(name, getattr(self, name))
         for name in ("chunk_size", "n_action_steps", "workers"):
             _positive(name, getattr(self, name))
+        if type(self.item_cache_mb) is not int or self.item_cache_mb < 0:
+            raise StudySettingError("item_cache_mb", self.item_cache_mb, "MiB >= 0 (0: off)")
         if self.n_action_steps > self.chunk_size:
             raise StudySettingError(
                 "n_action_steps", self.n_action_steps, f"at most chunk_size ({self.chunk_size})"
@@ -207,6 +215,10 @@ class StudyConfig:
             raise StudySettingError("scene_spread", self.scene_spread, e.expected) from None
         if self.policy not in POLICIES:
             raise StudySettingError("policy", self.policy, f"one of {', '.join(POLICIES)}")
+        if self.embodiment not in EMBODIMENTS:
+            raise StudySettingError(
+                "embodiment", self.embodiment, f"one of {', '.join(EMBODIMENTS)}"
+            )
         if self.action_mode not in ACTION_MODES:
             raise StudySettingError("action_mode", self.action_mode, "relative or absolute")
         if self.device not in ("cpu", "cuda", "auto"):

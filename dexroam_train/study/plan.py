@@ -24,7 +24,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from dexroam_train.study.config import StudyConfig
+from dexroam_train.study.config import EMBODIMENTS, StudyConfig
 
 CONTROL_HZ = 10  # the simulator's control rate = the datasets' fps
 
@@ -237,7 +237,10 @@ def distribution_command(s: StudyConfig, p: Paths) -> list[str]:
 
 def train_command(s: StudyConfig, p: Paths, job: Job) -> list[str]:
     human = [str(p.human(job.ablation))] if job.uses_human else []
-    vision = ["policy.tune_visual=true", "policy.tune_llm=true"]
+    groot = s.policy.startswith("groot")
+    vision = ["policy.tune_visual=true", "policy.tune_llm=true"] if s.tune_vision else []
+    robot_id, human_id = EMBODIMENTS[s.embodiment]
+    embodiment = [f"policy.embodiment_of_source=[{robot_id},{human_id}]"]
     return module(
         "dexroam_train",
         f"policy={s.policy}",
@@ -246,9 +249,10 @@ def train_command(s: StudyConfig, p: Paths, job: Job) -> list[str]:
         f"data.human.roots=[{','.join(human)}]",
         f"data.robot.num_episodes={job.budget}",
         f"data.robot.num_val_episodes={s.num_val_episodes}",
+        f"data.item_cache_mb={s.item_cache_mb}",
         f"policy.chunk_size={s.chunk_size}",
         f"policy.n_action_steps={s.n_action_steps}",
-        *(vision if s.tune_vision and s.policy.startswith("groot") else []),
+        *(vision + embodiment if groot else []),
         f"train.steps={s.steps}",
         f"pretrain.steps={s.pretrain_steps}",
         f"train.batch_size={s.batch_size}",
@@ -263,22 +267,30 @@ def train_command(s: StudyConfig, p: Paths, job: Job) -> list[str]:
     )
 
 
-def replay_command(s: StudyConfig, p: Paths) -> list[str]:
-    """The reference without a policy: one robot demo's actions replayed open loop in each of the
-    evaluation's scenes (what a policy that ignores its cameras could reach)."""
+def rollout_scenes(s: StudyConfig) -> list[str]:
+    """The closed-loop evaluation's scenes and views: every checkpoint and the replay reference
+    roll out in the same ones."""
     h, w = s.image_size
-    return module(
-        "dexroam_train.evaluate",
-        "closed_loop",
-        "baseline=replay",
-        f"dataset={p.robot}",
-        "replay_episode=0",
+    return [
         f"task={s.task}",
         f"episodes={s.eval_episodes}",
         f"seed={s.eval_seed}",
         f"image_size=[{h},{w}]",
         f"scene_spread={s.scene_spread}",
         *([f"max_steps={s.eval_max_steps}"] if s.eval_max_steps else []),
+    ]
+
+
+def replay_command(s: StudyConfig, p: Paths) -> list[str]:
+    """The reference without a policy: one robot demo's actions replayed open loop in each of the
+    evaluation's scenes (what a policy that ignores its cameras could reach)."""
+    return module(
+        "dexroam_train.evaluate",
+        "closed_loop",
+        "baseline=replay",
+        f"dataset={p.robot}",
+        "replay_episode=0",
+        *rollout_scenes(s),
         "videos=0",
         "progress=false",
         f"out_dir={p.replay}",
@@ -286,17 +298,11 @@ def replay_command(s: StudyConfig, p: Paths) -> list[str]:
 
 
 def eval_command(s: StudyConfig, p: Paths, job: Job) -> list[str]:
-    h, w = s.image_size
     return module(
         "dexroam_train.evaluate",
         "closed_loop",
         f"checkpoint={p.checkpoint(job)}",
-        f"task={s.task}",
-        f"episodes={s.eval_episodes}",
-        f"seed={s.eval_seed}",
-        f"image_size=[{h},{w}]",
-        f"scene_spread={s.scene_spread}",
-        *([f"max_steps={s.eval_max_steps}"] if s.eval_max_steps else []),
+        *rollout_scenes(s),
         f"videos={s.videos}",
         *([f"device={s.device}"] if s.device != "auto" else []),
         "progress=false",

@@ -116,16 +116,35 @@ def verdict(cells: list[Cell], budgets: list[int]) -> list[str]:
         if double is not None and best is not None:
             lo, hi = best.ci95
             dlo, dhi = double.ci95
-            same = not (hi < dlo or lo > dhi)
+            if hi < dlo:
+                reading = f"intervals do not overlap: below {2 * b} robot demos alone."
+            elif lo > dhi:
+                reading = f"intervals do not overlap: above {2 * b} robot demos alone."
+            else:
+                reading = "intervals overlap (comparable)."
             lines.append(
                 f"- the paper's claim in miniature: {b} robot demos + human data "
                 f"({LABELS[best.recipe]}, {_pct(best.rate)}) vs {2 * b} robot demos alone "
-                f"({_pct(double.rate)}): "
-                + ("intervals overlap (comparable)." if same else "intervals do not overlap.")
+                f"({_pct(double.rate)}): {reading}"
             )
+            if double.rate < base.rate:
+                lines.append(
+                    f"- careful: Robot-only succeeds less with {2 * b} robot demos "
+                    f"({_pct(double.rate)}) than with {b} ({_pct(base.rate)}); more robot data "
+                    "should not lower it, so the comparison above may read noise or training "
+                    "as much as data."
+                )
     if not lines:
         lines.append("- no recipe with human data to compare with Robot-only.")
     return lines
+
+
+def _embodiment(s: StudyConfig) -> str:
+    if not s.policy.startswith("groot"):
+        return "one action head"
+    if s.embodiment == "shared":
+        return "robot and human under one embodiment id"
+    return "the human under its own embodiment id"
 
 
 def _pct(x: float) -> str:
@@ -245,7 +264,8 @@ def write_report(s: StudyConfig, p: plan.Paths, timeline: Any) -> dict[str, Path
         f"{human['written']} simulated-human recorder captures kept of {human['attempts']} "
         f"attempts ({_pct(human['success_rate'])} succeeded in the human's own scene; never "
         f"tried on the robot), gap {human['gap']}.",
-        f"Policy {s.policy}, {s.action_mode} actions, {s.steps} steps (stage 1: "
+        f"Policy {s.policy}, {s.action_mode} actions, {_embodiment(s)}, {s.steps} steps "
+        f"(stage 1: "
         f"{s.pretrain_steps}), batch {s.batch_size}, chunk {s.chunk_size} / {s.n_action_steps} "
         f"executed, views {s.image_size[0]}x{s.image_size[1]}; training seeds {s.seeds}; each "
         f"checkpoint evaluated closed loop on scene seeds {s.eval_seed}.."

@@ -193,29 +193,19 @@ class StudyRunner:
             human.append((twin.name, command, twin / info))
         self.parallel("conversion", human)
 
+    def alone(self, phase: str, name: str, command: list[str], done: Path) -> None:
+        """A phase of one step, timed as a phase."""
+        self.parallel(phase, [(name, command, done)])
+
     def distribution(self) -> None:
-        self.parallel(
-            "distribution",
-            [
-                (
-                    "human_vs_robot",
-                    plan.distribution_command(self.s, self.p),
-                    self.p.distribution / "distribution.json",
-                )
-            ],
+        command = plan.distribution_command(self.s, self.p)
+        self.alone(
+            "distribution", "human_vs_robot", command, self.p.distribution / "distribution.json"
         )
 
     def baseline(self) -> None:
-        self.parallel(
-            "baseline",
-            [
-                (
-                    "replay",
-                    plan.replay_command(self.s, self.p),
-                    self.p.replay / "closed_loop.json",
-                )
-            ],
-        )
+        command = plan.replay_command(self.s, self.p)
+        self.alone("baseline", "replay", command, self.p.replay / "closed_loop.json")
 
     def train_and_evaluate(self) -> None:
         jobs = plan.jobs(self.s)

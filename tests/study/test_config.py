@@ -40,6 +40,8 @@ def test_presets_fill_only_what_is_left_null():
         (dict(gap={"speed": 0.1}), "study.gap.speed"),
         (dict(gap={"heigth": 1.8}), "study.gap.heigth"),
         (dict(scene_spread=1.2), "study.scene_spread"),
+        (dict(item_cache_mb=-1), "study.item_cache_mb"),
+        (dict(embodiment="human"), "study.embodiment"),
     ],
 )
 def test_a_bad_setting_is_one_named_error(change, setting):
@@ -77,6 +79,10 @@ def test_commands_are_the_project_commands():
     assert "data.human.roots=[/r/datasets/human_no_hands]" in train
     robot_only = plan.shown(plan.train_command(s, p, plan.Job("robot_only", 1, 0)))
     assert "data.human.roots=[]" in robot_only
+    assert f"data.item_cache_mb={s.item_cache_mb}" in robot_only
+    assert "policy.embodiment_of_source=[0,0]" in train  # DexRoam: both under one embodiment
+    apart = dataclasses.replace(s, embodiment="per_source")
+    assert "policy.embodiment_of_source=[0,1]" in plan.shown(plan.train_command(apart, p, job))
     spread = dataclasses.replace(s, scene_spread=0.4)
     for command in (
         plan.robot_demos_command(spread, p),

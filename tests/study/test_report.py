@@ -29,6 +29,20 @@ def test_the_paper_claim_compares_with_twice_the_robot_demos():
     claim = [line for line in lines if "claim" in line]
     assert len(claim) == 1 and "10 robot demos alone (65%)" in claim[0]
     assert "intervals overlap" in claim[0]
+    assert not [line for line in lines if "careful" in line]
+
+
+def test_the_claim_says_which_side_and_flags_a_robot_only_that_drops_with_more_demos():
+    cells = [
+        cell("robot_only", 5, 2),
+        cell("pretrain_ft", 5, 9),
+        cell("robot_only", 10, 0),
+    ]
+    lines = verdict(cells, [5, 10])
+    claim = [line for line in lines if "claim" in line]
+    assert "do not overlap: above 10 robot demos alone" in claim[0]
+    careful = [line for line in lines if "careful" in line]
+    assert len(careful) == 1 and "with 10 robot demos (0%) than with 5 (10%)" in careful[0]
 
 
 def test_pooled_rate_and_interval():
