@@ -35,7 +35,7 @@ HUMAN_GAP = {
     "walk_in": ("m", 0.0, 1.0),
     "head_pitch": ("rad", 0.0, 0.9),
 }
-SIM_TASKS = ("box_lift",)  # the sim tasks the simulated human performs
+SIM_TASKS = ("box_lift", "pick_place")  # sim.human.HUMAN_TASKS (a test keeps them equal)
 
 # the names of data_adapters.synthetic.tasks.TASKS (a test keeps them equal), spelled out so
 # that --help does not import scipy through the task scripts

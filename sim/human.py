@@ -1,22 +1,29 @@
-"""A simulated HUMAN demonstrator doing a task in the robot's MuJoCo scene, with a dialable
-embodiment gap to the simulated robot (`HumanGap`).
+"""A simulated HUMAN demonstrator doing the robot's tasks (`box_lift`, `pick_place`) in the
+robot's MuJoCo scenes, with a dialable embodiment gap to the simulated robot (`HumanGap`).
 
 The human (`human_model`) is kinematic where it only has to be seen (pelvis, chest, head, arms,
 legs: mocap bodies placed every frame; the arms by two-bone IK from the shoulder to the measured
 wrist, elbow down and out) and physical where it touches the world: two five-finger hands on
 free joints, each pulled to a scripted wrist target by a weld, fingers on position actuators;
-the box is lifted by contact and friction, as the robot does it.
+objects are lifted by contact and friction, as the robot does it.
 
 The scripted human (`HumanDemonstrator.run(seed)`, `run_human_episode`): the seed draws the
 task's initial conditions exactly as `DexRoamSimEnv.reset(seed)` does
 (`gymnasium.utils.seeding.np_random(seed)`, then `task.sample(rng)`); the human starts at the
 robot's base start pose moved back by `walk_in` along its heading, walks to a stand point chosen
-from its own reach (centred on the box, the shoulders at 0.9 of the arm's reach from the grasp,
-the knees bent if the arms are too short for the table), then does the robot script's phases
-in its own way: hands up and out with the palms inward, above and behind the bars, down, onto
-them, a power grasp (the fingers wrap the bars), lift 11 cm, hold 1 s. Its phases take 1/speed
-of the teleoperator's nominal durations, minimum-jerk, no tremor, no aim-miss. Physics at
-1/600 s; poses, keypoints and the head cameras' images are sampled at `fps`.
+from its own reach (the shoulders at 0.9 of the arm's reach from the grasp, the knees bent if the
+arms are too short for the table), then does the robot script's phases in its own way:
+
+- box_lift (centred on the box): hands up and out with the palms inward, above and behind the
+  bars, down, onto them, a power grasp (the fingers wrap the bars), lift 11 cm, hold 1 s;
+- pick_place (the right shoulder behind the block; it walks to the counter whatever `walk_in`
+  is, as the robot drives there): the right hand above the block, down onto it, a top grasp
+  where the robot's XHand pinches it (palm on its top, the four fingers curled over its far
+  face, the thumb down its near face), lift 12 cm, a side step left carrying it over the bin
+  (the robot's base slides), lower, open, hand up, hold; the left hand hangs.
+
+Its phases take 1/speed of the teleoperator's nominal durations, minimum-jerk, no tremor, no
+aim-miss. Physics at 1/600 s; poses, keypoints and the head cameras' images are sampled at `fps`.
 
 Measured (box_lift, the human in its own scene, seeds 1000-1019, 2026-12-21, the project's loaded
 2-core machine, llvmpipe; success = held by the handles, both palms within 6 cm of them):
@@ -36,6 +43,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from functools import cache
 
@@ -179,6 +187,7 @@ def robot_reference() -> dict[str, float]:
 
 
 # ---------------------------------------------------------------------- posture
+HEAD_YAW_LIMIT = 0.6  # rad the head turns from the heading
 WORK_LEAN = 0.15  # rad the trunk leans forward over the table while working
 WALK_LEAN = 0.04
 STAND_REACH = 0.9  # shoulder to wrist at the grasp, as a fraction of the arm's reach
@@ -300,6 +309,25 @@ HANGING = {  # palm toward the thigh, fingers down, thumb forward
     "right": np.column_stack([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]]),
 }
 _OUT = {"left": 1.0, "right": -1.0}
+# pick_place: the right hand's top grasp of the block (palm down, fingers forward; the thumb on
+# the hand's +y, the body's midline side)
+PALM_DOWN_RIGHT = np.column_stack([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+PICK_PRESHAPE = np.array([-0.35, 0.7, 0.0, 0.0] + [0.1, 0.05, 0.0] * 4)  # thumb up and out
+# fingers curl over the far face; the thumb, flexed and abducted, points down the near face and
+# presses it forward: the grasp asks for more than the block allows, the servos then squeeze
+PICK_GRASP = np.array([1.3, 0.7, 0.6, 0.8] + [1.6, 1.5, 1.0] * 4)
+PICK_RELEASE = np.array([-0.2, 0.7, 0.0, 0.0] + [0.3, 0.2, 0.1] * 4)
+# m along the hand (x hand_scale) where the block's near face is held: the flexed thumb comes
+# down behind it (its far face is then at 0.086 m, short of the knuckles, at hand_scale 1)
+PICK_NEAR_FACE = 0.036
+PICK_PALM_GAP = 0.002  # m between the palm and the block's top at the grasp
+PICK_PREGRASP_UP = 0.08
+PICK_LIFT = 0.12
+PICK_OVER_BIN = 0.07  # m the block's bottom is above the bin's floor when carried there
+PICK_LOWER = 0.05
+PICK_RETRACT = 0.08
+HUMAN_TASKS = ("box_lift", "pick_place")
+HUMAN_THUMB_LINKS = ("thumb_proximal", "thumb_distal")  # the thumb's bodies that make a grasp
 
 # durations (s at speed 1): the teleoperator's nominal ones (its pregrasp split in two)
 DURATIONS = {"raise": 0.8, "pregrasp": 1.2, "lower": 1.2, "reach": 1.2, "close": 1.0, "lift": 2.0}
@@ -387,14 +415,19 @@ class HumanDemonstrator:
             )
         self.fps = float(fps)
         self.steps_per_frame = int(round(steps))
+        if task not in HUMAN_TASKS:
+            raise SimSettingError("task", task, f"one of {', '.join(HUMAN_TASKS)}")
         self.task: Task = make_task(task, scene_spread)
-        if self.task.name != "box_lift":
-            raise SimSettingError("task", task, "'box_lift' (the only scripted human task)")
         h, w = self.image_size
         xml = scene_xml(self.task.add_objects, PHYSICS_DT, h, w, add_agent=hm.add_human(self.dims))
         self.model = mujoco.MjModel.from_xml_string(hm.with_hand_welds(xml))
         self.data = mujoco.MjData(self.model)
-        self.task.bind(self.model)
+        self.task.bind(self.model, thumb=HUMAN_THUMB_LINKS)
+        self._stand_points = {
+            "box_lift": self._box_lift_stand,
+            "pick_place": self._pick_place_stand,
+        }
+        self._scripts = {"box_lift": self._box_lift, "pick_place": self._pick_place}
         m = self.model
         self._mocap = {name: int(m.body(name).mocapid[0]) for name in hm.HUMAN_BODIES}
         self._wrist_mocap = {s: int(m.body(hm.WRIST_TARGETS[s]).mocapid[0]) for s in hm.SIDES}
@@ -410,8 +443,11 @@ class HumanDemonstrator:
         self._keypoint_ids = {s: self._keypoint_sources(s) for s in hm.SIDES}
         self.tracker = MilestoneTracker(self.task.milestones)
         self._renderers = None
-        table = m.geom("table_top")
-        self._table_edge_x = float(m.body("table").pos[0] - table.size[0])
+        table = m.geom(f"{self.task.table}_top")
+        self._table_edge_x = float(m.body(self.task.table).pos[0] - table.size[0])
+        self._palm_centre = {
+            s: m.site_pos[m.site(f"{s}_hand_palm_centre").id].copy() for s in hm.SIDES
+        }
 
     def _keypoint_sources(self, side: str) -> list[tuple[str, int]]:
         m = self.model
@@ -462,9 +498,11 @@ class HumanDemonstrator:
         return geo.make_pose(R, neck + R @ (self.dims.height * np.array([fx, 0.0, fz])))
 
     def _look_yaw(self, pose: Pose, point: np.ndarray) -> float:
+        """The head's yaw (relative to the heading, within +-`HEAD_YAW_LIMIT`) toward `point`."""
         head = self._head(pose)[:3, 3]
         local = geo.rot_z(np.array(-pose.pelvis[2])) @ (point - head)
-        return float(np.arctan2(local[1], local[0]))
+        yaw = float(np.arctan2(local[1], local[0]))
+        return float(np.clip(yaw, -HEAD_YAW_LIMIT, HEAD_YAW_LIMIT))
 
     # ------------------------------------------------------------------ planning
     def _box_yaw(self) -> float:
@@ -496,13 +534,21 @@ class HumanDemonstrator:
         at = task.handle(d, side)
         return geo.make_pose(R, at - R @ in_hand + np.array([0.0, 0.0, up]))
 
-    def _plan_stand(self, start: np.ndarray) -> tuple[np.ndarray, float]:
-        """Stand point (x, y, heading) and crouch (m) from the human's own reach."""
+    def _plan_stand(
+        self,
+        start: np.ndarray,
+        wrists: dict[str, np.ndarray],
+        centre: np.ndarray,
+        lateral: float = 0.0,
+    ) -> tuple[np.ndarray, float]:
+        """Stand point (x, y, heading) and crouch (m) from the human's own reach: the working
+        hands' wrists (`wrists`, side -> world position at the grasp) at `STAND_REACH` of the arm
+        from their shoulders, the pelvis `lateral` m left of `centre` across the heading."""
         heading = float(start[2])
         Rz = geo.rot_z(np.array(heading))
-        box = self.task.box_pose(self.data)[:3, 3]
-        wrists = [self._grasp_wrist(s, heading)[:3, 3] for s in hm.SIDES]
-        local = [Rz.T @ (w - np.r_[box[:2], 0.0]) for w in wrists]  # heading frame at the box
+        sides = tuple(wrists)
+        # the heading frame at the centre
+        local = {s: Rz.T @ (w - np.r_[centre[:2], 0.0]) for s, w in wrists.items()}
         dims = self.dims
         probe = Pose(
             pelvis=np.array([0.0, 0.0, 0.0]),
@@ -515,8 +561,8 @@ class HumanDemonstrator:
         )
         sh = self._shoulders(probe)  # heading frame, pelvis at the origin
         k = STAND_REACH * dims.reach
-        dzs = [sh[s][2] - w[2] for s, w in zip(hm.SIDES, wrists)]
-        dys = [abs(sh[s][1] - w[1]) for s, w in zip(hm.SIDES, local)]
+        dzs = [sh[s][2] - wrists[s][2] for s in sides]
+        dys = [abs(sh[s][1] + lateral - local[s][1]) for s in sides]
         dz, dy = max(dzs), max(dys)
         crouch = 0.0
         if k * k - dy * dy - MIN_FORWARD**2 < dz * dz:
@@ -525,15 +571,15 @@ class HumanDemonstrator:
             )
         dz -= crouch
         dx = math.sqrt(max(k * k - dz * dz - dy * dy, MIN_FORWARD**2))
-        wrist_x = float(np.mean([w[0] for w in local]))
-        shoulder_x = float(np.mean([sh[s][0] for s in hm.SIDES]))
+        wrist_x = float(np.mean([local[s][0] for s in sides]))
+        shoulder_x = float(np.mean([sh[s][0] for s in sides]))
         pelvis_local_x = wrist_x - dx - shoulder_x
         # keep the body clear of the table (the chest's front and the pelvis')
-        edge = Rz.T @ (np.array([self._table_edge_x, box[1], 0.0]) - np.r_[box[:2], 0.0])
+        edge = Rz.T @ (np.array([self._table_edge_x, centre[1], 0.0]) - np.r_[centre[:2], 0.0])
         g = dims.girth
         limit = min(edge[0] - 0.09 * g - 0.05, edge[0] - shoulder_x - 0.1 * g - 0.03)
         pelvis_local_x = min(pelvis_local_x, limit)
-        stand = np.r_[box[:2], 0.0] + Rz @ np.array([pelvis_local_x, 0.0, 0.0])
+        stand = np.r_[centre[:2], 0.0] + Rz @ np.array([pelvis_local_x, lateral, 0.0])
         return np.array([stand[0], stand[1], heading]), crouch
 
     # ------------------------------------------------------------------ one episode
@@ -548,10 +594,8 @@ class HumanDemonstrator:
         heading = float(init.base[2])
         back = geo.rot_z(np.array(heading)) @ np.array([-gap.walk_in, 0.0, 0.0])
         start = np.array([init.base[0] + back[0], init.base[1] + back[1], heading])
-        stand, crouch = self._plan_stand(start)
-        if gap.walk_in == 0.0:  # no walk: it works from where it starts, as the robot's base does
-            stand = start.copy()
-        box = self.task.box_pose(d)[:3, 3]
+        stand, crouch = self._stand_points[self.task.name](start)
+        focus = self._focus()
         # smooth natural head motion: two slow sinusoids per axis
         freqs = style.uniform(0.2, 0.7, (2, 2))
         offsets = style.uniform(0, 2 * np.pi, (2, 2))
@@ -569,7 +613,7 @@ class HumanDemonstrator:
             wrists={},
             fingers={s: RELAXED.copy() for s in hm.SIDES},
         )
-        pose.head[0] = float(np.clip(self._look_yaw(pose, box), -0.6, 0.6))
+        pose.head[0] = self._look_yaw(pose, focus)
         pose.wrists = self._hanging(pose)
         self.state = _RunState(pose=pose, feet=self._stance_feet(pose))
         for side in hm.SIDES:
@@ -597,11 +641,12 @@ class HumanDemonstrator:
                 self._command(cur)
                 mujoco.mj_step(m, d)
                 rec.tick()
-            self.state.pose = goal if walk is None else self.state.pose
+            self.state.pose = goal
+            if walk is not None:
+                self.state.feet = self._stance_feet(goal)
 
         # walk in
         dist = float(np.linalg.norm(stand[:2] - start[:2]))
-        work_pitch = gap.head_pitch
         if dist > 0.01:
             goal = Pose(
                 pelvis=stand.copy(),
@@ -613,12 +658,10 @@ class HumanDemonstrator:
                 fingers={s: RELAXED.copy() for s in hm.SIDES},
             )
             goal.wrists = self._hanging(goal)
+            goal.head[0] = self._look_yaw(goal, focus)
             walk = _Walk(self, start, stand, dist)
-            goal.head[0] = float(np.clip(self._look_yaw(goal, box), -0.6, 0.6))
             go(goal, walk.duration, "walk", walk)
-            self.state.pose = goal
-            self.state.feet = self._stance_feet(goal)
-        # hands up and out, palms inward; the trunk leans, the knees bend if needed, eyes on the box
+        # the trunk leans, the knees bend if needed, eyes on the task's object
         work = Pose(
             pelvis=stand.copy(),
             drop=crouch,
@@ -628,7 +671,29 @@ class HumanDemonstrator:
             wrists={},
             fingers={s: PRESHAPE.copy() for s in hm.SIDES},
         )
-        work.head = np.array([float(np.clip(self._look_yaw(work, box), -0.6, 0.6)), work_pitch])
+        work.head = np.array([self._look_yaw(work, focus), gap.head_pitch])
+        self._scripts[self.task.name](go, work)
+        return rec.episode(seed, init, start, stand, phases)
+
+    # ------------------------------------------------------------------ the task scripts
+    def _focus(self) -> np.ndarray:
+        """Where the human looks while working: the task's object."""
+        if self.task.name == "box_lift":
+            return self.task.box_pose(self.data)[:3, 3]
+        return self.task.block_pose(self.data)[:3, 3]
+
+    def _box_lift_stand(self, start: np.ndarray) -> tuple[np.ndarray, float]:
+        heading = float(start[2])
+        wrists = {s: self._grasp_wrist(s, heading)[:3, 3] for s in hm.SIDES}
+        stand, crouch = self._plan_stand(start, wrists, self.task.box_pose(self.data)[:3, 3])
+        if self.gap.walk_in == 0.0:  # no walk: it works from where it starts, as the robot does
+            stand = start.copy()
+        return stand, crouch
+
+    def _box_lift(self, go: _Go, work: Pose) -> None:
+        """Hands up and out with the palms inward, above and behind the bars, down, onto them, a
+        power grasp, lift, hold."""
+        heading, sp, pitch = float(work.pelvis[2]), self.gap.speed, self.gap.head_pitch
         behind = {}
         Rz = geo.rot_z(np.array(self._hand_yaw(heading)))  # behind and outside along the hands
         for side in hm.SIDES:
@@ -645,7 +710,6 @@ class HumanDemonstrator:
             raised[side] = geo.make_pose(
                 T[:3, :3], T[:3, 3] + Rz @ np.array([-0.15, 0.05 * _OUT[side], -0.1])
             )
-        sp = gap.speed
         go(_replace(work, wrists=raised), DURATIONS["raise"] / sp, "raise")
         go(_replace(work, wrists=above), DURATIONS["pregrasp"] / sp, "pregrasp")
         go(_replace(work, wrists=behind), DURATIONS["lower"] / sp, "lower")
@@ -657,12 +721,80 @@ class HumanDemonstrator:
         lifted = {
             s: geo.make_pose(T[:3, :3], T[:3, 3] + [0.0, 0.0, LIFT]) for s, T in grasp.items()
         }
-        top = _replace(
-            closed, wrists=lifted, head=np.array([work.head[0], max(0.0, work_pitch - 0.1)])
-        )
+        top = _replace(closed, wrists=lifted, head=np.array([work.head[0], max(0.0, pitch - 0.1)]))
         go(top, DURATIONS["lift"] / sp, "lift")
         go(top, HOLD_S, "hold")
-        return rec.episode(seed, init, start, stand, phases)
+
+    def _pick_wrist(self, up: float = 0.0) -> np.ndarray:
+        """The right wrist pose of the top grasp: palm down on the block, turned with it, the
+        fingers over its far face, the thumb's root behind its near face."""
+        task, s = self.task, self.dims.hand_scale
+        block = task.block_pose(self.data)
+        R = geo.rot_z(np.array(geo.yaw_of(block[:3, :3]))) @ PALM_DOWN_RIGHT
+        hx, _, hz = task.block_half
+        palm = self._palm_centre["right"]
+        # the block's centre in the hand-link frame: below the palm (+x), its near face just
+        # ahead of where the flexed thumb comes down (+z), under the palm's middle (y)
+        in_hand = np.array([palm[0] + hz + PICK_PALM_GAP, palm[1], PICK_NEAR_FACE * s + hx])
+        return geo.make_pose(R, block[:3, 3] - R @ in_hand + np.array([0.0, 0.0, up]))
+
+    def _pick_place_stand(self, start: np.ndarray) -> tuple[np.ndarray, float]:
+        # the right shoulder behind the grasp, the other hand idle; it walks there whatever
+        # walk_in is, as the robot drives to the counter
+        wrist = self._pick_wrist()[:3, 3]
+        return self._plan_stand(start, {"right": wrist}, wrist, self.dims.shoulder_width / 2)
+
+    def _pick_place(self, go: _Go, work: Pose) -> None:
+        """The right hand over the block, down onto it, a top grasp (palm on top, fingers over
+        the far face, thumb down the near face), lift; a side step left carrying it over the bin,
+        lower, open, hand up, hold. The left hand hangs."""
+        task, d, sp = self.task, self.data, self.gap.speed
+        heading = float(work.pelvis[2])
+        Rz = geo.rot_z(np.array(heading))
+
+        def with_right(pose: Pose, wrist: np.ndarray, fingers: np.ndarray) -> Pose:
+            idle = self._hanging(pose)["left"]
+            return _replace(
+                pose,
+                wrists={"left": idle, "right": wrist},
+                fingers={"left": RELAXED.copy(), "right": fingers.copy()},
+            )
+
+        def lifted(T: np.ndarray, dz: float) -> np.ndarray:
+            return geo.make_pose(T[:3, :3], T[:3, 3] + [0.0, 0.0, dz])
+
+        grasp = self._pick_wrist()
+        above = self._pick_wrist(PICK_PREGRASP_UP)
+        raised = geo.make_pose(above[:3, :3], above[:3, 3] + Rz @ np.array([-0.15, -0.05, 0.0]))
+        go(with_right(work, raised, PRESHAPE), DURATIONS["raise"] / sp, "raise")
+        go(with_right(work, above, PICK_PRESHAPE), DURATIONS["pregrasp"] / sp, "pregrasp")
+        go(with_right(work, grasp, PICK_PRESHAPE), DURATIONS["lower"] / sp, "descend")
+        closed = with_right(work, grasp, PICK_GRASP)
+        go(closed, DURATIONS["close"] / sp, "close")
+        go(closed, SQUEEZE_S, "squeeze")
+        up = lifted(grasp, PICK_LIFT)
+        go(with_right(work, up, PICK_GRASP), DURATIONS["lift"] / sp, "lift")
+        # carry: a side step left while the hand moves the block over the bin (a little short of
+        # its middle: the fingers open toward its far wall)
+        bin_centre = task.bin_position(d)
+        block = task.block_pose(d)[:3, 3]
+        held = block - up[:3, 3]  # the block from the wrist, as held
+        over = bin_centre + Rz @ np.array([-0.03, 0.0, 0.0])
+        over[2] = bin_centre[2] + task.bin_wall[0] + task.block_half[2] + PICK_OVER_BIN
+        across = float((Rz.T @ (bin_centre - block))[1])  # the bin's offset across the heading
+        shift = Rz @ np.array([0.0, across, 0.0])
+        stand = work.pelvis + np.array([shift[0], shift[1], 0.0])
+        carry = _replace(work, pelvis=stand)
+        carry.head = np.array([self._look_yaw(carry, bin_centre), self.gap.head_pitch])
+        carried = geo.make_pose(up[:3, :3], over - held)
+        walk = _Walk(self, work.pelvis, stand, float(np.linalg.norm(stand[:2] - work.pelvis[:2])))
+        walk.swing = ("left",)
+        go(with_right(carry, carried, PICK_GRASP), walk.duration, "carry", walk)
+        go(with_right(carry, lifted(carried, -PICK_LOWER), PICK_GRASP), 1.2 / sp, "lower")
+        go(with_right(carry, lifted(carried, -PICK_LOWER), PICK_RELEASE), 0.8 / sp, "release")
+        go(with_right(carry, lifted(carried, PICK_RETRACT), PICK_RELEASE), 1.2 / sp, "retract")
+        go(with_right(carry, lifted(carried, PICK_RETRACT), PRESHAPE), 0.6 / sp, "open")
+        go(self.state.pose, HOLD_S, "hold")
 
     def _hanging(self, pose: Pose) -> dict[str, np.ndarray]:
         sh = self._shoulders(pose)
@@ -772,6 +904,9 @@ class HumanDemonstrator:
         return views[0], views[1]
 
 
+_Go = Callable[..., None]  # go(goal pose, seconds, phase name, walk=None)
+
+
 @dataclass
 class _RunState:
     pose: Pose
@@ -801,6 +936,7 @@ class _Walk:
         self.steps = steps + 1
         self.duration = self.steps / STEP_HZ
         self.Rz = geo.rot_z(np.array(float(start[2])))
+        self.swing: tuple[str, ...] = hm.SIDES  # the hands that swing (not one that carries)
         lead = 0.5 / steps  # a foot lands half a step ahead of the pelvis
         feet = {side: self._point(0.0, side) for side in hm.SIDES}
         self.swings = []  # (t0, t1, side, from, to)
@@ -837,7 +973,7 @@ class _Walk:
         pose.drop = pose.drop + 0.5 * BOB * (1 - math.cos(2 * math.pi * phase))
         pose.sway = 0.5 * SWAY * math.sin(math.pi * phase)
         swing = math.sin(math.pi * phase)
-        for side in hm.SIDES:
+        for side in self.swing:
             T = pose.wrists[side].copy()
             T[:3, 3] += self.Rz @ np.array([_OUT[side] * ARM_SWING * swing, 0.0, 0.0])
             pose.wrists[side] = T

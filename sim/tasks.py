@@ -125,6 +125,9 @@ def tilt(R: np.ndarray) -> float:
 
 
 # ---------------------------------------------------------------------- base class
+XHAND_THUMB_LINKS = ("thumb_rota_link1", "thumb_rota_link2")  # the XHand's thumb beyond its bend
+
+
 class Task(ABC):
     """One task: its objects, seeded initial conditions, milestones and success."""
 
@@ -132,6 +135,7 @@ class Task(ABC):
     language: str
     milestones: tuple[str, ...]
     max_duration_s: float
+    table: str  # the body of the table the objects stand on
     overview: dict  # the third-person camera of rollout videos (MjvCamera fields)
 
     def __init__(self, scene_spread: float = 1.0) -> None:
@@ -151,13 +155,13 @@ class Task(ABC):
     def add_objects(self, worldbody: ET.Element) -> None:
         """Add the task's tables and objects to the scene."""
 
-    def bind(self, model: mujoco.MjModel) -> None:
-        """Look up the ids the task needs in the compiled model."""
+    def bind(self, model: mujoco.MjModel, thumb: tuple[str, ...] = XHAND_THUMB_LINKS) -> None:
+        """Look up the ids the task needs in the compiled model. `thumb`: the name endings of the
+        hand's thumb bodies that count as the thumb in a grasp (the simulated human's differ)."""
         self.model = model
         self.hand_geoms = {
             side: subtree_geoms(model, model.body(f"{side}_hand_link").id) for side in rm.SIDES
         }
-        thumb = ("thumb_rota_link1", "thumb_rota_link2")
         self.thumb_geoms = {
             side: {
                 g
@@ -217,6 +221,7 @@ class BoxLift(Task):
     language = "lift the box with both hands"
     milestones = ("reached", "grasped", "lifted", "held")
     max_duration_s = 20.0
+    table = "table"
     overview = {"lookat": (0.35, 0.0, 0.95), "distance": 2.0, "azimuth": 200.0, "elevation": -25.0}
 
     table_height = 0.85
@@ -236,7 +241,7 @@ class BoxLift(Task):
     base_spread = (0.03, 0.03, 0.05)  # base x, y (m), yaw (rad)
 
     def add_objects(self, worldbody: ET.Element) -> None:
-        add_table(worldbody, "table", self.table_centre, (0.6, 1.1), self.table_height)
+        add_table(worldbody, self.table, self.table_centre, (0.6, 1.1), self.table_height)
         body = ET.SubElement(worldbody, "body", name="box", pos="0.5 0 1")
         ET.SubElement(body, "freejoint", name="box_joint")
         box = ET.SubElement(
@@ -283,8 +288,8 @@ class BoxLift(Task):
                 group="4",
             )
 
-    def bind(self, model: mujoco.MjModel) -> None:
-        super().bind(model)
+    def bind(self, model: mujoco.MjModel, thumb: tuple[str, ...] = XHAND_THUMB_LINKS) -> None:
+        super().bind(model, thumb)
         self.box_body = model.body("box").id
         self.box_geoms = subtree_geoms(model, self.box_body)
         self.handle_sites = {side: model.site(f"box_handle_{side}").id for side in rm.SIDES}
@@ -339,6 +344,7 @@ class PickPlace(Task):
     language = "drive to the counter, pick up the block and put it in the bin"
     milestones = ("reached", "grasped", "lifted", "placed")
     max_duration_s = 40.0
+    table = "counter"
     overview = {"lookat": (0.75, 0.1, 0.9), "distance": 2.7, "azimuth": 215.0, "elevation": -28.0}
 
     table_height = 0.9
@@ -350,7 +356,7 @@ class PickPlace(Task):
     bin_wall = (0.008, 0.06)  # thickness, height
 
     def add_objects(self, worldbody: ET.Element) -> None:
-        add_table(worldbody, "counter", self.table_centre, self.table_size, self.table_height)
+        add_table(worldbody, self.table, self.table_centre, self.table_size, self.table_height)
         block = ET.SubElement(worldbody, "body", name="block", pos="1.2 0 1")
         ET.SubElement(block, "freejoint", name="block_joint")
         _collision(
@@ -392,8 +398,8 @@ class PickPlace(Task):
             )
             _collision(geom, "table")
 
-    def bind(self, model: mujoco.MjModel) -> None:
-        super().bind(model)
+    def bind(self, model: mujoco.MjModel, thumb: tuple[str, ...] = XHAND_THUMB_LINKS) -> None:
+        super().bind(model, thumb)
         self.block_body = model.body("block").id
         self.block_geoms = subtree_geoms(model, self.block_body)
         self.bin_body = model.body("bin").id

@@ -23,18 +23,23 @@ def _run(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
     )
 
 
-def test_the_gap_flags_are_the_simulators_gap():
-    from dexroam_train.sim.human import HUMAN_GAP_RANGES, HumanGap
-    from dexroam_train.synthetic import HUMAN_GAP
+def test_the_gap_flags_and_tasks_are_the_simulators():
+    from dexroam_train.sim.human import HUMAN_GAP_RANGES, HUMAN_TASKS, HumanGap
+    from dexroam_train.sim.tasks import TASKS
+    from dexroam_train.synthetic import HUMAN_GAP, SIM_TASKS
 
     assert {k: (lo, hi) for k, (_, lo, hi) in HUMAN_GAP.items()} == HUMAN_GAP_RANGES
     assert set(HUMAN_GAP) == set(HumanGap.__dataclass_fields__)
+    assert SIM_TASKS == HUMAN_TASKS and set(SIM_TASKS) == set(TASKS)  # the robot's tasks, all
 
 
 def test_sim_human_writes_captures_the_converter_reads(tmp_path):
+    """pick_place here (the study's end-to-end test runs box_lift)."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+    from dexroam_train.cli import quoted_value
     from dexroam_train.core.dataset_meta import DexroamDatasetMetadata
+    from dexroam_train.sim.tasks import PickPlace
 
     captures, robot = tmp_path / "captures", tmp_path / "robot"
     made = _run(
@@ -43,6 +48,7 @@ def test_sim_human_writes_captures_the_converter_reads(tmp_path):
             "dexroam_train.synthetic",
             "sim-human",
             str(captures),
+            "--task=pick_place",
             "--episodes=1",
             "--seed=5000",
             "--view-size=32x24",
@@ -62,13 +68,13 @@ def test_sim_human_writes_captures_the_converter_reads(tmp_path):
     # a robot dataset of the task for temporal alignment: the scripted teleoperator's, converted
     teleop = _run(
         ["-m", "dexroam_train.sim.teleop", str(tmp_path / "robot_hdf5"), "--episodes", "1",
-         "--image-size", "24", "32", "--no-progress"],
+         "--task", "pick_place", "--image-size", "24", "32", "--no-progress"],
         tmp_path,
     )  # fmt: skip
     assert teleop.returncode == 0, teleop.stderr[-2000:]
     conv = _run(
         ["-m", "dexroam_train.convert", "source=dexroam_hdf5", f"input={tmp_path / 'robot_hdf5'}",
-         f"output={robot}", "task=lift the box with both hands", "fps=10", "progress=false"],
+         f"output={robot}", f"task={quoted_value(PickPlace.language)}", "fps=10", "progress=false"],
         tmp_path,
     )  # fmt: skip
     assert conv.returncode == 0, conv.stderr[-2000:]
@@ -82,7 +88,7 @@ def test_sim_human_writes_captures_the_converter_reads(tmp_path):
     ds = LeRobotDataset("local/dexroam", root=tmp_path / "human", video_backend="pyav")
     (episode,) = DexroamDatasetMetadata(tmp_path / "human").episodes
     assert ds.num_episodes == 1 and episode.source == "human"
-    assert episode.task == "lift the box with both hands"  # from the tasks.yaml it wrote
+    assert episode.task == PickPlace.language  # from the tasks.yaml it wrote
     # resampled to the robot episode's length (temporal alignment), at the robot's view size
     robot_ds = LeRobotDataset("local/dexroam", root=robot, video_backend="pyav")
     assert ds.num_frames == robot_ds.num_frames

@@ -194,3 +194,54 @@ def test_head_views(make_env, episode):
 def test_no_render_has_no_images(robot_like_episode):
     assert robot_like_episode.images_left.shape == (len(robot_like_episode), 0, 0, 3)
     assert robot_like_episode.images_right.shape == (len(robot_like_episode), 0, 0, 3)
+
+
+# ---------------------------------------------------------------------- pick_place
+@pytest.fixture(scope="module")
+def pick_demo():
+    d = H.HumanDemonstrator("pick_place", gap=H.HumanGap(), image_size=SMALL)
+    yield d
+    d.close()
+
+
+def test_pick_place_in_its_own_scene(make_env, pick_demo):
+    """The robot's other task: walk to the counter, a top grasp with the right hand (its thumb
+    counts in the task's grasp check), lift, a side step carrying the block over the bin, place,
+    let go; the seed draws the robot env's block, bin and base."""
+    env = make_env(task="pick_place")
+    for seed in (1000, 1005):
+        ep = pick_demo.run(seed, render=False)
+        assert ep.success and all(ep.milestones.values()), (seed, ep.milestones)
+        assert ep.max_arm_stretch <= 1.0 + 1e-6
+        env.reset(seed=seed)
+        robot = env.initial_conditions
+        np.testing.assert_array_equal(ep.initial_conditions.base, robot.base)
+        for name in ("block", "bin"):
+            np.testing.assert_array_equal(ep.initial_conditions.objects[name], robot.objects[name])
+        starts = dict(ep.phases)
+        assert list(starts)[:2] == ["walk", "raise"] and "carry" in starts
+        # it walks to the counter, then steps left with the block toward the bin
+        heading = ep.start_point[2]
+        left = np.array([-np.sin(heading), np.cos(heading)])
+        at = {name: ep.pelvis[int(round(t * ep.fps)), :2, 3] for name, t in starts.items()}
+        assert np.linalg.norm(at["raise"] - ep.pelvis[0, :2, 3]) > 0.5
+        bin_y, block_y = (
+            ep.initial_conditions.objects["bin"][1],
+            ep.initial_conditions.objects["block"][1],
+        )
+        assert (at["lower"] - at["carry"]) @ left == pytest.approx(bin_y - block_y, abs=0.08)
+        # the left hand stays down at the side; the right one does the task
+        assert ep.hand_link["left"][:, 2, 3].max() < ep.hand_link["right"][:, 2, 3].max() - 0.1
+
+
+def test_pick_place_robot_like_walks_to_the_counter_as_the_robot_drives():
+    ep = H.run_human_episode("pick_place", seed=1002, gap=H.HumanGap.robot_like(), render=False)
+    assert ep.success, ep.milestones
+    assert ep.max_arm_stretch <= 1.0 + 1e-6  # walk_in 0 still walks: the counter is ~1 m away
+    assert np.linalg.norm(ep.stand_point[:2] - ep.start_point[:2]) > 0.5
+
+
+def test_an_unscripted_task_is_one_named_error():
+    with pytest.raises(SimSettingError) as err:
+        H.HumanDemonstrator("pour_water")
+    assert err.value.setting == "task" and "box_lift, pick_place" in str(err.value)
