@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import difflib
+import re
 import sys
 from collections.abc import Iterable, Sequence
 from typing import Any, NoReturn
@@ -60,6 +61,16 @@ class OneLineParser(argparse.ArgumentParser):
 def fail(line: str) -> NoReturn:
     print(line.replace("\n", " "), file=sys.stderr, flush=True)
     raise SystemExit(USAGE_ERROR)
+
+
+def quoted_value(text: str) -> str:
+    """`text` as one Hydra override value: quoted, so that commas, brackets or '=' in it (a task
+    instruction such as "drive to the counter, pick up the block ...") are not a sweep, a list or
+    a key."""
+    # Hydra reads a backslash as an escape only before a quote (or the closing one)
+    escaped = re.sub(r"(\\*)'", lambda m: 2 * m.group(1) + "\\'", text)
+    escaped = re.sub(r"(\\+)$", lambda m: 2 * m.group(1), escaped)
+    return f"'{escaped}'"
 
 
 def split_argv(argv: Sequence[str]) -> tuple[list[str], list[str]]:

@@ -24,6 +24,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from dexroam_train.cli import quoted_value
 from dexroam_train.study.config import EMBODIMENTS, StudyConfig
 
 CONTROL_HZ = 10  # the simulator's control rate = the datasets' fps
@@ -166,7 +167,7 @@ def convert_robot_command(
         "source=dexroam_hdf5",
         f"input={p.demos_robot}",
         f"output={relative_copy(p.robot) if relative else p.robot}",
-        f"task={language}",
+        f"task={quoted_value(language)}",
         f"fps={CONTROL_HZ}",
         f"resize=[{h},{w}]",
         f"action_mode={'relative' if relative else s.action_mode}",

@@ -1,6 +1,8 @@
 """The commands' shared conventions (dexroam_train/cli.py): Hydra's flags anywhere, unknown keys
 refused with the nearest valid full path, a `_target_` node's dataclass fields settable."""
 
+import pytest
+
 from dexroam_train.cli import hydra_argv, nearest_key, split_argv, unknown_key_errors
 
 COMPOSED = {
@@ -39,3 +41,21 @@ def test_groups_and_target_fields_are_not_unknown():
     assert unknown_key_errors(overrides, COMPOSED, groups=("experiment", "policy")) == []
     bad = unknown_key_errors(["+policy.gradient_checkpointng=true"], COMPOSED, groups=("policy",))
     assert bad and "did you mean policy.gradient_checkpointing=" in bad[0]
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "drive to the counter, pick up the block and put it in the bin",  # a comma: not a sweep
+        "it's [a] = b",
+        "a back\\slash, a closing one\\",
+        "an escaped quote \\' inside",
+    ],
+)
+def test_quoted_value_is_one_hydra_value_read_back_exactly(text):
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    from dexroam_train.cli import quoted_value
+
+    override = OverridesParser.create().parse_override(f"task={quoted_value(text)}")
+    assert override.value() == text
