@@ -53,7 +53,9 @@ SIZES: dict[str, dict[str, Any]] = {
         human_episodes=20,
         seeds=[0, 1],
         eval_episodes=10,
-        eval_max_steps=150,  # 1.5x the teleoperator's ~100 steps: a failing rollout costs less
+        # 1.5x the teleoperator's steps (box_lift ~100, pick_place ~167): a failing rollout
+        # costs less than the task's whole duration (200, 400)
+        eval_max_steps={"box_lift": 150, "pick_place": 250},
         image_size=[48, 64],
         steps=1500,
         pretrain_steps=1500,
@@ -145,6 +147,9 @@ class StudyConfig:
             k: (preset[k] if getattr(self, k) is None and k in preset else getattr(self, k))
             for k in (f.name for f in dataclasses.fields(self))
         }
+        for k, v in filled.items():
+            if isinstance(v, dict) and k != "gap":  # a preset per task
+                filled[k] = v.get(self.task)
         out = StudyConfig(**filled)
         out.check()
         return out
