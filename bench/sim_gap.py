@@ -5,6 +5,7 @@ and a large one, against one set of robot demos.
 
     python bench/sim_gap.py                     # 10 robot + 10 human demos per gap, ~10 min
     python bench/sim_gap.py --episodes 20 --out /tmp/gap
+    python bench/sim_gap.py --task pick_place   # the mobile task (box_lift by default)
     python bench/sim_gap.py --smoke             # 1 demo, the zero gap: the path (CI)
 
 Every step is the study's own (`study.runner.StudyRunner`: sim.teleop, synthetic sim-human,
@@ -58,11 +59,12 @@ def gaps() -> dict[str, tuple[dict, bool]]:
     }
 
 
-def settings(gap: dict, noise: bool, episodes: int, image_size: list[int]):
+def settings(gap: dict, noise: bool, episodes: int, image_size: list[int], task: str = "box_lift"):
     from dexroam_train.study.config import StudyConfig
 
     return StudyConfig(
         size="default",
+        task=task,
         recipes=["robot_only"],  # nothing is trained; the runner's first three phases only
         ablations=[],
         robot_budgets=[episodes],
@@ -87,13 +89,20 @@ def link_robot(first: Path, root: Path) -> None:
 
 
 def measure(
-    name: str, gap: dict, noise: bool, root: Path, first: Path | None, episodes: int, size
+    name: str,
+    gap: dict,
+    noise: bool,
+    root: Path,
+    first: Path | None,
+    episodes: int,
+    size,
+    task: str = "box_lift",
 ) -> dict:
     from dexroam_train.study.runner import StudyRunner
 
     if first is not None:
         link_robot(first, root)
-    runner = StudyRunner(settings(gap, noise, episodes, size), root, say=lambda line: None)
+    runner = StudyRunner(settings(gap, noise, episodes, size, task), root, say=lambda line: None)
     start = time.perf_counter()
     runner.generate()
     runner.convert()
@@ -118,10 +127,10 @@ def reduction(before: float, after: float) -> str:
     return f"{100 * (before - after) / before:.1f}%" if before else "-"
 
 
-def table(rows: list[dict], episodes: int) -> list[str]:
+def table(rows: list[dict], episodes: int, task: str = "box_lift") -> list[str]:
     lines = [
         f"Human vs robot actions per embodiment gap ({episodes} robot demos, {episodes} human "
-        "demos attempted per gap, box_lift; stage 0 = retargeted, absolute, not resampled)",
+        f"demos attempted per gap, {task}; stage 0 = retargeted, absolute, not resampled)",
         "",
         "| gap | human kept | MMD stage 0 | MMD aligned | MMD reduction | SWD stage 0 "
         "| SWD aligned | SWD reduction |",
@@ -167,6 +176,7 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=10, help="robot and human demos per gap")
     p.add_argument("--image-size", type=int, nargs=2, default=(24, 32), metavar=("H", "W"))
     p.add_argument("--out", type=Path, default=None, help="keep the folders and the table here")
+    p.add_argument("--task", choices=("box_lift", "pick_place"), default="box_lift")
     p.add_argument("--smoke", action="store_true", help="1 demo, the zero gap only")
     a = p.parse_args()
     episodes = 1 if a.smoke else a.episodes
@@ -175,7 +185,9 @@ def main() -> None:
         rows, first = [], None
         chosen = {k: v for k, v in gaps().items() if not a.smoke or k in SMOKE_GAPS}
         for name, (gap, noise) in chosen.items():
-            rows.append(measure(name, gap, noise, out / name, first, episodes, a.image_size))
+            rows.append(
+                measure(name, gap, noise, out / name, first, episodes, a.image_size, a.task)
+            )
             first = first or out / name
             r = rows[-1]
             print(
@@ -183,7 +195,7 @@ def main() -> None:
                 f"SWD {r['swd_stage0']:.3f} -> {r['swd_aligned']:.3f}  "
                 f"MMD {r['mmd_stage0']:.4f} -> {r['mmd_aligned']:.4f}  ({r['seconds']:.0f} s)"
             )
-        lines = table(rows, episodes)
+        lines = table(rows, episodes, a.task)
         print("\n".join(lines))
         if a.out is not None:
             (out / "gap_table.md").write_text("\n".join(lines) + "\n")

@@ -7,6 +7,7 @@ stage) against reading the robot file (`source=dexroam_hdf5`).
 
     python bench/sim_human.py                    # box_lift, 48x64 views, 3 episodes
     python bench/sim_human.py --image-size 96 128 --episodes 5
+    python bench/sim_human.py --task pick_place  # the mobile task
     python bench/sim_human.py --smoke            # seconds (plus imports): CI runs it
 
 One thread (OMP_NUM_THREADS=1), MUJOCO_GL=egl. The numbers are per episode (seconds) and per
@@ -29,7 +30,6 @@ from pathlib import Path
 
 SMOKE = {"episodes": 1, "image_size": (24, 32)}
 SEED = 1000
-LANGUAGE = "lift the box with both hands"
 
 
 def timed(fn, *args, **kwargs):
@@ -38,14 +38,22 @@ def timed(fn, *args, **kwargs):
     return out, time.perf_counter() - start
 
 
-def robot_side(episodes: int, image_size: tuple[int, int], out: Path) -> dict[str, list[float]]:
+def language(task: str) -> str:
+    from dexroam_train.sim.tasks import TASKS
+
+    return TASKS[task].language
+
+
+def robot_side(
+    task: str, episodes: int, image_size: tuple[int, int], out: Path
+) -> dict[str, list[float]]:
     from dexroam_train.data_adapters.dexroam_hdf5 import DexRoamHDF5Reader
     from dexroam_train.sim.env import DexRoamSimEnv
     from dexroam_train.sim.teleop import episode_attrs, run_episode
 
-    env = DexRoamSimEnv(task="box_lift", image_size=image_size)
+    env = DexRoamSimEnv(task=task, image_size=image_size)
     rows: dict[str, list[float]] = {"episode_s": [], "frames": [], "write_s": [], "read_s": []}
-    reader = DexRoamHDF5Reader(task=LANGUAGE)
+    reader = DexRoamHDF5Reader(task=language(task))
     try:
         for i in range(episodes):
             (result, recorder), seconds = timed(run_episode, env, SEED + i)
@@ -61,18 +69,20 @@ def robot_side(episodes: int, image_size: tuple[int, int], out: Path) -> dict[st
     return rows
 
 
-def human_side(episodes: int, image_size: tuple[int, int], out: Path) -> tuple[dict, dict]:
+def human_side(
+    task: str, episodes: int, image_size: tuple[int, int], out: Path, robot_frames: int
+) -> tuple[dict, dict]:
     from dexroam_train.data_adapters.human_capture import HumanCaptureReader
     from dexroam_train.sim.human import HumanDemonstrator
     from dexroam_train.study.human_captures import write_human_capture
 
-    human = HumanDemonstrator(task="box_lift", image_size=image_size)
+    human = HumanDemonstrator(task=task, image_size=image_size)
     h, w = image_size
     reader = HumanCaptureReader(
-        task=LANGUAGE,
+        task=language(task),
         crop_size=None,
         image_size=(w, h),
-        temporal={"target_length": 100},  # the robot episodes' length at 10 Hz
+        temporal={"target_length": robot_frames},  # the robot episodes' length at 10 Hz
     )
     rows: dict[str, list[float]] = {
         "episode_s": [],
@@ -107,6 +117,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--episodes", type=int, default=3)
     p.add_argument("--image-size", type=int, nargs=2, default=(48, 64), metavar=("H", "W"))
+    p.add_argument("--task", choices=("box_lift", "pick_place"), default="box_lift")
     p.add_argument("--smoke", action="store_true", help=f"seconds: {SMOKE}")
     a = p.parse_args()
     episodes, size = (
@@ -114,10 +125,11 @@ def main() -> None:
     )
     size = tuple(size)
     with tempfile.TemporaryDirectory(prefix="sim_human_") as tmp:
-        robot = robot_side(episodes, size, Path(tmp))
-        human, stages = human_side(episodes, size, Path(tmp))
+        robot = robot_side(a.task, episodes, size, Path(tmp))
+        robot_frames = round(mean(robot["frames"]))
+        human, stages = human_side(a.task, episodes, size, Path(tmp), robot_frames)
     rf, hf = mean(robot["frames"]), mean(human["frames"])
-    print(f"box_lift, {episodes} episode(s) from seed {SEED}, views {size[0]}x{size[1]}")
+    print(f"{a.task}, {episodes} episode(s) from seed {SEED}, views {size[0]}x{size[1]}")
     print(f"  frames per episode: robot {rf:.0f} at 10 Hz, human {hf:.0f} at 30 Hz (recorder rate)")
     rows = [
         ("play an episode (physics, views)", "episode_s"),
