@@ -23,7 +23,7 @@ study:
   ablation_budget: null      # the robot budget of the ablation runs (default 5)
   eval_episodes: null        # closed-loop rollouts per checkpoint (default 10; full 50)
   eval_seed: 0               # rollouts use scene seeds eval_seed .. eval_seed + eval_episodes - 1
-  eval_max_steps: null       # default 1.5x the teleoperator's steps (box_lift 150, pick_place 250); full: the task's duration (200, 400)
+  eval_max_steps: null       # default 1.5x the teleoperator's steps (box_lift 150, pick_place 280); full: the task's duration (200, 400)
   image_size: null           # [H, W] of each head view, robot and human (default [48, 64])
   policy: groot_tiny         # groot_tiny | pi05_tiny
   embodiment: shared         # GR00T embodiment ids of robot and human: shared (one set of state/action encoders and decoder, as DexRoam trains both under NEW_EMBODIMENT) | per_source (the human gets its own)

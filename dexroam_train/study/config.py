@@ -53,9 +53,9 @@ SIZES: dict[str, dict[str, Any]] = {
         human_episodes=20,
         seeds=[0, 1],
         eval_episodes=10,
-        # 1.5x the teleoperator's steps (box_lift ~100, pick_place ~167): a failing rollout
-        # costs less than the task's whole duration (200, 400)
-        eval_max_steps={"box_lift": 150, "pick_place": 250},
+        # 1.5x the teleoperator's mean steps (box_lift ~100, pick_place ~187 at half spread): a
+        # failing rollout costs less than the task's whole duration (200, 400)
+        eval_max_steps={"box_lift": 150, "pick_place": 280},
         image_size=[48, 64],
         steps=1500,
         pretrain_steps=1500,

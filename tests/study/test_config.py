@@ -19,7 +19,7 @@ def test_presets_fill_only_what_is_left_null():
     assert default.robot_demos == max(default.robot_budgets) + default.num_val_episodes
     # a preset per task: rollouts end at 1.5x the teleoperator's steps of that task
     assert default.eval_max_steps == 150
-    assert StudyConfig(task="pick_place").resolved().eval_max_steps == 250
+    assert StudyConfig(task="pick_place").resolved().eval_max_steps == 280
     assert StudyConfig(task="pick_place", eval_max_steps=300).resolved().eval_max_steps == 300
 
 
