@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import textwrap
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -420,7 +421,9 @@ def _scatter_with_marginals(fig, spec, result: StageResult, title: str) -> None:
     ax.set_xlabel(f"PC1 (robust σ; {100 * evr[0]:.1f}% of variance)", fontsize=9)
     ax.set_ylabel(f"PC2 (robust σ; {100 * evr[1]:.1f}% of variance)", fontsize=9)
     ax.legend(loc="best", markerscale=4, fontsize=8)
-    top.set_title(f"{title}\nMMD {result.mmd:.4f}  SWD {result.swd:.4f}", fontsize=9)
+    # a long task instruction wraps: panels side by side would print over each other
+    wrapped = "\n".join(textwrap.wrap(title, 48))
+    top.set_title(f"{wrapped}\nMMD {result.mmd:.4f}  SWD {result.swd:.4f}", fontsize=9)
     top.axis("off")
     right.axis("off")
 

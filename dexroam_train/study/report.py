@@ -230,7 +230,19 @@ def _distribution_lines(p: plan.Paths) -> list[str]:
     md = p.distribution / "distribution.md"
     if not md.exists():
         return ["(not run)"]
-    return [line for line in md.read_text().splitlines() if line.startswith("|")]
+    lines = [line for line in md.read_text().splitlines() if line.startswith("|")]
+    # the distribution evaluation's own plots, beside this report's folder
+    plots = [
+        (
+            "pca_tasks.png",
+            "PCA of human and robot actions: retargeted absolute, raw relative, aligned",
+        ),
+        ("mmd_swd_bars.png", "MMD and SWD per alignment stage"),
+    ]
+    for name, caption in plots:
+        if (p.distribution / name).exists():
+            lines += ["", f"![{caption}](../{p.distribution.name}/{name})"]
+    return lines
 
 
 def write_report(s: StudyConfig, p: plan.Paths, timeline: Any) -> dict[str, Path]:
@@ -295,7 +307,7 @@ def write_report(s: StudyConfig, p: plan.Paths, timeline: Any) -> dict[str, Path
         "",
         *verdict(cells, s.robot_budgets),
         "",
-        "## Human vs robot actions before and after alignment (MMD, SWD)",
+        "## Human vs robot actions before and after alignment (MMD, SWD, PCA)",
         "",
         *(
             [

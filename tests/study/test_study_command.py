@@ -5,6 +5,7 @@ same command continues (nothing runs twice); bad settings are one named error, e
 from __future__ import annotations
 
 import json
+import re
 import os
 import subprocess
 import sys
@@ -73,6 +74,9 @@ def test_the_study_runs_end_to_end_and_writes_its_report(smoke_study):
     assert "Reference without a policy" in md and data["replay_baseline"]["episodes"] == 1
     # the distribution gap and the time split by phase are in the report
     assert "MMD" in md and (root / "distribution" / "distribution.json").exists()
+    linked = re.findall(r"!\[[^\]]*\]\((\.\./distribution/[^)]+\.png)\)", md)
+    assert "../distribution/pca_tasks.png" in linked  # the PCA, stage by stage
+    assert all((report / link).resolve().is_file() for link in linked)
     phases = data["time"]
     assert set(phases) >= {"generation", "conversion", "distribution", "training", "evaluation"}
     assert all(row["cpu_seconds"] > 0 for row in phases.values())
