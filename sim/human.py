@@ -326,6 +326,18 @@ PICK_LIFT = 0.12
 PICK_OVER_BIN = 0.07  # m the block's bottom is above the bin's floor when carried there
 PICK_LOWER = 0.05
 PICK_RETRACT = 0.08
+# s at speed 1: box_lift's for the reach and grasp, the teleoperator's pick_place ones after it
+PICK_DURATIONS = {
+    "raise": 0.8,
+    "pregrasp": 1.2,
+    "descend": 1.2,
+    "close": 1.0,
+    "lift": 2.0,
+    "lower": 1.2,
+    "release": 0.8,
+    "retract": 1.2,
+    "open": 0.6,
+}
 HUMAN_TASKS = ("box_lift", "pick_place")
 HUMAN_THUMB_LINKS = ("thumb_proximal", "thumb_distal")  # the thumb's bodies that make a grasp
 
@@ -766,14 +778,15 @@ class HumanDemonstrator:
         grasp = self._pick_wrist()
         above = self._pick_wrist(PICK_PREGRASP_UP)
         raised = geo.make_pose(above[:3, :3], above[:3, 3] + Rz @ np.array([-0.15, -0.05, 0.0]))
-        go(with_right(work, raised, PRESHAPE), DURATIONS["raise"] / sp, "raise")
-        go(with_right(work, above, PICK_PRESHAPE), DURATIONS["pregrasp"] / sp, "pregrasp")
-        go(with_right(work, grasp, PICK_PRESHAPE), DURATIONS["lower"] / sp, "descend")
+        t = {name: seconds / sp for name, seconds in PICK_DURATIONS.items()}
+        go(with_right(work, raised, PRESHAPE), t["raise"], "raise")
+        go(with_right(work, above, PICK_PRESHAPE), t["pregrasp"], "pregrasp")
+        go(with_right(work, grasp, PICK_PRESHAPE), t["descend"], "descend")
         closed = with_right(work, grasp, PICK_GRASP)
-        go(closed, DURATIONS["close"] / sp, "close")
+        go(closed, t["close"], "close")
         go(closed, SQUEEZE_S, "squeeze")
         up = lifted(grasp, PICK_LIFT)
-        go(with_right(work, up, PICK_GRASP), DURATIONS["lift"] / sp, "lift")
+        go(with_right(work, up, PICK_GRASP), t["lift"], "lift")
         # carry: a side step left while the hand moves the block over the bin (a little short of
         # its middle: the fingers open toward its far wall)
         bin_centre = task.bin_position(d)
@@ -789,11 +802,12 @@ class HumanDemonstrator:
         carried = geo.make_pose(up[:3, :3], over - held)
         walk = _Walk(self, work.pelvis, stand, float(np.linalg.norm(stand[:2] - work.pelvis[:2])))
         walk.swing = ("left",)
-        go(with_right(carry, carried, PICK_GRASP), walk.duration, "carry", walk)
-        go(with_right(carry, lifted(carried, -PICK_LOWER), PICK_GRASP), 1.2 / sp, "lower")
-        go(with_right(carry, lifted(carried, -PICK_LOWER), PICK_RELEASE), 0.8 / sp, "release")
-        go(with_right(carry, lifted(carried, PICK_RETRACT), PICK_RELEASE), 1.2 / sp, "retract")
-        go(with_right(carry, lifted(carried, PICK_RETRACT), PRESHAPE), 0.6 / sp, "open")
+        go(with_right(carry, carried, PICK_GRASP), walk.duration, "carry", walk)  # walking pace
+        down, back = lifted(carried, -PICK_LOWER), lifted(carried, PICK_RETRACT)
+        go(with_right(carry, down, PICK_GRASP), t["lower"], "lower")
+        go(with_right(carry, down, PICK_RELEASE), t["release"], "release")
+        go(with_right(carry, back, PICK_RELEASE), t["retract"], "retract")
+        go(with_right(carry, back, PRESHAPE), t["open"], "open")
         go(self.state.pose, HOLD_S, "hold")
 
     def _hanging(self, pose: Pose) -> dict[str, np.ndarray]:

@@ -13,7 +13,7 @@
 study:
   _target_: dexroam_train.study.config.StudyConfig
   size: default              # smoke | default | full: presets for every null below
-  task: box_lift
+  task: box_lift             # box_lift | pick_place (the robot and the simulated human do both)
   scene_spread: null         # fraction of the task's initial-condition ranges (box, base) drawn, 0..1, for robot demos, human demos and rollouts alike (default 0.5; full 1.0)
   recipes: [robot_only, cotrain, pretrain_ft, pretrain_cotrain_ft]
   ablations: [no_temporal, no_hands]   # Cotrain with human data converted without that stage
