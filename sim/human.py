@@ -14,7 +14,8 @@ robot's base start pose moved back by `walk_in` along its heading, walks to a st
 from its own reach (the shoulders at 0.9 of the arm's reach from the grasp, the knees bent if the
 arms are too short for the table), then does the robot script's phases in its own way:
 
-- box_lift (centred on the box): hands up and out with the palms inward, above and behind the
+- box_lift (centred on the box; at `walk_in` 0 it stays where it starts, as the robot does,
+  unless its arms do not reach the bars from there): hands up and out with the palms inward, above and behind the
   bars, down, onto them, a power grasp (the fingers wrap the bars), lift 11 cm, hold 1 s;
 - pick_place (the right shoulder behind the block; it walks to the counter whatever `walk_in`
   is, as the robot drives there): the right hand above the block, down onto it, a top grasp
@@ -191,6 +192,7 @@ HEAD_YAW_LIMIT = 0.6  # rad the head turns from the heading
 WORK_LEAN = 0.15  # rad the trunk leans forward over the table while working
 WALK_LEAN = 0.04
 STAND_REACH = 0.9  # shoulder to wrist at the grasp, as a fraction of the arm's reach
+REACH_LIMIT = 1.0  # shoulder to wrist target at most this x the reach, or it steps closer
 MIN_FORWARD = 0.12  # m the wrist is at least ahead of the shoulder at the grasp
 MAX_CROUCH = 0.3
 STEP_HZ = 1.8
@@ -698,9 +700,21 @@ class HumanDemonstrator:
         heading = float(start[2])
         wrists = {s: self._grasp_wrist(s, heading)[:3, 3] for s in hm.SIDES}
         stand, crouch = self._plan_stand(start, wrists, self.task.box_pose(self.data)[:3, 3])
-        if self.gap.walk_in == 0.0:  # no walk: it works from where it starts, as the robot does
+        # no walk-in: it works from where it starts, as the robot does, if its arms reach the
+        # bars from there (a short-armed human steps up to its own stand point)
+        if self.gap.walk_in == 0.0 and self._reaches(start, crouch, wrists):
             stand = start.copy()
         return stand, crouch
+
+    def _reaches(self, at: np.ndarray, crouch: float, wrists: dict[str, np.ndarray]) -> bool:
+        """Whether each shoulder is within the arm's reach of its wrist target, standing at `at`
+        (x, y, heading) in the working posture."""
+        pose = Pose(at.copy(), crouch, 0.0, WORK_LEAN, np.zeros(2), {}, {})
+        shoulders = self._shoulders(pose)
+        return all(
+            np.linalg.norm(w - shoulders[s]) <= REACH_LIMIT * self.dims.reach
+            for s, w in wrists.items()
+        )
 
     def _box_lift(self, go: _Go, work: Pose) -> None:
         """Hands up and out with the palms inward, above and behind the bars, down, onto them, a

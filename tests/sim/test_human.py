@@ -177,6 +177,16 @@ def test_walking_in(episode, robot_like_episode):
     assert np.linalg.norm(rl.pelvis[-1, :2, 3] - rl.initial_conditions.base[:2]) < 0.15
 
 
+def test_without_walk_in_a_human_who_cannot_reach_from_the_start_steps_closer():
+    """walk_in 0 works from the robot's start (the robot-like human above stays there) unless
+    the arms do not reach the bars from it: then it steps up to its own stand point."""
+    short = H.HumanGap(height=1.5, arm_scale=0.8, shoulder_width=0.3, hand_scale=0.8, walk_in=0.0)
+    ep = H.run_human_episode(seed=1000, gap=short, render=False)
+    assert ep.success, ep.milestones
+    assert ep.max_arm_stretch <= 1.0 + 1e-6  # the arms reach the hands
+    assert 0.05 < np.linalg.norm(ep.stand_point[:2] - ep.start_point[:2]) < 0.3
+
+
 def test_head_views(make_env, episode):
     T = len(episode)
     for images in (episode.images_left, episode.images_right):
