@@ -1063,7 +1063,8 @@ class _Recorder:
             seed=int(seed),
             task=demo.task.name,
             gap=demo.gap,
-            success=bool(demo.task.success(demo.data)),
+            # as the robot env's: the predicate now, after every milestone in order
+            success=bool(demo.task.success(demo.data)) and all(self.milestones.values()),
             milestones=dict(self.milestones),
             initial_conditions=init,
             pelvis=np.array(self.rows["pelvis"]),

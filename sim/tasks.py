@@ -16,7 +16,8 @@ the env, the teleoperator, the simulated human and the closed-loop evaluation) s
 about its middle: 1 is the task as documented, smaller is an easier scene to generalize over.
 
 Each milestone counts once reached in order (progress = the number reached / 4); `is_success`
-is the task's predicate evaluated on the current step. Grasps are contact physics: friction and
+is the task's predicate evaluated on the current step once every milestone has been reached in
+order (a block knocked into the bin without a grasp holds `placed` now and is no success). Grasps are contact physics: friction and
 finger closure, nothing is attached.
 """
 

@@ -182,3 +182,24 @@ def test_milestones_count_only_in_order():
     tracker.update({"reached": False, "grasped": True, "lifted": False})
     assert tracker.reached == {"reached": True, "grasped": True, "lifted": False}
     assert tracker.progress == pytest.approx(2 / 3)
+
+
+def test_a_block_that_lands_in_the_bin_without_a_grasp_is_no_success(make_env):
+    """`is_success` is the task's predicate after every milestone before it, in order: a block
+    put into the bin without being reached, grasped and lifted (as a push can knock it in) holds
+    `placed` now, and is no pick and place."""
+    from dexroam_train.sim.tasks import set_free_pose
+
+    env = make_env(task="pick_place")
+    env.reset(seed=0)
+    task = env.task
+    at = task.bin_position(env.data)
+    z = at[2] + task.bin_wall[0] + task.block_half[2] + 0.002
+    set_free_pose(env.model, env.data, "block_joint", (at[0], at[1], z, 0.0))
+    target = current_target(env)
+    hold = encode_action(ActionSpace("relative"), env.exact_state(), target, np.zeros(3))
+    for _ in range(3):
+        _, reward, terminated, _, info = env.step(hold)
+    assert task.success(env.data)  # the state predicate: in the bin, released
+    assert not any(info["milestones"].values())
+    assert info["is_success"] is False and reward == 0.0 and terminated is False
