@@ -17,8 +17,8 @@ about its middle: 1 is the task as documented, smaller is an easier scene to gen
 
 Each milestone counts once reached in order (progress = the number reached / 4); `is_success`
 is the task's predicate evaluated on the current step once every milestone has been reached in
-order (a block knocked into the bin without a grasp holds `placed` now and is no success). Grasps are contact physics: friction and
-finger closure, nothing is attached.
+order (a block knocked into the bin without a grasp holds `placed` now and is no success).
+Grasps are contact physics: friction and finger closure, nothing is attached.
 """
 
 from __future__ import annotations
