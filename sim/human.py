@@ -15,8 +15,9 @@ from its own reach (the shoulders at 0.9 of the arm's reach from the grasp, the 
 arms are too short for the table), then does the robot script's phases in its own way:
 
 - box_lift (centred on the box; at `walk_in` 0 it stays where it starts, as the robot does,
-  unless its arms do not reach the bars from there): hands up and out with the palms inward, above and behind the
-  bars, down, onto them, a power grasp (the fingers wrap the bars), lift 11 cm, hold 1 s;
+  unless its arms do not reach the bars from there): hands up and out with the palms inward,
+  above and behind the bars, down, onto them, a power grasp (the fingers wrap the bars), lift
+  11 cm, hold 1 s;
 - pick_place (the right shoulder behind the block; it walks to the counter whatever `walk_in`
   is, as the robot drives there): the right hand above the block, down onto it, a top grasp
   where the robot's XHand pinches it (palm on its top, the four fingers curled over its far
@@ -33,6 +34,10 @@ Measured (box_lift, the human in its own scene, seeds 1000-1019, 2026-12-21, the
   1.2 and 1.25 **20/20** (default gap otherwise); the hands turn 0.7 of the box's yaw (`YAW_FOLLOW`):
   keeping the heading's yaw lost the bar on the side the box's face turns toward from ~0.2 rad of
   yaw (13/20), turning all the way tilted the box past 20 deg when lifted (7/20);
+- pick_place, seeds from 1000: 19-20 of 20 at every single-field gap change and 10/10 at the
+  small and large corners (docs/sim_study.md has the table for both tasks); the block's near face
+  sits `PICK_NEAR_FACE` x hand_scale along the hand (a fixed far face left a 0.8 hand's thumb on
+  the block's top: 0/20);
 - time: ~2.3 s per episode without rendering, ~5 s with both views at 96 x 128 or 24 x 32
   (224 frames at 30 fps, 7.5 s of physics at 1/600 s);
 - viewpoint: standing at the box, the box is 65-70 deg below the horizon and the views reach
