@@ -281,11 +281,8 @@ class DexRoamSimEnv(gym.Env):
 
     def _info(self) -> dict[str, Any]:
         milestones = self.tracker.update(self.task.conditions(self.data))
-        # the predicate now, after every milestone in order: a block pushed into the bin without
-        # being picked up is no pick and place
-        success = all(milestones.values()) and bool(self.task.success(self.data))
         return {
-            "is_success": success,
+            "is_success": self.task.succeeded(self.data, milestones),
             "milestones": milestones,
             "progress": self.tracker.progress,
             "task": self.task.name,

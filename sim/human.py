@@ -442,11 +442,11 @@ class HumanDemonstrator:
         self.model = mujoco.MjModel.from_xml_string(hm.with_hand_welds(xml))
         self.data = mujoco.MjData(self.model)
         self.task.bind(self.model, thumb=HUMAN_THUMB_LINKS)
-        self._stand_points = {
-            "box_lift": self._box_lift_stand,
-            "pick_place": self._pick_place_stand,
-        }
-        self._scripts = {"box_lift": self._box_lift, "pick_place": self._pick_place}
+        # per task: where it stands, what it does there, what it looks at while working
+        self._stand_point, self._script, self._focus = {
+            "box_lift": (self._box_lift_stand, self._box_lift, self._box_centre),
+            "pick_place": (self._pick_place_stand, self._pick_place, self._block_centre),
+        }[task]
         m = self.model
         self._mocap = {name: int(m.body(name).mocapid[0]) for name in hm.HUMAN_BODIES}
         self._wrist_mocap = {s: int(m.body(hm.WRIST_TARGETS[s]).mocapid[0]) for s in hm.SIDES}
@@ -613,7 +613,7 @@ class HumanDemonstrator:
         heading = float(init.base[2])
         back = geo.rot_z(np.array(heading)) @ np.array([-gap.walk_in, 0.0, 0.0])
         start = np.array([init.base[0] + back[0], init.base[1] + back[1], heading])
-        stand, crouch = self._stand_points[self.task.name](start)
+        stand, crouch = self._stand_point(start)
         focus = self._focus()
         # smooth natural head motion: two slow sinusoids per axis
         freqs = style.uniform(0.2, 0.7, (2, 2))
@@ -691,20 +691,20 @@ class HumanDemonstrator:
             fingers={s: PRESHAPE.copy() for s in hm.SIDES},
         )
         work.head = np.array([self._look_yaw(work, focus), gap.head_pitch])
-        self._scripts[self.task.name](go, work)
+        self._script(go, work)
         return rec.episode(seed, init, start, stand, phases)
 
     # ------------------------------------------------------------------ the task scripts
-    def _focus(self) -> np.ndarray:
-        """Where the human looks while working: the task's object."""
-        if self.task.name == "box_lift":
-            return self.task.box_pose(self.data)[:3, 3]
+    def _box_centre(self) -> np.ndarray:
+        return self.task.box_pose(self.data)[:3, 3]
+
+    def _block_centre(self) -> np.ndarray:
         return self.task.block_pose(self.data)[:3, 3]
 
     def _box_lift_stand(self, start: np.ndarray) -> tuple[np.ndarray, float]:
         heading = float(start[2])
         wrists = {s: self._grasp_wrist(s, heading)[:3, 3] for s in hm.SIDES}
-        stand, crouch = self._plan_stand(start, wrists, self.task.box_pose(self.data)[:3, 3])
+        stand, crouch = self._plan_stand(start, wrists, self._box_centre())
         # no walk-in: it works from where it starts, as the robot does, if its arms reach the
         # bars from there (a short-armed human steps up to its own stand point)
         if self.gap.walk_in == 0.0 and self._reaches(start, crouch, wrists):
@@ -732,9 +732,7 @@ class HumanDemonstrator:
             behind[side] = geo.make_pose(
                 T[:3, :3], T[:3, 3] + Rz @ np.array([-0.08, 0.04 * _OUT[side], 0.0])
             )
-        above = {
-            s: geo.make_pose(T[:3, :3], T[:3, 3] + [0.0, 0.0, 0.14]) for s, T in behind.items()
-        }
+        above = {s: _raised(T, 0.14) for s, T in behind.items()}
         raised = {}
         for side, T in above.items():
             Rz = geo.rot_z(np.array(heading))
@@ -749,9 +747,7 @@ class HumanDemonstrator:
         closed = _replace(work, wrists=grasp, fingers={s: POWER_GRASP.copy() for s in hm.SIDES})
         go(closed, DURATIONS["close"] / sp, "close")
         go(closed, SQUEEZE_S, "squeeze")
-        lifted = {
-            s: geo.make_pose(T[:3, :3], T[:3, 3] + [0.0, 0.0, LIFT]) for s, T in grasp.items()
-        }
+        lifted = {s: _raised(T, LIFT) for s, T in grasp.items()}
         top = _replace(closed, wrists=lifted, head=np.array([work.head[0], max(0.0, pitch - 0.1)]))
         go(top, DURATIONS["lift"] / sp, "lift")
         go(top, HOLD_S, "hold")
@@ -791,9 +787,6 @@ class HumanDemonstrator:
                 fingers={"left": RELAXED.copy(), "right": fingers.copy()},
             )
 
-        def lifted(T: np.ndarray, dz: float) -> np.ndarray:
-            return geo.make_pose(T[:3, :3], T[:3, 3] + [0.0, 0.0, dz])
-
         grasp = self._pick_wrist()
         above = self._pick_wrist(PICK_PREGRASP_UP)
         raised = geo.make_pose(above[:3, :3], above[:3, 3] + Rz @ np.array([-0.15, -0.05, 0.0]))
@@ -804,7 +797,7 @@ class HumanDemonstrator:
         closed = with_right(work, grasp, PICK_GRASP)
         go(closed, t["close"], "close")
         go(closed, SQUEEZE_S, "squeeze")
-        up = lifted(grasp, PICK_LIFT)
+        up = _raised(grasp, PICK_LIFT)
         go(with_right(work, up, PICK_GRASP), t["lift"], "lift")
         # carry: a side step left while the hand moves the block over the bin (a little short of
         # its middle: the fingers open toward its far wall)
@@ -822,7 +815,7 @@ class HumanDemonstrator:
         walk = _Walk(self, work.pelvis, stand, float(np.linalg.norm(stand[:2] - work.pelvis[:2])))
         walk.swing = ("left",)
         go(with_right(carry, carried, PICK_GRASP), walk.duration, "carry", walk)  # walking pace
-        down, back = lifted(carried, -PICK_LOWER), lifted(carried, PICK_RETRACT)
+        down, back = _raised(carried, -PICK_LOWER), _raised(carried, PICK_RETRACT)
         go(with_right(carry, down, PICK_GRASP), t["lower"], "lower")
         go(with_right(carry, down, PICK_RELEASE), t["release"], "release")
         go(with_right(carry, back, PICK_RELEASE), t["retract"], "retract")
@@ -944,6 +937,11 @@ _Go = Callable[..., None]  # go(goal pose, seconds, phase name, walk=None)
 class _RunState:
     pose: Pose
     feet: dict[str, np.ndarray]
+
+
+def _raised(T: np.ndarray, dz: float) -> np.ndarray:
+    """Pose T moved up by dz (world z)."""
+    return geo.make_pose(T[:3, :3], T[:3, 3] + [0.0, 0.0, dz])
 
 
 def _replace(pose: Pose, **changes) -> Pose:
@@ -1068,8 +1066,7 @@ class _Recorder:
             seed=int(seed),
             task=demo.task.name,
             gap=demo.gap,
-            # as the robot env's: the predicate now, after every milestone in order
-            success=bool(demo.task.success(demo.data)) and all(self.milestones.values()),
+            success=demo.task.succeeded(demo.data, self.milestones),  # as the robot env's
             milestones=dict(self.milestones),
             initial_conditions=init,
             pelvis=np.array(self.rows["pelvis"]),

@@ -189,6 +189,11 @@ class Task(ABC):
     def success(self, data: mujoco.MjData) -> bool:
         """The task's success predicate on the current state."""
 
+    def succeeded(self, data: mujoco.MjData, milestones: dict[str, bool]) -> bool:
+        """Success as reported: the predicate now, once every milestone (latched, in order) has
+        been reached; a block knocked into the bin without a grasp holds `placed` and is none."""
+        return all(milestones.values()) and bool(self.success(data))
+
     def palm(self, data: mujoco.MjData, side: str) -> np.ndarray:
         return data.site_xpos[self.palm_sites[side]].copy()
 

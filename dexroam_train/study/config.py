@@ -93,6 +93,11 @@ SIZES: dict[str, dict[str, Any]] = {
 }
 
 
+def _for_task(value: Any, task: str) -> Any:
+    """A preset's value; a dict is one value per task (None for a task it does not name)."""
+    return value.get(task) if isinstance(value, dict) else value
+
+
 class StudySettingError(ValueError):
     """A study setting with a value it cannot take; the message starts with `study.<field>`."""
 
@@ -144,12 +149,13 @@ class StudyConfig:
             raise StudySettingError("size", self.size, f"one of {', '.join(SIZES)}")
         preset = SIZES[self.size]
         filled = {
-            k: (preset[k] if getattr(self, k) is None and k in preset else getattr(self, k))
+            k: (
+                _for_task(preset[k], self.task)
+                if getattr(self, k) is None and k in preset
+                else getattr(self, k)
+            )
             for k in (f.name for f in dataclasses.fields(self))
         }
-        for k, v in filled.items():
-            if isinstance(v, dict) and k != "gap":  # a preset per task
-                filled[k] = v.get(self.task)
         out = StudyConfig(**filled)
         out.check()
         return out
